@@ -1,0 +1,1 @@
+"""pinball-lab library: simulator, perception, estimation, models, control and reports."""

@@ -1,0 +1,338 @@
+"""Playfield definitions: the geometry, materials, targets and rules of one table.
+
+A playfield is a YAML file under ``playfields/``. Coordinates are in the playfield frame of
+DESIGN.md: origin at the left flipper pivot, x to the right, y up the playfield, metres.
+Angles in the file end in ``_deg`` and are measured counter-clockwise from +x.
+
+``load_playfield`` validates the whole file before anything is built from it; a bad file is
+refused with a :class:`PlayfieldError` that names the file, the key and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+PLAYFIELD_DIR = Path(__file__).resolve().parent.parent / "playfields"
+
+Point = tuple[float, float]
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+# Walls thinner than this let a 15 m/s ball cross a wall's centre line within one 1 ms step.
+MIN_WALL_THICKNESS = 0.008
+
+
+class PlayfieldError(ValueError):
+    """A playfield file that cannot be used; the message names file, key and what is allowed."""
+
+
+class _Strict(BaseModel):
+    # Unknown keys are typos more often than not: refuse them instead of ignoring them.
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Table(_Strict):
+    width: Positive
+    length: Positive
+    incline_deg: Annotated[float, Field(gt=0, lt=30)]
+    gravity: Positive = 9.8
+    # Inner edges of the cabinet in the playfield frame.
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+
+    @model_validator(mode="after")
+    def _bounds_match_size(self) -> Table:
+        if not math.isclose(self.x_max - self.x_min, self.width, abs_tol=1e-3):
+            raise ValueError(f"x_max - x_min = {self.x_max - self.x_min:.4f} m must equal width")
+        if not math.isclose(self.y_max - self.y_min, self.length, abs_tol=1e-3):
+            raise ValueError(f"y_max - y_min = {self.y_max - self.y_min:.4f} m must equal length")
+        return self
+
+    @property
+    def slope_gravity(self) -> float:
+        """Component of gravity along the playfield plane, g sin(theta)."""
+        return self.gravity * math.sin(math.radians(self.incline_deg))
+
+    @property
+    def normal_gravity(self) -> float:
+        """Component of gravity pressing the ball onto the playfield, g cos(theta)."""
+        return self.gravity * math.cos(math.radians(self.incline_deg))
+
+
+class Physics(_Strict):
+    dt: Annotated[float, Field(gt=0, le=0.001)] = 0.001
+    # Coulomb friction between a sliding ball and the waxed playfield (VPX: 0.075-0.1).
+    slide_friction: NonNegative = 0.09
+    # Viscous loss of rolling and spin speed, 1/s (rolling resistance and air).
+    rolling_damping: NonNegative = 0.01
+    solver_iterations: Annotated[int, Field(ge=1, le=50)] = 10
+    # Largest ball travel per substep, as a fraction of (ball radius + half the thinnest wall).
+    max_travel_fraction: Annotated[float, Field(gt=0, le=1)] = 0.5
+
+
+class Ball(_Strict):
+    radius: Positive = 0.0135
+    mass: Positive = 0.08
+
+
+class Material(_Strict):
+    elasticity: Annotated[float, Field(ge=0, le=1)]
+    friction: NonNegative
+
+
+class Coil(_Strict):
+    """Solenoid model shared by the flippers (see pipeline.sim.flipper)."""
+
+    torque: Positive  # full coil torque at the pivot, N m
+    ramp_s: Positive = 0.030  # time from energising to full torque
+    ramp_start_fraction: Annotated[float, Field(ge=0, le=1)] = 0.5
+    hold_torque: Positive  # hold winding after end-of-stroke, N m
+    return_torque: Positive  # return spring, N m
+    eos_deg: Annotated[float, Field(gt=0, le=20)] = 6.0  # end-of-stroke switch before the stop
+    eos_torque_fraction: Annotated[float, Field(ge=0, le=1)] = 0.5  # power cut at EOS
+    stop_restitution: Annotated[float, Field(ge=0, le=1)] = 0.3  # momentum x -0.3 at the stop
+    rest_restitution: Annotated[float, Field(ge=0, le=1)] = 0.2
+    strength_sigma: NonNegative = 0.02  # relative per-shot variation of coil torque
+    mass: Positive = 0.06
+    moment: Positive = 1.2e-4  # about the pivot, kg m^2
+
+
+class Flipper(_Strict):
+    pivot: Point
+    length: Positive  # pivot to tip centre
+    base_radius: Positive
+    tip_radius: Positive
+    rest_deg: float
+    up_deg: float
+    material: str
+
+    @model_validator(mode="after")
+    def _shape(self) -> Flipper:
+        if self.tip_radius > self.base_radius:
+            raise ValueError("tip_radius must not exceed base_radius")
+        if abs(self.up_deg - self.rest_deg) < 10 or abs(self.up_deg - self.rest_deg) > 90:
+            raise ValueError("|up_deg - rest_deg| must lie in 10..90 degrees")
+        return self
+
+    @property
+    def direction(self) -> int:
+        """+1 when the flipper swings counter-clockwise to go up (the left one)."""
+        return 1 if self.up_deg > self.rest_deg else -1
+
+
+class Wall(_Strict):
+    name: str
+    points: Annotated[list[Point], Field(min_length=2)]
+    thickness: Annotated[float, Field(ge=MIN_WALL_THICKNESS)] = 0.008
+    material: str = "wood"
+    closed: bool = False
+
+
+class Slingshot(_Strict):
+    name: str
+    points: Annotated[list[Point], Field(min_length=3, max_length=3)]
+    kick_edge: tuple[int, int]  # indices of the two vertices of the kicking rubber
+    kick_speed: NonNegative = 2.2
+    material: str = "rubber"
+    cooldown_s: NonNegative = 0.08
+
+
+class Bumper(_Strict):
+    name: str
+    center: Point
+    radius: Positive
+    kick_speed: NonNegative = 0.8
+    material: str = "rubber"
+    cooldown_s: NonNegative = 0.05
+
+
+class Target(_Strict):
+    kind: Literal["stand", "ramp_entrance"]
+    center: Point
+    width: Positive
+    facing_deg: float  # direction the face looks (its outward normal)
+    material: str = "plastic"
+    # ramp entrances: the ramp drop point the ball comes back at, e.g. "left.upper"
+    returns_to: str | None = None
+
+
+class Ramp(_Strict):
+    """A ball guide that delivers a rolling ball onto a flipper (thesis 5.1.1)."""
+
+    flipper: Literal["left", "right"] = "left"
+    drop_points: dict[Literal["upper", "middle", "lower"], Point]
+    spread: NonNegative = 0.002  # std dev of the drop position, m
+    walls: list[Wall] = []
+
+
+class Plunger(_Strict):
+    ball_rest: Point  # ball centre resting on the plunger tip
+    lane_width: Positive
+    max_speed: Positive = 4.5  # launch speed at full pull, m/s
+    pull_s: Positive = 1.0  # time to pull fully back
+
+
+class Drain(_Strict):
+    y: float  # the ball is lost when its centre passes below this line
+
+
+class Rules(_Strict):
+    balls_per_game: Annotated[int, Field(ge=1)] = 3
+    ramp_transit_s: NonNegative = 1.0
+
+
+class Playfield(_Strict):
+    name: str
+    description: str = ""
+    table: Table
+    physics: Physics = Physics()
+    ball: Ball = Ball()
+    materials: dict[str, Material]
+    coil: Coil
+    flippers: dict[Literal["left", "right"], Flipper]
+    walls: list[Wall]
+    slingshots: list[Slingshot] = []
+    bumpers: list[Bumper] = []
+    targets: dict[str, Target] = {}
+    ramps: dict[str, Ramp] = {}
+    plunger: Plunger
+    drain: Drain
+    starts: dict[str, Point] = {}
+    # Area around the left flipper in which a flip changes the ball's path (thesis Fig 5.1).
+    control_region: dict[Literal["left", "right"], list[Point]] = {}
+    scoring: dict[str, int] = {}
+    rules: Rules = Rules()
+    source: str = ""  # file it was loaded from
+
+    @model_validator(mode="after")
+    def _references(self) -> Playfield:
+        if set(self.flippers) != {"left", "right"}:
+            raise ValueError("flippers must define exactly 'left' and 'right'")
+        mats = sorted(self.materials)
+        for where, mat in self._material_uses():
+            if mat not in self.materials:
+                raise ValueError(f"{where}.material '{mat}' is not defined; materials: {mats}")
+        names = self.element_names()
+        dupes = {n for n in names if names.count(n) > 1}
+        if dupes:
+            raise ValueError(f"element names must be unique; repeated: {sorted(dupes)}")
+        for key in self.scoring:
+            if key not in names:
+                raise ValueError(f"scoring.{key} names no element; elements: {sorted(names)}")
+        drops = {f"{r}.{d}" for r, ramp in self.ramps.items() for d in ramp.drop_points}
+        for name, t in self.targets.items():
+            if t.kind == "ramp_entrance" and t.returns_to not in drops:
+                raise ValueError(
+                    f"targets.{name}.returns_to '{t.returns_to}' must be a drop point: {sorted(drops)}"
+                )
+        return self
+
+    def _material_uses(self):
+        for side, f in self.flippers.items():
+            yield f"flippers.{side}", f.material
+        for i, w in enumerate(self.walls):
+            yield f"walls[{i}]", w.material
+        for i, s in enumerate(self.slingshots):
+            yield f"slingshots[{i}]", s.material
+        for i, b in enumerate(self.bumpers):
+            yield f"bumpers[{i}]", b.material
+        for n, t in self.targets.items():
+            yield f"targets.{n}", t.material
+        for n, r in self.ramps.items():
+            for i, w in enumerate(r.walls):
+                yield f"ramps.{n}.walls[{i}]", w.material
+
+    def element_names(self) -> list[str]:
+        """Every named element that the ball can touch and the scoring rules can name."""
+        names = [f"flipper_{s}" for s in self.flippers]
+        names += [w.name for w in self.walls]
+        names += [w.name for r in self.ramps.values() for w in r.walls]
+        names += [s.name for s in self.slingshots] + [b.name for b in self.bumpers]
+        names += list(self.targets) + ["plunger", "drain"]
+        return names
+
+    def drop_point(self, ref: str) -> Point:
+        """Position of a ramp drop point named like ``left.upper``."""
+        ramp, _, which = ref.partition(".")
+        try:
+            return self.ramps[ramp].drop_points[which]  # type: ignore[index]
+        except KeyError:
+            allowed = [f"{r}.{d}" for r, rp in self.ramps.items() for d in rp.drop_points]
+            raise KeyError(f"unknown drop point '{ref}'; {self.name} has {allowed}") from None
+
+
+def available_playfields() -> list[str]:
+    """Names of the playfields shipped under ``playfields/``."""
+    return sorted(p.stem for p in PLAYFIELD_DIR.glob("*.yaml"))
+
+
+def load_playfield(name_or_path: str | Path) -> Playfield:
+    """Load and validate a playfield by name (``default``) or by path to a YAML file."""
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        path = PLAYFIELD_DIR / f"{name_or_path}.yaml"
+    if not path.is_file():
+        raise PlayfieldError(
+            f"{path}: no such playfield file; shipped playfields: {available_playfields()}"
+        )
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise PlayfieldError(f"{path}: not valid YAML: {e}") from None
+    if not isinstance(raw, dict):
+        raise PlayfieldError(f"{path}: top level must be a mapping of keys, got {type(raw).__name__}")
+    raw["source"] = str(path)
+    try:
+        return Playfield.model_validate(raw)
+    except ValidationError as e:
+        raise PlayfieldError(_describe(path, e)) from None
+
+
+def _describe(path: Path, err: ValidationError) -> str:
+    lines = [f"{path}: {err.error_count()} problem(s)"]
+    for e in err.errors():
+        key = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden":
+            parent = _model_at(Playfield, e["loc"][:-1])
+            allowed = sorted(parent.model_fields) if parent else []
+            msg = f"unknown key; allowed keys here: {[a for a in allowed if a != 'source']}"
+        elif e["type"] == "missing":
+            msg = "required key is missing"
+        got = e.get("input")
+        shown = "" if e["type"] in ("missing", "value_error") else f" (got {got!r:.60})"
+        lines.append(f"  key '{key}': {msg}{shown}")
+    return "\n".join(lines)
+
+
+def _model_at(model: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
+    """Follow a pydantic error location down the model tree, for the allowed-keys hint."""
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        field = model.model_fields.get(str(part))
+        if field is None:
+            # dict[str, Model]: the part is a key of the mapping; stay on the value model
+            continue
+        ann = field.annotation
+        for cand in _models_in(ann):
+            model = cand
+            break
+        else:
+            return None
+    return model
+
+
+def _models_in(ann) -> list[type[BaseModel]]:
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return [ann]
+    out = []
+    for a in getattr(ann, "__args__", ()):
+        out += _models_in(a)
+    return out

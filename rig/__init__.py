@@ -1,0 +1,1 @@
+"""Rig runner: drives a pinball machine (simulated, emulated or real) via camera and actuators."""

@@ -71,7 +71,10 @@ class Physics(_Strict):
     slide_friction: NonNegative = 0.09
     # Viscous loss of rolling and spin speed, 1/s (rolling resistance and air).
     rolling_damping: NonNegative = 0.01
-    solver_iterations: Annotated[int, Field(ge=1, le=50)] = 10
+    # Chipmunk solver iterations while nothing but the ball moves (contacts with static
+    # shapes converge in a few), and while a flipper swings (bat, ball and pivot coupled).
+    solver_iterations: Annotated[int, Field(ge=1, le=50)] = 4
+    flipper_iterations: Annotated[int, Field(ge=1, le=50)] = 10
     # Largest ball travel per substep, as a fraction of (ball radius + half the thinnest wall).
     max_travel_fraction: Annotated[float, Field(gt=0, le=1)] = 0.5
 
@@ -132,6 +135,15 @@ class Wall(_Strict):
     thickness: Annotated[float, Field(ge=MIN_WALL_THICKNESS)] = 0.008
     material: str = "wood"
     closed: bool = False
+
+
+class Gate(_Strict):
+    """A one-way gate: the ball passes moving along ``pass_deg`` and bounces the other way."""
+
+    name: str
+    points: tuple[Point, Point]
+    pass_deg: float
+    material: str = "metal"
 
 
 class Slingshot(_Strict):
@@ -197,6 +209,7 @@ class Playfield(_Strict):
     coil: Coil
     flippers: dict[Literal["left", "right"], Flipper]
     walls: list[Wall]
+    gates: list[Gate] = []
     slingshots: list[Slingshot] = []
     bumpers: list[Bumper] = []
     targets: dict[str, Target] = {}
@@ -238,6 +251,8 @@ class Playfield(_Strict):
             yield f"flippers.{side}", f.material
         for i, w in enumerate(self.walls):
             yield f"walls[{i}]", w.material
+        for i, g in enumerate(self.gates):
+            yield f"gates[{i}]", g.material
         for i, s in enumerate(self.slingshots):
             yield f"slingshots[{i}]", s.material
         for i, b in enumerate(self.bumpers):
@@ -251,7 +266,7 @@ class Playfield(_Strict):
     def element_names(self) -> list[str]:
         """Every named element that the ball can touch and the scoring rules can name."""
         names = [f"flipper_{s}" for s in self.flippers]
-        names += [w.name for w in self.walls]
+        names += [w.name for w in self.walls] + [g.name for g in self.gates]
         names += [w.name for r in self.ramps.values() for w in r.walls]
         names += [s.name for s in self.slingshots] + [b.name for b in self.bumpers]
         names += list(self.targets) + ["plunger", "drain"]

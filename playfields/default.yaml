@@ -16,7 +16,8 @@ physics:
   dt: 0.001
   slide_friction: 0.09
   rolling_damping: 0.01
-  solver_iterations: 10
+  solver_iterations: 4
+  flipper_iterations: 10
   max_travel_fraction: 0.5
 ball:
   radius: 0.0135
@@ -41,24 +42,24 @@ materials:
     elasticity: 0.0
     friction: 0.5
 coil:
-  torque: 0.78
+  torque: 2.4
   ramp_s: 0.03
   ramp_start_fraction: 0.5
-  hold_torque: 0.5
-  return_torque: 0.05
+  hold_torque: 0.8
+  return_torque: 0.25
   eos_deg: 6.0
   eos_torque_fraction: 0.5
   stop_restitution: 0.3
-  rest_restitution: 0.2
+  rest_restitution: 0.1
   strength_sigma: 0.02
   mass: 0.06
-  moment: 0.00015
+  moment: 0.0003
 flippers:
   left:
     pivot: [0, 0]
     rest_deg: -31.0
     up_deg: 20.0
-    length: 0.06
+    length: 0.064
     base_radius: 0.0115
     tip_radius: 0.005
     material: flipper_rubber
@@ -66,7 +67,7 @@ flippers:
     pivot: [0.145, 0]
     rest_deg: 211.0
     up_deg: 160.0
-    length: 0.06
+    length: 0.064
     base_radius: 0.0115
     tip_radius: 0.005
     material: flipper_rubber
@@ -116,28 +117,34 @@ walls:
   - [0.309, 0.6]
   thickness: 0.008
   material: wood
+- name: orbit_deflector
+  points:
+  - [-0.16, 0.66]
+  - [-0.112, 0.585]
+  thickness: 0.01
+  material: rubber
 - name: divider_left
   points:
   - [-0.118, 0.3]
-  - [-0.118, 0.123]
-  - [-0.1169, 0.1116]
-  - [-0.1136, 0.1005]
-  - [-0.1083, 0.0903]
-  - [-0.1012, 0.0813]
-  - [-0.0924, 0.0739]
-  - [-0.016, 0.0204]
+  - [-0.118, 0.1267]
+  - [-0.1169, 0.1152]
+  - [-0.1136, 0.1042]
+  - [-0.1083, 0.094]
+  - [-0.1012, 0.085]
+  - [-0.0924, 0.0775]
+  - [-0.016, 0.024]
   thickness: 0.008
   material: metal
 - name: divider_right
   points:
   - [0.263, 0.3]
-  - [0.263, 0.123]
-  - [0.2619, 0.1116]
-  - [0.2586, 0.1005]
-  - [0.2533, 0.0903]
-  - [0.2462, 0.0813]
-  - [0.2374, 0.0739]
-  - [0.161, 0.0204]
+  - [0.263, 0.1267]
+  - [0.2619, 0.1152]
+  - [0.2586, 0.1042]
+  - [0.2533, 0.094]
+  - [0.2462, 0.085]
+  - [0.2374, 0.0775]
+  - [0.161, 0.024]
   thickness: 0.008
   material: metal
 - name: inlane_guide_right
@@ -158,6 +165,13 @@ walls:
   - [0.305, -0.11]
   thickness: 0.01
   material: wood
+gates:
+- name: shooter_gate
+  points:
+  - [0.313, 0.6]
+  - [0.354, 0.64]
+  pass_deg: 90.0
+  material: metal
 slingshots:
 - name: sling_left
   points:
@@ -177,17 +191,17 @@ slingshots:
   material: rubber
 bumpers:
 - name: bumper_1
-  center: [0.045, 0.71]
+  center: [0.035, 0.71]
   radius: 0.0275
   kick_speed: 0.8
   material: rubber
 - name: bumper_2
-  center: [0.125, 0.71]
+  center: [0.135, 0.71]
   radius: 0.0275
   kick_speed: 0.8
   material: rubber
 - name: bumper_3
-  center: [0.085, 0.785]
+  center: [0.085, 0.795]
   radius: 0.0275
   kick_speed: 0.8
   material: rubber
@@ -249,6 +263,7 @@ drain:
 starts:
   above_left_flipper: [0.035, 0.16]
   shooter_lane: [0.3315, -0.06]
+  open_incline: [0.18, 0.52]
 control_region:
   left:
   - [-0.03, 0.05]

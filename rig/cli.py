@@ -38,6 +38,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     play.add_argument("--headless", action="store_true", help="run without opening a window")
     play.add_argument("--seed", type=int, default=None, help="seed of the simulator's randomness")
+    play.add_argument(
+        "--autoplay",
+        action="store_true",
+        help="let the scripted player press the keys (on with --headless --seconds)",
+    )
     play.set_defaults(handler=_play)
     return parser
 

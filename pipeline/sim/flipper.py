@@ -2,7 +2,7 @@
 
 A flipper is a rigid bat pinned at its pivot. While it moves it is a dynamic pymunk body, so
 the ball loads it and it loads the ball; while it rests against a stop (at rest, or held up
-at end-of-stroke) it becomes kinematic, which costs the physics step nothing. The coil model
+at end-of-stroke) it becomes static, which costs the physics step nothing. The coil model
 follows Visual Pinball X's defaults (../shared/NOTES.md):
 
 - torque ramps from ``ramp_start_fraction`` to full over ``ramp_s`` after the coil is
@@ -21,28 +21,50 @@ import math
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk import lib as _cp
 
 from pipeline.playfield import Coil, Flipper
 
-# A moving bat is "settled" on a stop when it is this close and this slow.
+# A moving bat is "settled" on a stop when it is this close and this slow, or when it meets
+# the stop slower than _SETTLE_IMPACT: the stop's rubber swallows such a small rebound.
 _SETTLE_ANGLE = math.radians(0.3)
 _SETTLE_SPEED = 2.0  # rad/s
-# Points per rounded end of the bat outline.
-_ARC_POINTS = 10
+_SETTLE_IMPACT = 8.0  # rad/s
 
 
-def bat_outline(f: Flipper) -> list[tuple[float, float]]:
-    """Convex outline of the bat in its own frame (pivot at origin, pointing along +x)."""
-    # Hull of the base circle and the tip circle: the straight edges are their tangents.
-    phi = math.asin((f.base_radius - f.tip_radius) / f.length)
-    pts = []
-    for i in range(_ARC_POINTS + 1):  # tip: from the lower tangent point round to the upper
-        a = -(math.pi / 2 - phi) + i * (math.pi - 2 * phi) / _ARC_POINTS
-        pts.append((f.length + f.tip_radius * math.cos(a), f.tip_radius * math.sin(a)))
-    for i in range(_ARC_POINTS + 1):  # base: the long way round the back
-        a = (math.pi / 2 - phi) + i * (math.pi + 2 * phi) / _ARC_POINTS
-        pts.append((f.base_radius * math.cos(a), f.base_radius * math.sin(a)))
-    return pts
+def bat_outline(f: Flipper) -> tuple[list[tuple[float, float]], float]:
+    """The bat's blade in its own frame (pivot at origin, pointing along +x).
+
+    Returns ``(vertices, radius)`` of a rounded triangle whose long edges are exactly the
+    tangents of the base circle and the tip circle and whose tip is exactly the tip circle.
+    Together with a circle of ``base_radius`` at the pivot it makes the bat's outline, the
+    hull of the two circles, from two shapes that are cheap to collide against.
+    """
+    rho = f.tip_radius
+    r = max(f.base_radius - rho, 1e-6)
+    theta = math.acos(min(1.0, r / f.length))  # the tangent from the tip centre touches here
+    return [(f.length, 0.0), (r * math.cos(theta), r * math.sin(theta)),
+            (r * math.cos(theta), -r * math.sin(theta))], rho
+
+
+def bat_polygon(f: Flipper, points_per_circle: int = 24) -> list[tuple[float, float]]:
+    """The whole outline as a plain convex polygon (counter-clockwise), for drawing."""
+    verts, rho = bat_outline(f)
+    circles = [(x, y, rho) for x, y in verts] + [(0.0, 0.0, f.base_radius)]
+    pts = sorted({(x + r * math.cos(2 * math.pi * k / points_per_circle),
+                   y + r * math.sin(2 * math.pi * k / points_per_circle))
+                  for x, y, r in circles for k in range(points_per_circle)})
+
+    def half(points):  # Andrew's monotone chain
+        hull: list[tuple[float, float]] = []
+        for p in points:
+            while len(hull) >= 2 and ((hull[-1][0] - hull[-2][0]) * (p[1] - hull[-2][1])
+                                      - (hull[-1][1] - hull[-2][1]) * (p[0] - hull[-2][0])) <= 0:
+                hull.pop()
+            hull.append(p)
+        return hull[:-1]
+
+    return half(pts) + half(pts[::-1])
 
 
 class FlipperBat:
@@ -58,13 +80,20 @@ class FlipperBat:
         self.rest = math.radians(spec.rest_deg)
         self.up = math.radians(spec.up_deg)
         self.eos = self.up - self.dir * math.radians(coil.eos_deg)
-        self.body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        # A bat on a stop is a static body: Chipmunk then neither moves it nor re-indexes it
+        # each step, which halves the cost of a step with the ball in play.
+        self.body = pymunk.Body(body_type=pymunk.Body.STATIC)
         self.body.position = spec.pivot
         self.body.angle = self.rest
-        self.shape = pymunk.Poly(self.body, bat_outline(spec))
-        self.shape.elasticity, self.shape.friction = material
+        verts, radius = bat_outline(spec)
+        self.shape = pymunk.Poly(self.body, verts, radius=radius)
+        self.base = pymunk.Circle(self.body, spec.base_radius)
+        self.shapes = (self.shape, self.base)
+        for shape in self.shapes:
+            shape.elasticity, shape.friction = material
+        self._cbody = self.body._body
         self.pivot: pymunk.PivotJoint | None = None  # exists only while the bat is dynamic
-        space.add(self.body, self.shape)
+        space.add(self.body, *self.shapes)
         self.pressed = False
         self.moving = False
         self.eos_latched = False
@@ -124,37 +153,43 @@ class FlipperBat:
             tau += self.strength * drive
         return self.dir * tau
 
+    # Called every substep while the bat moves: Chipmunk's C accessors directly, since
+    # pymunk's property wrappers cost more than the physics step itself.
     def before_step(self, t: float) -> None:
-        self.body.torque = self.torque(t)
+        _cp.cpBodySetTorque(self._cbody, self.torque(t))
 
-    def after_step(self, t: float) -> list[str]:
+    def after_step(self, t: float) -> list[str] | None:
         """Apply the stops and settle; returns the flipper state changes that happened."""
-        changes = []
-        body = self.body
-        a = body.angle
-        w = body.angular_velocity
-        if self.pressed and not self.eos_latched and self.dir * (a - self.eos) >= 0:
+        changes = None
+        cb = self._cbody
+        a = _cp.cpBodyGetAngle(cb)
+        w = _cp.cpBodyGetAngularVelocity(cb)
+        d = self.dir
+        if self.pressed and not self.eos_latched and d * (a - self.eos) >= 0:
             self.eos_latched = True
-            changes.append("eos")
-        if self.dir * (a - self.up) >= 0:  # reached the end-of-stroke stop
-            body.angle = self.up
-            if self.dir * w > 0:
-                body.angular_velocity = -self.coil.stop_restitution * w
+            changes = ["eos"]
+        if d * (a - self.up) >= 0:  # reached the end-of-stroke stop
+            a = self.up
+            _cp.cpBodySetAngle(cb, a)
+            if d * w > 0:
+                w = 0.0 if d * w < _SETTLE_IMPACT else -self.coil.stop_restitution * w
+                _cp.cpBodySetAngularVelocity(cb, w)
             if self.pressed and not self.hit_stop:
                 self.hit_stop = True
                 self.stroke_time = t - self.press_time
-                changes.append("up")
-        elif self.dir * (a - self.rest) <= 0:  # back on the rest stop
-            body.angle = self.rest
-            if self.dir * w < 0:
-                body.angular_velocity = -self.coil.rest_restitution * w
-        a = body.angle
-        slow = abs(body.angular_velocity) < _SETTLE_SPEED
-        if self.pressed and self.hit_stop and abs(a - self.up) < _SETTLE_ANGLE and slow:
-            self._stop_at(self.up)
-        elif not self.pressed and abs(a - self.rest) < _SETTLE_ANGLE and slow:
-            self._stop_at(self.rest)
-            changes.append("rest")
+                changes = (changes or []) + ["up"]
+        elif d * (a - self.rest) <= 0:  # back on the rest stop
+            a = self.rest
+            _cp.cpBodySetAngle(cb, a)
+            if d * w < 0:
+                w = 0.0 if -d * w < _SETTLE_IMPACT else -self.coil.rest_restitution * w
+                _cp.cpBodySetAngularVelocity(cb, w)
+        if abs(w) < _SETTLE_SPEED:
+            if self.pressed and self.hit_stop and abs(a - self.up) < _SETTLE_ANGLE:
+                self._stop_at(self.up)
+            elif not self.pressed and abs(a - self.rest) < _SETTLE_ANGLE:
+                self._stop_at(self.rest)
+                changes = (changes or []) + ["rest"]
         return changes
 
     # --- body type switching ------------------------------------------------------------
@@ -173,12 +208,10 @@ class FlipperBat:
         if self.moving:
             self.space.remove(self.pivot)
             self.pivot = None
-            self.body.body_type = pymunk.Body.KINEMATIC
+            self.body.body_type = pymunk.Body.STATIC
             self.moving = False
         self.body.position = self.spec.pivot
         self.body.angle = angle
-        self.body.velocity = (0.0, 0.0)
-        self.body.angular_velocity = 0.0
         self.space.reindex_shapes_for_body(self.body)
 
     # --- state ---------------------------------------------------------------------------
@@ -191,6 +224,11 @@ class FlipperBat:
         """True while the bat is raised past a tenth of its stroke (the observation's 'up')."""
         return self.dir * (self.body.angle - self.rest) > 0.1 * abs(self.up - self.rest)
 
+    def surface_distance(self, point) -> float:
+        """Distance from ``point`` to the bat's outline, m (negative inside it)."""
+        return min(s.point_query(point).distance for s in self.shapes)
+
     def tip_speed(self) -> float:
         """Speed of the tip's outer edge, m/s."""
-        return abs(self.body.angular_velocity) * (self.spec.length + self.spec.tip_radius)
+        return abs(_cp.cpBodyGetAngularVelocity(self._cbody)) * (self.spec.length
+                                                                 + self.spec.tip_radius)

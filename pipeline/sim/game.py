@@ -11,6 +11,7 @@ Same playfield, same seed and same sequence of calls give the same game, bit for
 from __future__ import annotations
 
 import math
+from itertools import repeat
 from pathlib import Path
 
 import numpy as np
@@ -22,13 +23,16 @@ from pipeline.sim import events as ev
 from pipeline.sim.ball import BallBody
 from pipeline.sim.events import Event
 from pipeline.sim.flipper import FlipperBat
-from pipeline.sim.table import DRAIN, FLIPPER, KICKER, RAMP, TARGET, build_table
+from pipeline.sim.table import DRAIN, GATE, KICKER, RAMP, TARGET, WALL, build_table
 
 SIDES = ("left", "right")
 # A kicker fires only when the ball presses its rubber at least this fast (switch closure).
 _KICK_MIN_SPEED = 0.05
 # A ball counts as resting on the plunger when it is this close to its rest spot.
 _PLUNGER_REACH = 0.02
+# Steps run in C between two looks from Python (drains, ramps, substep sizing): 20 ms,
+# one decision period at the default 50 Hz.
+_CHUNK = 20
 
 
 class PinballGame:
@@ -66,9 +70,15 @@ class PinballGame:
             spec = pf.flippers[side]
             mat = pf.materials[spec.material]
             bat = FlipperBat(side, spec, pf.coil, space, (mat.elasticity, mat.friction))
-            bat.shape.collision_type = FLIPPER
-            self.table.names[bat.shape] = f"flipper_{side}"
+            for shape in bat.shapes:
+                shape.collision_type = WALL
+                self.table.names[shape] = f"flipper_{side}"
             self.bats[side] = bat
+        # A shapeless kinematic body moving at 1 m/s: its x is the simulation time, which
+        # collision callbacks read without Python having to count steps.
+        self.clock = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        self.clock.velocity = (1.0, 0.0)
+        space.add(self.clock)
         self.ball = BallBody(pf, space)
         space.on_collision(self.ball.shape.collision_type, None, begin=self._on_begin)
         half = min(self.table.min_half_thickness, pf.flippers["left"].tip_radius)
@@ -79,7 +89,7 @@ class PinballGame:
         self.steps = 0
         self.t = 0.0
         self.events: list[Event] = []
-        self._pending: list[tuple[str, str]] = []
+        self._pending: list[tuple[str, str, float]] = []
         self._timer: tuple[float, str, str] | None = None  # (due time, action, argument)
         self.score = 0
         self.ball_number = 0
@@ -199,55 +209,65 @@ class PinballGame:
                 self._slow_step(moving)
                 done += 1
             else:
-                k = n - done
+                # Chunks end on a fixed grid of absolute steps, so that where the game
+                # services drains and ramps does not depend on how callers slice time.
+                k = min(n - done, _CHUNK - self.steps % _CHUNK)
                 if self._timer is not None:
                     k = max(1, min(k, int(math.ceil((self._timer[0] - self.t) / self.dt))))
-                done += self._fast_steps(k)
+                self._fast_steps(k)
+                done += k
             if self._pending or self._timer is not None:
                 self._service()
         return self.events[first:]
 
-    def _substeps(self) -> int:
+    def _substeps(self, extra_speed: float = 0.0) -> int:
         if not self.ball.in_space:
             return 1
-        v = self.ball.body.velocity
-        return max(1, math.ceil(math.hypot(v.x, v.y) * self.dt / self.max_travel))
+        v = _cp.cpBodyGetVelocity(self.ball.body._body)
+        speed = math.hypot(v.x, v.y) + extra_speed
+        return max(1, math.ceil(speed * self.dt / self.max_travel))
 
-    def _fast_steps(self, k: int) -> int:
-        """Up to ``k`` steps with nothing but Chipmunk in the loop; stops early on events."""
+    def _fast_steps(self, k: int) -> None:
+        """``k`` steps with nothing but Chipmunk in the loop.
+
+        Nothing is checked between the steps: collision callbacks time-stamp their events
+        from the clock body and queue what needs Python (a drain, a ramp), which
+        :meth:`_service` does after the chunk, at most ``_CHUNK`` steps later.
+        """
         sub = self._substeps()
         h = self.dt / sub
+        self.space.iterations = self.pf.physics.solver_iterations
         step, sp, space = _cp.cpSpaceStep, self._cp_space, self.space
-        t0, dt = self.steps, self.dt
-        i = 0
         space._locked = True  # pymunk's own guard against adds/removes inside callbacks
         try:
-            while i < k:
-                i += 1
-                self.t = (t0 + i) * dt
-                for _ in range(sub):
-                    step(sp, h)
-                if self._pending:
-                    break
+            for _ in repeat(None, k * sub):
+                step(sp, h)
         finally:
             space._locked = False
-            self.steps = t0 + i
-        return i
+        self.steps += k
+        self.t = self.steps * self.dt
 
     def _slow_step(self, moving: list[FlipperBat]) -> None:
         """One step while flippers swing: torques every substep, stops after it."""
-        # The bat tip moves up to ~8 mm per millisecond: halve the step at least.
-        sub = max(2, self._substeps())
+        self.space.iterations = self.pf.physics.flipper_iterations
+        # Substeps by the speed of ball and bat tip together: they close on each other.
+        tip = max(b.tip_speed() for b in moving)
+        sub = self._substeps(tip)
         h = self.dt / sub
         self.steps += 1
-        self.t = self.steps * self.dt
+        t = self.t = self.steps * self.dt
+        step, sp, space = _cp.cpSpaceStep, self._cp_space, self.space
         for _ in range(sub):
             for bat in moving:
-                bat.before_step(self.t)
-            self.space.step(h)
+                bat.before_step(t)
+            space._locked = True
+            try:
+                step(sp, h)
+            finally:
+                space._locked = False
             for bat in moving:
                 if bat.moving:
-                    for change in bat.after_step(self.t):
+                    for change in bat.after_step(t) or ():
                         self._emit(ev.FLIPPER, f"flipper_{bat.side}", bat.angle, detail=change)
 
     # --- collisions --------------------------------------------------------------------
@@ -256,16 +276,21 @@ class PinballGame:
         name = self.table.names.get(other, "?")
         ctype = other.collision_type
         if ctype == DRAIN:
-            self._pending.append(("drain", name))
+            self._pending.append(("drain", name, self.now))
             return
         if ctype == RAMP:
-            self._pending.append(("ramp", name))
+            self._pending.append(("ramp", name, self.now))
             return
         body = self.ball.body
         n = arbiter.normal  # from the ball towards the other shape
         v = body.velocity
         vn = -(v.x * n.x + v.y * n.y)  # speed into the shape, >0 when approaching
         self._emit(ev.CONTACT, name, vn)
+        if ctype == GATE:
+            px, py = self.table.gates[other]
+            if v.x * px + v.y * py > 0:
+                arbiter.process_collision = False  # swings open: ignored until separated
+            return
         if ctype == TARGET:
             self._emit(ev.TARGET_HIT, name, vn)
             self._award(name)
@@ -283,9 +308,10 @@ class PinballGame:
             d = math.hypot(dx, dy) or 1.0
             nx, ny = dx / d, dy / d
         vn = v.x * nx + v.y * ny
-        if self.t - k.last_kick < k.cooldown_s or vn > -_KICK_MIN_SPEED:
+        now = self.now
+        if now - k.last_kick < k.cooldown_s or vn > -_KICK_MIN_SPEED:
             return
-        k.last_kick = self.t
+        k.last_kick = now
         out = k.elasticity * -vn + k.kick_speed
         body.velocity = (v.x + (out - vn) * nx, v.y + (out - vn) * ny)
         # The kick has resolved this contact; Chipmunk must not bounce it a second time.
@@ -295,12 +321,12 @@ class PinballGame:
 
     def _service(self) -> None:
         pending, self._pending = self._pending, []
-        for action, name in pending:
+        for action, name, when in pending:
             if not self.ball.in_space:
                 continue
             if action == "drain":
                 self.ball.remove()
-                self._emit(ev.DRAIN, name)
+                self._emit(ev.DRAIN, name, t=when)
                 if self.game_running:
                     if self.ball_number < self.pf.rules.balls_per_game:
                         self._serve(self.ball_number + 1)
@@ -310,11 +336,11 @@ class PinballGame:
                         self._emit(ev.GAME_OVER, "drain", self.score)
             elif action == "ramp":
                 self.ball.remove()
-                self._emit(ev.RAMP_ENTER, name)
-                self._emit(ev.TARGET_HIT, name)
-                self._award(name)
+                self._emit(ev.RAMP_ENTER, name, t=when)
+                self._emit(ev.TARGET_HIT, name, t=when)
+                self._award(name, t=when)
                 back = self.pf.targets[name].returns_to
-                self._timer = (self.t + self.pf.rules.ramp_transit_s, "ramp_exit", back)
+                self._timer = (when + self.pf.rules.ramp_transit_s, "ramp_exit", back)
         if self._timer is not None and self.t >= self._timer[0] - 1e-12:
             _, _, back = self._timer
             self._timer = None
@@ -322,14 +348,21 @@ class PinballGame:
             self._emit(ev.RAMP_EXIT, back)
 
     # --- bookkeeping -------------------------------------------------------------------
-    def _emit(self, kind: str, element: str, value: float = 0.0, detail: str = "") -> None:
-        self.events.append(Event(self.t, kind, element, float(value), detail))
+    def _emit(self, kind: str, element: str, value: float = 0.0, detail: str = "",
+              t: float | None = None) -> None:
+        self.events.append(Event(self.now if t is None else t, kind, element, float(value),
+                                 detail))
 
-    def _award(self, element: str) -> None:
+    @property
+    def now(self) -> float:
+        """Simulation time of the substep being run, s (``t`` is that of the last whole step)."""
+        return round(self.clock.position.x, 9)
+
+    def _award(self, element: str, t: float | None = None) -> None:
         points = self.pf.scoring.get(element, 0)
         if points:
             self.score += points
-            self._emit(ev.SCORE, element, points)
+            self._emit(ev.SCORE, element, points, t=t)
 
     def _bat(self, side: str) -> FlipperBat:
         try:

@@ -10,7 +10,7 @@ import pymunk
 from pipeline.playfield import Playfield
 
 # Collision types: the ball's handler dispatches on the other shape's type.
-BALL, WALL, KICKER, TARGET, RAMP, DRAIN, FLIPPER = range(1, 8)
+BALL, WALL, KICKER, TARGET, RAMP, DRAIN, FLIPPER, GATE = range(1, 9)
 
 
 @dataclass
@@ -32,6 +32,7 @@ class Table:
 
     names: dict[pymunk.Shape, str] = field(default_factory=dict)
     kickers: dict[pymunk.Shape, Kicker] = field(default_factory=dict)
+    gates: dict[pymunk.Shape, tuple[float, float]] = field(default_factory=dict)  # pass dir
     min_half_thickness: float = math.inf
 
 
@@ -61,6 +62,11 @@ def build_table(pf: Playfield, space: pymunk.Space) -> Table:
     walls = list(pf.walls) + [w for r in pf.ramps.values() for w in r.walls]
     for w in walls:
         add(_segments(space, w.points, w.thickness / 2, w.closed), w.name, w.material)
+
+    for g in pf.gates:
+        seg = add(_segments(space, list(g.points), 0.004), g.name, g.material, GATE)[0]
+        a = math.radians(g.pass_deg)
+        table.gates[seg] = (math.cos(a), math.sin(a))
 
     rubber_r = 0.004  # slingshot rubbers are ~8 mm thick
     for s in pf.slingshots:

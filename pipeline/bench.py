@@ -1,0 +1,283 @@
+"""Benchmark of the simulator's hot paths: ``python -m pipeline.bench [--quick]``.
+
+Measures physics steps per second and the real-time factor (simulated seconds per wall
+second) on the full default table, in one process and in two at once, and decision steps
+per second of the Gymnasium environment with feature and pixel observations. Writes
+``reports/bench/sim.json`` and prints a table with the goals and whether they are met.
+
+Speed is measured here and only here, never asserted in a test: these machines are shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.sim import events as ev
+from pipeline.sim.game import PinballGame
+from pipeline.sim.parallel import run_parallel
+from pipeline.sim.realtime import run_headless
+from pipeline.sim.scripted import ScriptedPlayer
+
+OUT = Path("reports/bench/sim.json")
+GOAL_REAL_TIME = 500.0  # x real time per core at 1 kHz physics
+GOAL_FEATURES_STEPS = 10_000.0  # features-env decision steps per second per core
+CHUNK_S = 0.2  # simulated seconds between checks of the wall clock and the workload
+STUCK_S, STUCK_MOVE_M = 2.0, 0.005  # a ball that moved less than this for this long is stuck
+WORKLOADS = {
+    # The thesis' collection scenario: balls roll down the ramp onto the left flipper and the
+    # scripted player flips at them; a drained ball is dropped again. The ball is always in
+    # play and the flippers are used: the workload the goal is judged on.
+    "ball_in_play": "ramp drops onto the left flipper, scripted flips, re-dropped on drain",
+    # Whole scripted games: plunges, flips, drains, the ball waiting on the plunger.
+    "game": "scripted games from the plunger, restarted at game over",
+}
+
+
+def measure_sim(
+    seed: int, workload: str = "ball_in_play", playfield: str = "default", wall_s: float = 3.0
+) -> dict:
+    """Run ``workload`` for at least ``wall_s`` wall seconds; steps/s and x real time."""
+    game = PinballGame(playfield, seed=seed)
+    player = ScriptedPlayer(np.random.default_rng([seed, 1]))
+    in_play = [0, 0]  # decisions with the ball in play, all decisions
+
+    def policy(g: PinballGame) -> None:
+        # A ball waiting on the plunger is on the table but not in play (and costs little).
+        in_play[0] += g.ball_in_play and not _on_plunger(g)
+        in_play[1] += 1
+        player(g)
+
+    def serve() -> None:
+        if workload == "game":
+            game.start()
+        else:
+            game.drop("left.upper")
+
+    serve()
+    steps = flips = drains = 0
+    stuck: list[tuple[float, float]] = []  # where balls lodged, for the physics' owners
+    still_since, last_pos = 0.0, (np.nan, np.nan)
+    t0 = time.perf_counter()
+    wall = 0.0
+    while wall < wall_s:
+        run = run_headless(game, CHUNK_S, policy, stop_on_game_over=False)
+        steps += run.steps
+        for e in run.events:
+            flips += e.kind == ev.FLIPPER and e.detail == "pressed"
+            drains += e.kind == ev.DRAIN
+        # A ball lodged somewhere (a real machine would run its ball search) would turn the
+        # rest of the run into a benchmark of a resting ball: serve a new one instead.
+        x, y, _, _ = game.ball_state()
+        if np.hypot(x - last_pos[0], y - last_pos[1]) < STUCK_MOVE_M:
+            still_since += run.sim_s
+        else:
+            still_since, last_pos = 0.0, (x, y)
+        lodged = still_since >= STUCK_S and not _on_plunger(game)
+        if lodged:
+            stuck.append((round(x, 3), round(y, 3)))
+        if (
+            lodged
+            or (workload == "game" and game.game_over)
+            or (workload == "ball_in_play" and any(e.kind == ev.DRAIN for e in run.events))
+        ):
+            serve()
+            still_since, last_pos = 0.0, (np.nan, np.nan)
+        wall = time.perf_counter() - t0
+    sim_s = steps * game.dt
+    return {
+        "workload": workload,
+        "steps": steps,
+        "sim_s": sim_s,
+        "wall_s": wall,
+        "steps_per_s": steps / wall,
+        "x_real_time": sim_s / wall,
+        "ball_in_play_fraction": in_play[0] / max(1, in_play[1]),
+        "flips_per_sim_min": 60 * flips / sim_s,
+        "drains": drains,
+        "stuck_balls_reserved": len(stuck),
+        "stuck_at": stuck[:10],
+        "dt": game.dt,
+    }
+
+
+def _on_plunger(game: PinballGame) -> bool:
+    x, y, _, _ = game.ball_state()
+    rx, ry = game.pf.plunger.ball_rest
+    return bool(np.hypot(x - rx, y - ry) < 0.03)
+
+
+def measure_env(obs: str, wall_s: float = 3.0) -> dict:
+    """Decision steps per second of ``pinball/Pinball-v0`` with random actions."""
+    try:
+        import gymnasium as gym
+
+        import pipeline.sim  # noqa: F401  (registers the environment)
+
+        env = gym.make("pinball/Pinball-v0", obs=obs)
+    except Exception as e:  # the env is optional here: report why it was skipped
+        return {"obs": obs, "skipped": f"{type(e).__name__}: {e}"}
+    try:
+        env.action_space.seed(0)
+        env.reset(seed=0)
+        steps = episodes = 0
+        t0 = time.perf_counter()
+        wall = 0.0
+        while wall < wall_s:
+            for _ in range(100):
+                _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+                steps += 1
+                if terminated or truncated:
+                    env.reset()
+                    episodes += 1
+            wall = time.perf_counter() - t0
+    finally:
+        env.close()
+    return {"obs": obs, "steps": steps, "episodes": episodes, "wall_s": wall,
+            "steps_per_s": steps / wall}  # fmt: skip
+
+
+def machine() -> dict:
+    """What the numbers were measured on."""
+    model = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        model = platform.processor()
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+
+    def version(pkg: str) -> str | None:
+        try:
+            return metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            return None
+
+    return {
+        "cpu_model": model,
+        "cpu_count": os.cpu_count(),
+        "cpus_usable": usable,
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "pymunk": version("pymunk"),
+        "numpy": version("numpy"),
+        "gymnasium": version("gymnasium"),
+    }
+
+
+def run_bench(quick: bool = False, playfield: str = "default") -> dict:
+    """All measurements; ``quick`` shortens each to a fraction of a second (smoke test)."""
+    wall = 0.3 if quick else 3.0
+    single = {w: measure_sim(0, w, playfield, wall) for w in WORKLOADS}
+    pair = run_parallel(measure_sim, [1, 2], processes=2, workload="ball_in_play",
+                        playfield=playfield, wall_s=wall)  # fmt: skip
+    envs = {obs: measure_env(obs, wall) for obs in ("features", "pixels")}
+    head = single["ball_in_play"]
+    per_proc = [p["x_real_time"] for p in pair]
+    feat = envs["features"].get("steps_per_s")
+    goals = {
+        "x_real_time_per_core": {
+            "goal": GOAL_REAL_TIME,
+            "single_process": head["x_real_time"],
+            "two_processes_min": min(per_proc),
+            "met": head["x_real_time"] >= GOAL_REAL_TIME and min(per_proc) >= GOAL_REAL_TIME,
+        },
+        "features_env_steps_per_s_per_core": {
+            "goal": GOAL_FEATURES_STEPS,
+            "measured": feat,
+            "met": None if feat is None else feat >= GOAL_FEATURES_STEPS,
+        },
+    }
+    return {
+        "quick": quick,
+        "playfield": playfield,
+        "workloads": WORKLOADS,
+        "machine": machine(),
+        "sim_one_process": single,
+        "sim_two_processes": {
+            "per_process": pair,
+            "aggregate_steps_per_s": sum(p["steps_per_s"] for p in pair),
+            "aggregate_x_real_time": sum(per_proc),
+        },
+        "env": envs,
+        "goals": goals,
+    }
+
+
+def table(result: dict) -> str:
+    """The result as a plain-text table."""
+    rows = [("measurement", "steps/s", "x real time", "notes")]
+    for w, m in result["sim_one_process"].items():
+        rows.append((f"sim {w}, 1 process", f"{m['steps_per_s']:,.0f}", f"{m['x_real_time']:.0f}",
+                     f"ball in play {m['ball_in_play_fraction']:.0%}, "
+                     f"{m['flips_per_sim_min']:.0f} flips/min, "
+                     f"{m['stuck_balls_reserved']} stuck"))  # fmt: skip
+    two = result["sim_two_processes"]
+    rows.append(("sim ball_in_play, 2 processes", f"{two['aggregate_steps_per_s']:,.0f}",
+                 f"{two['aggregate_x_real_time']:.0f}", "aggregate"))  # fmt: skip
+    for i, p in enumerate(two["per_process"]):
+        rows.append((f"  process {i}", f"{p['steps_per_s']:,.0f}", f"{p['x_real_time']:.0f}", ""))
+    for obs, m in result["env"].items():
+        if "skipped" in m:
+            rows.append((f"env {obs}", "-", "-", f"skipped: {m['skipped'][:60]}"))
+        else:
+            rows.append((f"env {obs}", f"{m['steps_per_s']:,.0f}", "-", "decision steps"))
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    lines = ["  ".join(c.ljust(w) if i in (0, 3) else c.rjust(w)
+                       for i, (c, w) in enumerate(zip(r, widths, strict=True))).rstrip()
+             for r in rows]  # fmt: skip
+    g = result["goals"]
+    rt, fe = g["x_real_time_per_core"], g["features_env_steps_per_s_per_core"]
+    lines.append("")
+    lines.append(f"goal >= {rt['goal']:.0f}x real time per core at 1 kHz: "
+                 f"{'met' if rt['met'] else 'NOT met'} "
+                 f"({rt['single_process']:.0f}x alone, {rt['two_processes_min']:.0f}x "
+                 "per process of two)")  # fmt: skip
+    met = {True: "met", False: "NOT met", None: "not measured (env unavailable)"}[fe["met"]]
+    lines.append(f"goal >= {fe['goal']:,.0f} features-env steps/s per core: {met}")
+    m = result["machine"]
+    lines.append(f"machine: {m['cpu_model']} ({m['cpus_usable']} usable CPUs), "
+                 f"Python {m['python']}, pymunk {m['pymunk']}")  # fmt: skip
+    return "\n".join(lines)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=2)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line: ``python -m pipeline.bench [--quick] [--out FILE] [--playfield NAME]``."""
+    ap = argparse.ArgumentParser(prog="pipeline.bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="a fraction of a second per measurement")
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--playfield", default="default")
+    args = ap.parse_args(argv)
+    result = run_bench(args.quick, args.playfield)
+    _write_json(args.out, result)
+    print(table(result))
+    print(f"written: {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,289 @@
+# Playfield definition (see pipeline/playfield.py for every key and its unit).
+# Frame: origin at the left flipper pivot, x right, y up the playfield, metres; angles in degrees CCW from +x.
+name: wide_body
+description: 'Wide-body playfield, 23.25 x 46 in, 6.5 deg: the left ramp return comes in slanted from the upper
+  left, targets A-D and the bumpers sit elsewhere; proves nothing is tied to one table.'
+table:
+  width: 0.5906
+  length: 1.1684
+  incline_deg: 6.5
+  gravity: 9.8
+  x_min: -0.195
+  x_max: 0.3956
+  y_min: -0.2
+  y_max: 0.9684
+physics:
+  dt: 0.001
+  slide_friction: 0.09
+  rolling_damping: 0.01
+  solver_iterations: 4
+  flipper_iterations: 10
+  max_travel_fraction: 0.5
+ball:
+  radius: 0.0135
+  mass: 0.08
+materials:
+  wood:
+    elasticity: 0.5
+    friction: 0.3
+  metal:
+    elasticity: 0.4
+    friction: 0.15
+  rubber:
+    elasticity: 0.8
+    friction: 0.6
+  flipper_rubber:
+    elasticity: 0.6
+    friction: 0.6
+  plastic:
+    elasticity: 0.6
+    friction: 0.3
+  plunger_tip:
+    elasticity: 0.0
+    friction: 0.5
+coil:
+  torque: 2.4
+  ramp_s: 0.03
+  ramp_start_fraction: 0.5
+  hold_torque: 0.8
+  return_torque: 0.25
+  eos_deg: 6.0
+  eos_torque_fraction: 0.5
+  stop_restitution: 0.3
+  rest_restitution: 0.1
+  strength_sigma: 0.02
+  mass: 0.06
+  moment: 0.0003
+flippers:
+  left:
+    pivot: [0, 0]
+    rest_deg: -31.0
+    up_deg: 20.0
+    length: 0.064
+    base_radius: 0.0115
+    tip_radius: 0.005
+    material: flipper_rubber
+  right:
+    pivot: [0.145, 0]
+    rest_deg: 211.0
+    up_deg: 160.0
+    length: 0.064
+    base_radius: 0.0115
+    tip_radius: 0.005
+    material: flipper_rubber
+walls:
+- name: outer_left
+  points:
+  - [-0.2, 0.6731]
+  - [-0.2, -0.205]
+  thickness: 0.01
+  material: wood
+- name: outer_bottom
+  points:
+  - [-0.2, -0.205]
+  - [0.4006, -0.205]
+  thickness: 0.01
+  material: wood
+- name: outer_right
+  points:
+  - [0.4006, -0.205]
+  - [0.4006, 0.6731]
+  thickness: 0.01
+  material: wood
+- name: top_arc
+  points:
+  - [0.4006, 0.6731]
+  - [0.3948, 0.7317]
+  - [0.3777, 0.788]
+  - [0.35, 0.8399]
+  - [0.3126, 0.8854]
+  - [0.2671, 0.9228]
+  - [0.2152, 0.9505]
+  - [0.1589, 0.9676]
+  - [0.1003, 0.9734]
+  - [0.0417, 0.9676]
+  - [-0.0146, 0.9505]
+  - [-0.0665, 0.9228]
+  - [-0.112, 0.8854]
+  - [-0.1494, 0.8399]
+  - [-0.1771, 0.788]
+  - [-0.1942, 0.7317]
+  - [-0.2, 0.6731]
+  thickness: 0.01
+  material: metal
+- name: shooter_lane_wall
+  points:
+  - [0.344, -0.12]
+  - [0.344, 0.6]
+  thickness: 0.008
+  material: wood
+- name: orbit_deflector
+  points:
+  - [-0.195, 0.66]
+  - [-0.15, 0.6]
+  thickness: 0.01
+  material: rubber
+- name: divider_left
+  points:
+  - [-0.118, 0.3]
+  - [-0.118, 0.1267]
+  - [-0.1169, 0.1152]
+  - [-0.1136, 0.1042]
+  - [-0.1083, 0.094]
+  - [-0.1012, 0.085]
+  - [-0.0924, 0.0775]
+  - [-0.016, 0.024]
+  thickness: 0.008
+  material: metal
+- name: divider_right
+  points:
+  - [0.263, 0.3]
+  - [0.263, 0.1267]
+  - [0.2619, 0.1152]
+  - [0.2586, 0.1042]
+  - [0.2533, 0.094]
+  - [0.2462, 0.085]
+  - [0.2374, 0.0775]
+  - [0.161, 0.024]
+  thickness: 0.008
+  material: metal
+- name: inlane_guide_right
+  points:
+  - [0.219, 0.215]
+  - [0.219, 0.3]
+  thickness: 0.008
+  material: metal
+- name: apron_left
+  points:
+  - [-0.16, -0.11]
+  - [-0.02, -0.11]
+  thickness: 0.01
+  material: wood
+- name: apron_right
+  points:
+  - [0.165, -0.11]
+  - [0.305, -0.11]
+  thickness: 0.01
+  material: wood
+gates:
+- name: shooter_gate
+  points:
+  - [0.348, 0.6]
+  - [0.3956, 0.645]
+  pass_deg: 90.0
+  material: metal
+slingshots:
+- name: sling_left
+  points:
+  - [-0.074, 0.215]
+  - [-0.074, 0.115]
+  - [-0.028, 0.082]
+  kick_edge: [0, 2]
+  kick_speed: 2.2
+  material: rubber
+- name: sling_right
+  points:
+  - [0.219, 0.215]
+  - [0.219, 0.115]
+  - [0.173, 0.082]
+  kick_edge: [0, 2]
+  kick_speed: 2.2
+  material: rubber
+bumpers:
+- name: bumper_1
+  center: [-0.13, 0.76]
+  radius: 0.0275
+  kick_speed: 0.8
+  material: rubber
+- name: bumper_2
+  center: [-0.07, 0.84]
+  radius: 0.0275
+  kick_speed: 0.8
+  material: rubber
+- name: bumper_3
+  center: [0.27, 0.64]
+  radius: 0.0275
+  kick_speed: 0.8
+  material: rubber
+targets:
+  A:
+    kind: stand
+    center: [0.3, 0.5]
+    width: 0.02032
+    facing_deg: -119.876
+    material: plastic
+  B:
+    kind: stand
+    center: [-0.03, 0.62]
+    width: 0.02032
+    facing_deg: -84.1933
+    material: plastic
+  C:
+    kind: ramp_entrance
+    center: [0.21, 0.76]
+    width: 0.04572
+    facing_deg: -103.8514
+    material: metal
+    returns_to: left.upper
+  D:
+    kind: ramp_entrance
+    center: [0.07, 0.87]
+    width: 0.04572
+    facing_deg: -92.7263
+    material: metal
+    returns_to: left.upper
+ramps:
+  left:
+    flipper: left
+    spread: 0.0015
+    drop_points:
+      upper: [-0.145, 0.445]
+      middle: [-0.117, 0.37]
+      lower: [-0.096, 0.25]
+    walls:
+    - name: ramp_rail_outer
+      points:
+      - [-0.118, 0.3]
+      - [-0.121, 0.33]
+      - [-0.176, 0.48]
+      thickness: 0.008
+      material: metal
+    - name: ramp_rail_inner
+      points:
+      - [-0.074, 0.215]
+      - [-0.074, 0.3]
+      - [-0.077, 0.33]
+      - [-0.132, 0.48]
+      thickness: 0.008
+      material: metal
+plunger:
+  ball_rest: [0.3718, -0.06]
+  lane_width: 0.0476
+  max_speed: 4.5
+  pull_s: 1.0
+drain:
+  y: -0.075
+starts:
+  above_left_flipper: [0.035, 0.16]
+  shooter_lane: [0.3718, -0.06]
+  open_incline: [0.15, 0.45]
+control_region:
+  left:
+  - [-0.03, 0.05]
+  - [0.075, 0.0]
+  - [0.075, -0.05]
+  - [0.0, -0.03]
+  - [-0.03, 0.0]
+scoring:
+  sling_left: 10
+  sling_right: 10
+  bumper_1: 100
+  bumper_2: 100
+  bumper_3: 100
+  A: 1000
+  B: 1000
+  C: 2500
+  D: 2500
+rules:
+  balls_per_game: 3
+  ramp_transit_s: 1.0

@@ -1,0 +1,19 @@
+"""Smoke test of the benchmark: it runs and writes its report. Speeds are never asserted."""
+
+from __future__ import annotations
+
+import json
+
+from pipeline import bench
+
+
+def test_bench_quick_writes_report(tmp_path, capsys):
+    out = tmp_path / "sim.json"
+    assert bench.main(["--quick", "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert set(result["sim_one_process"]) == set(bench.WORKLOADS)
+    assert len(result["sim_two_processes"]["per_process"]) == 2
+    assert set(result["env"]) == {"features", "pixels"}
+    assert {"cpu_count", "python", "pymunk"} <= set(result["machine"])
+    assert set(result["goals"]) == {"x_real_time_per_core", "features_env_steps_per_s_per_core"}
+    assert "goal >=" in capsys.readouterr().out

@@ -64,7 +64,7 @@ flippers:
     tip_radius: 0.005
     material: flipper_rubber
   right:
-    pivot: [0.145, 0]
+    pivot: [0.15, 0]
     rest_deg: 211.0
     up_deg: 160.0
     length: 0.064
@@ -137,20 +137,20 @@ walls:
   material: metal
 - name: divider_right
   points:
-  - [0.263, 0.3]
-  - [0.263, 0.1267]
-  - [0.2619, 0.1152]
-  - [0.2586, 0.1042]
-  - [0.2533, 0.094]
-  - [0.2462, 0.085]
-  - [0.2374, 0.0775]
-  - [0.161, 0.024]
+  - [0.268, 0.3]
+  - [0.268, 0.1267]
+  - [0.2669, 0.1152]
+  - [0.2636, 0.1042]
+  - [0.2583, 0.094]
+  - [0.2512, 0.085]
+  - [0.2424, 0.0775]
+  - [0.166, 0.024]
   thickness: 0.008
   material: metal
 - name: inlane_guide_right
   points:
-  - [0.219, 0.215]
-  - [0.219, 0.3]
+  - [0.224, 0.215]
+  - [0.224, 0.3]
   thickness: 0.008
   material: metal
 - name: apron_left
@@ -183,9 +183,9 @@ slingshots:
   material: rubber
 - name: sling_right
   points:
-  - [0.219, 0.215]
-  - [0.219, 0.115]
-  - [0.173, 0.082]
+  - [0.224, 0.215]
+  - [0.224, 0.115]
+  - [0.178, 0.082]
   kick_edge: [0, 2]
   kick_speed: 2.2
   material: rubber

@@ -11,14 +11,15 @@ RAMP_ENTER = "ramp_enter"
 RAMP_EXIT = "ramp_exit"
 KICK = "kick"
 FLIPPER = "flipper"  # detail: pressed | released | eos | up | rest
+FLIPPER_HIT = "flipper_hit"  # a rising bat meets the ball (or is pressed under it)
 PLUNGER = "plunger"  # detail: pull | release
 DRAIN = "drain"
 BALL_START = "ball_start"
 GAME_OVER = "game_over"
 SCORE = "score"
 
-KINDS = (CONTACT, TARGET_HIT, RAMP_ENTER, RAMP_EXIT, KICK, FLIPPER, PLUNGER, DRAIN, BALL_START,
-         GAME_OVER, SCORE)
+KINDS = (CONTACT, TARGET_HIT, RAMP_ENTER, RAMP_EXIT, KICK, FLIPPER, FLIPPER_HIT, PLUNGER, DRAIN,
+         BALL_START, GAME_OVER, SCORE)
 
 
 @dataclass(frozen=True, slots=True)

@@ -23,11 +23,16 @@ from pipeline.sim import events as ev
 from pipeline.sim.ball import BallBody
 from pipeline.sim.events import Event
 from pipeline.sim.flipper import FlipperBat
-from pipeline.sim.table import DRAIN, GATE, KICKER, RAMP, TARGET, WALL, build_table
+from pipeline.sim.table import DRAIN, FLIPPER, GATE, KICKER, RAMP, TARGET, build_table
 
 SIDES = ("left", "right")
 # A kicker fires only when the ball presses its rubber at least this fast (switch closure).
 _KICK_MIN_SPEED = 0.05
+# A stand target registers a hit at this approach speed, once per cooldown (switch bounce).
+_HIT_MIN_SPEED = 0.05
+_HIT_COOLDOWN = 0.1
+# A press counts as hitting the ball when the ball is this close to the bat.
+_TOUCH = 0.002
 # A ball counts as resting on the plunger when it is this close to its rest spot.
 _PLUNGER_REACH = 0.02
 # Steps run in C between two looks from Python (drains, ramps, substep sizing): 20 ms,
@@ -66,13 +71,16 @@ class PinballGame:
         self._cp_space = space._space
         self.table = build_table(pf, space)
         self.bats = {}
+        self._bat_of: dict[pymunk.Shape, str] = {}
+        self._last_hit: dict[str, float] = {}
         for side in SIDES:
             spec = pf.flippers[side]
             mat = pf.materials[spec.material]
             bat = FlipperBat(side, spec, pf.coil, space, (mat.elasticity, mat.friction))
             for shape in bat.shapes:
-                shape.collision_type = WALL
+                shape.collision_type = FLIPPER
                 self.table.names[shape] = f"flipper_{side}"
+                self._bat_of[shape] = side
             self.bats[side] = bat
         # A shapeless kinematic body moving at 1 m/s: its x is the simulation time, which
         # collision callbacks read without Python having to count steps.
@@ -111,8 +119,13 @@ class PinballGame:
     # --- controls ----------------------------------------------------------------------
     def press(self, side: str) -> None:
         """Press a flipper button (``left`` or ``right``)."""
-        if self._bat(side).press(self.t, self.rng):
+        bat = self._bat(side)
+        if bat.press(self.t, self.rng):
             self._emit(ev.FLIPPER, f"flipper_{side}", detail="pressed")
+            # A ball already lying on the bat starts no new contact: it is hit all the same.
+            if self.ball.in_space and bat.surface_distance(self.ball.body.position) < \
+                    self.ball.radius + _TOUCH:
+                self._emit(ev.FLIPPER_HIT, f"flipper_{side}")
 
     def release(self, side: str) -> None:
         """Release a flipper button."""
@@ -284,7 +297,7 @@ class PinballGame:
         body = self.ball.body
         n = arbiter.normal  # from the ball towards the other shape
         v = body.velocity
-        vn = -(v.x * n.x + v.y * n.y)  # speed into the shape, >0 when approaching
+        vn = v.x * n.x + v.y * n.y  # speed into the shape, > 0 when approaching
         self._emit(ev.CONTACT, name, vn)
         if ctype == GATE:
             px, py = self.table.gates[other]
@@ -292,11 +305,27 @@ class PinballGame:
                 arbiter.process_collision = False  # swings open: ignored until separated
             return
         if ctype == TARGET:
-            self._emit(ev.TARGET_HIT, name, vn)
-            self._award(name)
+            self._target_contact(name, vn)
+        elif ctype == FLIPPER:
+            bat = self.bats[self._bat_of[other]]
+            if bat.pressed and bat.moving and not bat.hit_stop:
+                self._emit(ev.FLIPPER_HIT, name, vn)
         elif ctype == KICKER:
             self._kick(arbiter, self.table.kickers[other], v)
         elif name in self._scored_on_contact:
+            self._award(name)
+
+    def _target_contact(self, name: str, vn: float) -> None:
+        """A stand target scores when the ball strikes its face, not its back or edges."""
+        t = self.pf.targets[name]
+        f = math.radians(t.facing_deg)
+        p = self.ball.body.position
+        in_front = (p.x - t.center[0]) * math.cos(f) + (p.y - t.center[1]) * math.sin(f) > 0
+        now = self.now
+        if in_front and vn >= _HIT_MIN_SPEED and now - self._last_hit.get(name, -1.0) >= \
+                _HIT_COOLDOWN:
+            self._last_hit[name] = now
+            self._emit(ev.TARGET_HIT, name, vn)
             self._award(name)
 
     def _kick(self, arbiter, k, v) -> None:

@@ -175,12 +175,18 @@ class Target(_Strict):
 
 
 class Ramp(_Strict):
-    """A ball guide that delivers a rolling ball onto a flipper (thesis 5.1.1)."""
+    """A ball guide that delivers a rolling ball onto a flipper (thesis 5.1.1).
+
+    A ramp is a raised wire or plastic guide: a ball on it meets its ``walls``, a ball on
+    the playfield passes under them. A ball dropped at a drop point is on the ramp until it
+    crosses the ``exit`` line, where the ramp sets it down on the playfield.
+    """
 
     flipper: Literal["left", "right"] = "left"
     drop_points: dict[Literal["upper", "middle", "lower"], Point]
     spread: NonNegative = 0.002  # std dev of the drop position, m
     walls: list[Wall] = []
+    exit: tuple[Point, Point]
 
 
 class Plunger(_Strict):

@@ -153,6 +153,12 @@ walls:
   - [0.224, 0.3]
   thickness: 0.008
   material: metal
+- name: inlane_guide_left
+  points:
+  - [-0.074, 0.215]
+  - [-0.074, 0.3]
+  thickness: 0.008
+  material: metal
 - name: apron_left
   points:
   - [-0.16, -0.11]
@@ -236,6 +242,9 @@ ramps:
   left:
     flipper: left
     spread: 0.0015
+    exit:
+    - [-0.114, 0.285]
+    - [-0.078, 0.285]
     drop_points:
       upper: [-0.145, 0.445]
       middle: [-0.117, 0.37]
@@ -250,7 +259,6 @@ ramps:
       material: metal
     - name: ramp_rail_inner
       points:
-      - [-0.074, 0.215]
       - [-0.074, 0.3]
       - [-0.077, 0.33]
       - [-0.132, 0.48]

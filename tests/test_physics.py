@@ -9,7 +9,7 @@ import pytest
 
 from pipeline.playfield import load_playfield
 from pipeline.sim.game import PinballGame
-from pipeline.sim.table import DRAIN, RAMP
+from pipeline.sim.table import DRAIN, GATE, RAMP, RAMP_LAYER
 
 PLAYFIELDS = ["default", "wide_body"]
 
@@ -142,11 +142,13 @@ def _segments(game):
 
     out = []
     for shape, name in game.table.names.items():
+        # One-way gates are crossed on purpose; test_gate_is_one_way covers them.
         if isinstance(shape, pymunk.Segment) and not shape.sensor and shape.collision_type not in (
-            DRAIN, RAMP):
+            DRAIN, RAMP, GATE):
             a, b = shape.a, shape.b
             if (b - a).length > 0.02:
-                out.append((name, (a.x, a.y), (b.x, b.y), shape.radius))
+                on_ramp = shape.filter.categories == RAMP_LAYER
+                out.append((name, (a.x, a.y), (b.x, b.y), shape.radius, on_ramp))
     return out
 
 
@@ -169,7 +171,7 @@ def test_no_tunnelling_through_walls_at_15_m_s(playfield):
     crossed = []
     trials = 0
     for k in range(160):
-        name, a, b, rad = segs[k % len(segs)]
+        name, a, b, rad, on_ramp = segs[k % len(segs)]
         t = rng.uniform(0.2, 0.8)
         px, py = a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])
         nx, ny = -(b[1] - a[1]), b[0] - a[0]
@@ -187,7 +189,7 @@ def test_no_tunnelling_through_walls_at_15_m_s(playfield):
         vy = 15.0 * (dx * math.sin(ang) + dy * math.cos(ang))
         game.reset(1)
         try:
-            game.place_ball(start, (vx, vy), rolling=False)
+            game.place_ball(start, (vx, vy), rolling=False, on_ramp=on_ramp)
         except ValueError:
             continue
         if _overlaps_other(game, start, r):
@@ -205,6 +207,30 @@ def test_no_tunnelling_through_walls_at_15_m_s(playfield):
                 break
     assert trials > 80
     assert not crossed, f"ball crossed walls: {crossed[:3]}"
+
+
+@pytest.mark.parametrize("playfield", PLAYFIELDS)
+def test_gate_is_one_way(playfield):
+    game = PinballGame(playfield, seed=1)
+    gate = game.pf.gates[0]
+    (ax, ay), (bx, by) = gate.points
+    mx, my = (ax + bx) / 2, (ay + by) / 2
+    px, py = math.cos(math.radians(gate.pass_deg)), math.sin(math.radians(gate.pass_deg))
+    a, b = (ax, ay), (bx, by)
+    below = (mx - 0.03 * px, my - 0.03 * py)
+    # Along the pass direction the ball goes through...
+    game.place_ball(below, (3 * px, 3 * py), rolling=False)
+    game.advance(0.03)
+    assert _side(game.ball_state()[:2], a, b) * _side(below, a, b) < 0
+    # ...against it, even at 15 m/s, it bounces back.
+    above = (mx + 0.03 * px, my + 0.03 * py)
+    for _ in range(3):
+        game.reset(1)
+        game.place_ball(above, (-15 * px, -15 * py), rolling=False)
+        for _ in range(20):
+            game.advance(0.001)
+            p = game.ball_state()[:2]
+            assert not _within(p, a, b) or _side(p, a, b) * _side(above, a, b) > 0
 
 
 def _dist_to_line(p, a, b):

@@ -20,9 +20,11 @@ from __future__ import annotations
 import pymunk
 
 from pipeline.playfield import Playfield
-from pipeline.sim.table import BALL
+from pipeline.sim.table import BALL, RAMP_LAYER
 
 _GRAVITY_SINK_SPEED = 1.0e6  # m/s: far beyond any ball speed, so the joint stays saturated
+_ON_PLAYFIELD = pymunk.ShapeFilter(mask=pymunk.ShapeFilter.ALL_MASKS() ^ RAMP_LAYER)
+_ON_RAMP = pymunk.ShapeFilter()
 
 
 class BallBody:
@@ -48,9 +50,13 @@ class BallBody:
         self.gravity.max_bias = 0.0
         self.gravity.max_force = m * pf.table.slope_gravity
         self.in_space = False
+        self.set_on_ramp(False)
 
-    def place(self, pos, vel=(0.0, 0.0), rolling: bool = True, spin: float = 0.0) -> None:
-        """Put the ball at ``pos`` with velocity ``vel``; ``rolling`` sets no slip at the patch."""
+    def place(self, pos, vel=(0.0, 0.0), rolling: bool = True, spin: float = 0.0,
+              on_ramp: bool = False) -> None:
+        """Put the ball at ``pos`` with velocity ``vel``; ``rolling`` sets no slip at the patch,
+        ``on_ramp`` puts it on a ramp's layer rather than on the playfield."""
+        self.set_on_ramp(on_ramp)
         if not self.in_space:
             self.space.add(self.body, self.shape, self.roll, self.contact, self.sink,
                            self.gravity)
@@ -64,6 +70,11 @@ class BallBody:
         self.sink.position = (pos[0], pos[1] - 1.0)
         self.sink.velocity = (0.0, -_GRAVITY_SINK_SPEED)
         self.space.reindex_shapes_for_body(self.body)
+
+    def set_on_ramp(self, on_ramp: bool) -> None:
+        """Move the ball to a ramp's layer (it meets ramp walls) or to the playfield."""
+        self.on_ramp = on_ramp
+        self.shape.filter = _ON_RAMP if on_ramp else _ON_PLAYFIELD
 
     def remove(self) -> None:
         """Take the ball off the playfield (drained, or travelling along a ramp)."""

@@ -24,12 +24,8 @@ import pymunk
 from pymunk._chipmunk import lib as _cp
 
 from pipeline.playfield import Coil, Flipper
+from pipeline.sim import kernel
 
-# A moving bat is "settled" on a stop when it is this close and this slow, or when it meets
-# the stop slower than _SETTLE_IMPACT: the stop's rubber swallows such a small rebound.
-_SETTLE_ANGLE = math.radians(0.3)
-_SETTLE_SPEED = 2.0  # rad/s
-_SETTLE_IMPACT = 8.0  # rad/s
 
 
 def bat_outline(f: Flipper) -> tuple[list[tuple[float, float]], float]:
@@ -68,10 +64,15 @@ def bat_polygon(f: Flipper, points_per_circle: int = 24) -> list[tuple[float, fl
 
 
 class FlipperBat:
-    """One flipper: its pymunk body, its coil and the state machine between the stops."""
+    """One flipper: its pymunk body, its coil and the state machine between the stops.
+
+    The per-step part of the model (torque, stops, end-of-stroke) runs in the step loop of
+    :mod:`pipeline.sim.kernel`, on the state ``self.s``; this class does what happens once
+    per press, release or settle.
+    """
 
     def __init__(self, side: str, spec: Flipper, coil: Coil, space: pymunk.Space,
-                 material: tuple[float, float]):
+                 material: tuple[float, float], state):
         self.side = side
         self.spec = spec
         self.coil = coil
@@ -79,7 +80,6 @@ class FlipperBat:
         self.dir = spec.direction
         self.rest = math.radians(spec.rest_deg)
         self.up = math.radians(spec.up_deg)
-        self.eos = self.up - self.dir * math.radians(coil.eos_deg)
         # A bat on a stop is a static body: Chipmunk then neither moves it nor re-indexes it
         # each step, which halves the cost of a step with the ball in play.
         self.body = pymunk.Body(body_type=pymunk.Body.STATIC)
@@ -94,109 +94,107 @@ class FlipperBat:
         self._cbody = self.body._body
         self.pivot: pymunk.PivotJoint | None = None  # exists only while the bat is dynamic
         space.add(self.body, *self.shapes)
-        self.pressed = False
-        self.moving = False
-        self.eos_latched = False
-        self.hit_stop = False
-        self.press_time = 0.0
-        self.strength = 1.0
-        self.stroke_time: float | None = None  # press -> first reaching the stop, s
+        s = self.s = state
+        s.body = kernel.body_handle(self.body)
+        s.dir = self.dir
+        s.rest, s.up = self.rest, self.up
+        s.eos = self.up - self.dir * math.radians(coil.eos_deg)
+        s.tip_arm = spec.length + spec.tip_radius
+        for name in ("torque", "ramp_s", "ramp_start_fraction", "hold_torque", "return_torque",
+                     "eos_torque_fraction", "stop_restitution", "rest_restitution"):
+            setattr(s, name, getattr(coil, name))
+        s.moving = s.pressed = s.eos_latched = s.hit_stop = s.flags = 0
+        s.strength = 1.0
+        s.press_time = 0.0
+        s.stroke_time = math.nan
 
-    # --- commands ---------------------------------------------------------------------
+    # --- state -------------------------------------------------------------------------
+    @property
+    def pressed(self) -> bool:
+        return bool(self.s.pressed)
+
+    @property
+    def moving(self) -> bool:
+        """True while the bat swings (a dynamic body between its stops)."""
+        return bool(self.s.moving)
+
+    @property
+    def hit_stop(self) -> bool:
+        """True once the bat has reached the end-of-stroke stop under this press."""
+        return bool(self.s.hit_stop)
+
+    @property
+    def strength(self) -> float:
+        """This press's coil strength relative to nominal."""
+        return self.s.strength
+
+    @property
+    def stroke_time(self) -> float | None:
+        """Time from the press to first reaching the stop, s (None before that)."""
+        t = self.s.stroke_time
+        return None if math.isnan(t) else t
+
+    # --- commands ----------------------------------------------------------------------
     def press(self, t: float, rng: np.random.Generator) -> bool:
         """Energise the coil. Returns False when it was already pressed."""
-        if self.pressed:
+        s = self.s
+        if s.pressed:
             return False
-        self.pressed = True
-        self.press_time = t
-        self.eos_latched = False
-        self.hit_stop = False
-        self.stroke_time = None
-        self.strength = max(0.0, 1.0 + self.coil.strength_sigma * rng.standard_normal())
+        s.pressed = 1
+        s.press_time = t
+        s.eos_latched = s.hit_stop = 0
+        s.stroke_time = math.nan
+        s.strength = max(0.0, 1.0 + self.coil.strength_sigma * rng.standard_normal())
         self._start_moving()
         return True
 
     def release(self) -> bool:
         """De-energise the coil; the return spring takes the bat down."""
-        if not self.pressed:
+        if not self.s.pressed:
             return False
-        self.pressed = False
+        self.s.pressed = 0
         self._start_moving()
         return True
 
     def reset(self) -> None:
         """Back to rest at once (new game, teleported ball)."""
-        self.pressed = False
+        self.s.pressed = 0
         self._stop_at(self.rest)
 
     def hold_up(self) -> None:
         """Put the bat at the held-up stop at once (used to cradle a ball)."""
-        self.pressed = True
-        self.eos_latched = True
-        self.hit_stop = True
-        self.strength = 1.0
+        s = self.s
+        s.pressed = s.eos_latched = s.hit_stop = 1
+        s.strength = 1.0
         self._stop_at(self.up)
 
-    # --- per physics step while moving --------------------------------------------------
-    def torque(self, t: float) -> float:
-        """Net torque on the bat (N m, positive counter-clockwise) at time ``t``."""
-        c = self.coil
-        tau = -c.return_torque
-        if self.pressed:
-            if self.hit_stop:
-                drive = c.hold_torque
-            elif self.eos_latched:
-                drive = c.eos_torque_fraction * c.torque
-            else:
-                ramp = min(1.0, (t - self.press_time) / c.ramp_s)
-                drive = c.torque * (c.ramp_start_fraction + (1 - c.ramp_start_fraction) * ramp)
-            tau += self.strength * drive
-        return self.dir * tau
-
-    # Called every substep while the bat moves: Chipmunk's C accessors directly, since
-    # pymunk's property wrappers cost more than the physics step itself.
-    def before_step(self, t: float) -> None:
-        _cp.cpBodySetTorque(self._cbody, self.torque(t))
-
-    def after_step(self, t: float) -> list[str] | None:
-        """Apply the stops and settle; returns the flipper state changes that happened."""
-        changes = None
-        cb = self._cbody
-        a = _cp.cpBodyGetAngle(cb)
-        w = _cp.cpBodyGetAngularVelocity(cb)
-        d = self.dir
-        if self.pressed and not self.eos_latched and d * (a - self.eos) >= 0:
-            self.eos_latched = True
-            changes = ["eos"]
-        if d * (a - self.up) >= 0:  # reached the end-of-stroke stop
-            a = self.up
-            _cp.cpBodySetAngle(cb, a)
-            if d * w > 0:
-                w = 0.0 if d * w < _SETTLE_IMPACT else -self.coil.stop_restitution * w
-                _cp.cpBodySetAngularVelocity(cb, w)
-            if self.pressed and not self.hit_stop:
-                self.hit_stop = True
-                self.stroke_time = t - self.press_time
-                changes = (changes or []) + ["up"]
-        elif d * (a - self.rest) <= 0:  # back on the rest stop
-            a = self.rest
-            _cp.cpBodySetAngle(cb, a)
-            if d * w < 0:
-                w = 0.0 if -d * w < _SETTLE_IMPACT else -self.coil.rest_restitution * w
-                _cp.cpBodySetAngularVelocity(cb, w)
-        if abs(w) < _SETTLE_SPEED:
-            if self.pressed and self.hit_stop and abs(a - self.up) < _SETTLE_ANGLE:
-                self._stop_at(self.up)
-            elif not self.pressed and abs(a - self.rest) < _SETTLE_ANGLE:
-                self._stop_at(self.rest)
-                changes = (changes or []) + ["rest"]
+    def take_flags(self) -> list[str]:
+        """State changes the step loop flagged since the last call; settles the bat."""
+        fl = self.s.flags
+        if not fl:
+            return []
+        self.s.flags = 0
+        changes = []
+        if fl & kernel.EOS:
+            changes.append("eos")
+        if fl & kernel.UP:
+            changes.append("up")
+        if fl & kernel.SETTLE_UP and self.s.pressed:
+            self._stop_at(self.up)
+        elif fl & kernel.SETTLE_REST and not self.s.pressed:
+            self._stop_at(self.rest)
+            changes.append("rest")
         return changes
+
+    def torque(self, t: float) -> float:
+        """Net coil and spring torque on the bat (N m, counter-clockwise) at time ``t``."""
+        return kernel.bat_torque(self.s, t)
 
     # --- body type switching ------------------------------------------------------------
     def _start_moving(self) -> None:
-        if self.moving:
+        if self.s.moving:
             return
-        self.moving = True
+        self.s.moving = 1
         self.body.body_type = pymunk.Body.DYNAMIC
         self.body.mass = self.coil.mass
         self.body.moment = self.coil.moment
@@ -205,16 +203,15 @@ class FlipperBat:
         self.space.add(self.pivot)
 
     def _stop_at(self, angle: float) -> None:
-        if self.moving:
+        if self.s.moving:
             self.space.remove(self.pivot)
             self.pivot = None
             self.body.body_type = pymunk.Body.STATIC
-            self.moving = False
+            self.s.moving = 0
         self.body.position = self.spec.pivot
         self.body.angle = angle
         self.space.reindex_shapes_for_body(self.body)
 
-    # --- state ---------------------------------------------------------------------------
     @property
     def angle(self) -> float:
         return self.body.angle
@@ -230,5 +227,4 @@ class FlipperBat:
 
     def tip_speed(self) -> float:
         """Speed of the tip's outer edge, m/s."""
-        return abs(_cp.cpBodyGetAngularVelocity(self._cbody)) * (self.spec.length
-                                                                 + self.spec.tip_radius)
+        return abs(_cp.cpBodyGetAngularVelocity(self._cbody)) * self.s.tip_arm

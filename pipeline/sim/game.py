@@ -11,19 +11,18 @@ Same playfield, same seed and same sequence of calls give the same game, bit for
 from __future__ import annotations
 
 import math
-from itertools import repeat
 from pathlib import Path
 
 import numpy as np
 import pymunk
-from pymunk._chipmunk import lib as _cp
 
 from pipeline.playfield import Playfield, load_playfield
 from pipeline.sim import events as ev
+from pipeline.sim import kernel
 from pipeline.sim.ball import BallBody
 from pipeline.sim.events import Event
 from pipeline.sim.flipper import FlipperBat
-from pipeline.sim.table import DRAIN, FLIPPER, GATE, KICKER, RAMP, TARGET, build_table
+from pipeline.sim.table import DRAIN, FLIPPER, GATE, KICKER, RAMP, RAMP_EXIT, TARGET, build_table
 
 SIDES = ("left", "right")
 # A kicker fires only when the ball presses its rubber at least this fast (switch closure).
@@ -73,10 +72,11 @@ class PinballGame:
         self.bats = {}
         self._bat_of: dict[pymunk.Shape, str] = {}
         self._last_hit: dict[str, float] = {}
-        for side in SIDES:
+        storage, states = kernel.new_bats(len(SIDES))
+        for side, state in zip(SIDES, states):
             spec = pf.flippers[side]
             mat = pf.materials[spec.material]
-            bat = FlipperBat(side, spec, pf.coil, space, (mat.elasticity, mat.friction))
+            bat = FlipperBat(side, spec, pf.coil, space, (mat.elasticity, mat.friction), state)
             for shape in bat.shapes:
                 shape.collision_type = FLIPPER
                 self.table.names[shape] = f"flipper_{side}"
@@ -88,6 +88,7 @@ class PinballGame:
         self.clock.velocity = (1.0, 0.0)
         space.add(self.clock)
         self.ball = BallBody(pf, space)
+        self.loop = kernel.Loop(space, storage, len(SIDES))
         space.on_collision(self.ball.shape.collision_type, None, begin=self._on_begin)
         half = min(self.table.min_half_thickness, pf.flippers["left"].tip_radius)
         self.max_travel = pf.physics.max_travel_fraction * (pf.ball.radius + half)
@@ -166,16 +167,17 @@ class PinballGame:
         self._emit(ev.PLUNGER, "plunger", speed, detail="release")
         return speed
 
-    def place_ball(self, pos, vel=(0.0, 0.0), rolling: bool = True) -> None:
+    def place_ball(self, pos, vel=(0.0, 0.0), rolling: bool = True,
+                   on_ramp: bool = False) -> None:
         """Put the ball at ``pos`` (m) with velocity ``vel`` (m/s); rolling without slip
-        unless ``rolling`` is False."""
+        unless ``rolling`` is False; on a ramp's layer when ``on_ramp``."""
         x, y = float(pos[0]), float(pos[1])
         tb = self.pf.table
         if not (tb.x_min < x < tb.x_max and tb.y_min < y < tb.y_max):
             raise ValueError(f"ball position ({x:.3f}, {y:.3f}) m is outside the cabinet "
                              f"x in ({tb.x_min}, {tb.x_max}), y in ({tb.y_min}, {tb.y_max})")
         self._timer = None
-        self.ball.place((x, y), (float(vel[0]), float(vel[1])), rolling)
+        self.ball.place((x, y), (float(vel[0]), float(vel[1])), rolling, on_ramp=on_ramp)
 
     def drop(self, point: str = "left.upper", spread: float | None = None) -> tuple[float, float]:
         """Drop the ball at rest at a ramp drop point (``left.upper|middle|lower``), with
@@ -184,7 +186,7 @@ class PinballGame:
         ramp = self.pf.ramps[point.partition(".")[0]]
         s = ramp.spread if spread is None else spread
         pos = (x + s * self.rng.standard_normal(), y + s * self.rng.standard_normal())
-        self.place_ball(pos)
+        self.place_ball(pos, on_ramp=True)
         return pos
 
     def cradle(self, side: str = "left", settle_s: float = 0.6) -> tuple[float, float]:
@@ -216,72 +218,25 @@ class PinballGame:
         n = int(round(seconds / self.dt))
         first = len(self.events)
         done = 0
+        phys = self.pf.physics
         while done < n:
-            moving = [b for b in self.bats.values() if b.moving]
-            if moving:
-                self._slow_step(moving)
-                done += 1
-            else:
-                # Chunks end on a fixed grid of absolute steps, so that where the game
-                # services drains and ramps does not depend on how callers slice time.
-                k = min(n - done, _CHUNK - self.steps % _CHUNK)
-                if self._timer is not None:
-                    k = max(1, min(k, int(math.ceil((self._timer[0] - self.t) / self.dt))))
-                self._fast_steps(k)
-                done += k
+            # Runs end on a fixed grid of absolute steps, so that where the game services
+            # drains and ramps does not depend on how callers slice time.
+            k = min(n - done, _CHUNK - self.steps % _CHUNK)
+            if self._timer is not None:
+                k = max(1, min(k, int(math.ceil((self._timer[0] - self.t) / self.dt - 1e-9))))
+            self.loop.set_ball(self.ball.body if self.ball.in_space else None)
+            ran = self.loop.run(self.steps, k, self.dt, self.max_travel, phys.solver_iterations,
+                                phys.flipper_iterations)
+            done += ran
+            self.steps += ran
+            self.t = self.steps * self.dt
+            for bat in self.bats.values():
+                for change in bat.take_flags():
+                    self._emit(ev.FLIPPER, f"flipper_{bat.side}", bat.angle, detail=change)
             if self._pending or self._timer is not None:
                 self._service()
         return self.events[first:]
-
-    def _substeps(self, extra_speed: float = 0.0) -> int:
-        if not self.ball.in_space:
-            return 1
-        v = _cp.cpBodyGetVelocity(self.ball.body._body)
-        speed = math.hypot(v.x, v.y) + extra_speed
-        return max(1, math.ceil(speed * self.dt / self.max_travel))
-
-    def _fast_steps(self, k: int) -> None:
-        """``k`` steps with nothing but Chipmunk in the loop.
-
-        Nothing is checked between the steps: collision callbacks time-stamp their events
-        from the clock body and queue what needs Python (a drain, a ramp), which
-        :meth:`_service` does after the chunk, at most ``_CHUNK`` steps later.
-        """
-        sub = self._substeps()
-        h = self.dt / sub
-        self.space.iterations = self.pf.physics.solver_iterations
-        step, sp, space = _cp.cpSpaceStep, self._cp_space, self.space
-        space._locked = True  # pymunk's own guard against adds/removes inside callbacks
-        try:
-            for _ in repeat(None, k * sub):
-                step(sp, h)
-        finally:
-            space._locked = False
-        self.steps += k
-        self.t = self.steps * self.dt
-
-    def _slow_step(self, moving: list[FlipperBat]) -> None:
-        """One step while flippers swing: torques every substep, stops after it."""
-        self.space.iterations = self.pf.physics.flipper_iterations
-        # Substeps by the speed of ball and bat tip together: they close on each other.
-        tip = max(b.tip_speed() for b in moving)
-        sub = self._substeps(tip)
-        h = self.dt / sub
-        self.steps += 1
-        t = self.t = self.steps * self.dt
-        step, sp, space = _cp.cpSpaceStep, self._cp_space, self.space
-        for _ in range(sub):
-            for bat in moving:
-                bat.before_step(t)
-            space._locked = True
-            try:
-                step(sp, h)
-            finally:
-                space._locked = False
-            for bat in moving:
-                if bat.moving:
-                    for change in bat.after_step(t) or ():
-                        self._emit(ev.FLIPPER, f"flipper_{bat.side}", bat.angle, detail=change)
 
     # --- collisions --------------------------------------------------------------------
     def _on_begin(self, arbiter: pymunk.Arbiter, space, data) -> None:
@@ -290,9 +245,14 @@ class PinballGame:
         ctype = other.collision_type
         if ctype == DRAIN:
             self._pending.append(("drain", name, self.now))
+            self.loop.stop[0] = 1
             return
         if ctype == RAMP:
             self._pending.append(("ramp", name, self.now))
+            self.loop.stop[0] = 1
+            return
+        if ctype == RAMP_EXIT:
+            self.ball.set_on_ramp(False)  # set down on the playfield
             return
         body = self.ball.body
         n = arbiter.normal  # from the ball towards the other shape
@@ -349,6 +309,7 @@ class PinballGame:
         self._award(k.name)
 
     def _service(self) -> None:
+        self.loop.stop[0] = 0
         pending, self._pending = self._pending, []
         for action, name, when in pending:
             if not self.ball.in_space:

@@ -10,7 +10,9 @@ import pymunk
 from pipeline.playfield import Playfield
 
 # Collision types: the ball's handler dispatches on the other shape's type.
-BALL, WALL, KICKER, TARGET, RAMP, DRAIN, FLIPPER, GATE = range(1, 9)
+BALL, WALL, KICKER, TARGET, RAMP, DRAIN, FLIPPER, GATE, RAMP_EXIT = range(1, 10)
+# Shape filter category of the ramps' walls: only a ball on a ramp meets them.
+RAMP_LAYER = 0b10
 
 
 @dataclass
@@ -59,9 +61,17 @@ def build_table(pf: Playfield, space: pymunk.Space) -> Table:
         space.add(*shapes)
         return shapes
 
-    walls = list(pf.walls) + [w for r in pf.ramps.values() for w in r.walls]
-    for w in walls:
+    for w in pf.walls:
         add(_segments(space, w.points, w.thickness / 2, w.closed), w.name, w.material)
+    ramp_filter = pymunk.ShapeFilter(categories=RAMP_LAYER)
+    for name, r in pf.ramps.items():
+        for w in r.walls:
+            for seg in add(_segments(space, w.points, w.thickness / 2, w.closed), w.name,
+                           w.material):
+                seg.filter = ramp_filter
+        exit_line = add(_segments(space, list(r.exit), 0.002), f"{name}_ramp_exit", None,
+                        RAMP_EXIT, sensor=True)
+        exit_line[0].filter = ramp_filter
 
     for g in pf.gates:
         seg = add(_segments(space, list(g.points), 0.004), g.name, g.material, GATE)[0]

@@ -17,7 +17,7 @@ physics:
   slide_friction: 0.09
   rolling_damping: 0.01
   solver_iterations: 4
-  flipper_iterations: 10
+  flipper_iterations: 6
   max_travel_fraction: 0.5
 ball:
   radius: 0.0135

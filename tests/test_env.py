@@ -173,7 +173,7 @@ def test_drain_terminates_the_episode():
         if terminated:
             break
     assert terminated and not truncated
-    assert any(e["kind"] == "drain" for e in info["events"])
+    assert any(e.kind == "drain" for e in info["events"])
     assert not env.game.ball_in_play
     # Off the table the features keep the last known position, with zero velocity.
     assert obs[2:4].tolist() == [0.0, 0.0] and obs[1] < 0.0

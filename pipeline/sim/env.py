@@ -34,7 +34,6 @@ from pipeline.playfield import Playfield, load_playfield
 from pipeline.sim import events as ev
 from pipeline.sim.game import SIDES, PinballGame
 from pipeline.sim.render import flipper_view, get_renderer, render_rgb
-from pipeline.sim.table import BALL, TARGET
 
 TASKS = ("target", "cradle", "shoot_from_cradle", "direct")
 OBS_KINDS = ("features", "pixels")
@@ -61,13 +60,7 @@ _CRADLE_GAP = 0.004  # m, between ball and bat surface that still counts as lyin
 # A cradled ball lies in the crook by the pivot: on the inner part of the bat, from where a
 # flip can aim it. Farther out it is only balanced on the bat, not cradled.
 _CRADLE_REACH = 0.6  # fraction of the bat length from the pivot
-# A ball this close to a bat as it is pressed is struck by it.
-_TOUCH_GAP = 0.002  # m
 _BAT_NAMES = {f"flipper_{s}": s for s in SIDES}
-# A stand-up target's switch closes once per hit, even if the ball chatters on its face, and
-# only when the ball strikes the face: not at a touch, not from behind.
-_TARGET_DEBOUNCE_S = 0.05
-_TARGET_MIN_SPEED = 0.05  # m/s into the face
 _MAX_SPEED = 15.0  # m/s, the features' velocity bound (clipped beyond)
 
 
@@ -183,7 +176,6 @@ class PinballEnv(gym.Env):
         self.render_size = (int(render_size[0]), int(render_size[1]))
         self.metadata = {**self.metadata, "render_fps": self.decision_hz}
         self.targets = sorted(pf.targets)
-        self._stand_targets = {n for n, t in pf.targets.items() if t.kind == "stand"}
 
         self.action_space = spaces.Discrete(len(ACTIONS))
         if obs == "features":
@@ -207,8 +199,6 @@ class PinballEnv(gym.Env):
         rng = self.np_random
         g = self.game
         g.reset(int(rng.integers(2**63)))
-        if self.task != "cradle":
-            self._watch_targets()
         pick = options.get("target", self.fixed_target)
         if pick is not None and pick not in g.pf.targets:
             raise ValueError(f"target '{pick}' unknown; {g.pf.name} has {self.targets}")
@@ -231,23 +221,19 @@ class PinballEnv(gym.Env):
 
     def step(self, action):
         """Hold action ``action``'s buttons for one decision period; Table 3.2 / 3.5 rewards."""
-        if not self.action_space.contains(action):
-            raise ValueError(f"action {action!r} is not in {self.action_space}")
+        try:
+            buttons = ACTIONS[action]
+        except (IndexError, TypeError):
+            raise ValueError(f"action {action!r} is not in {self.action_space}") from None
         g = self.game
         self._steps += 1
         first = len(g.events)
-        buttons = ACTIONS[int(action)]
-        touching = {
-            s: self._touching(s)
-            for s, b in zip(SIDES, buttons, strict=True)
-            if b and not g.bats[s].pressed
-        }
         g.set_flippers(*buttons)
         # Advance to the step's due time, so that rates which are no whole number of physics
         # steps keep in time over an episode instead of drifting by rounding.
         g.advance(self._t0 + self._steps / self.decision_hz - g.t)
         events = g.events[first:]
-        self._hit_sides = self._flipper_hits(events, touching)
+        self._hit_sides = self._flipper_hits(events)
         rw = self.rewards
         swings = sum(1 for e in events if e.kind == ev.FLIPPER and e.detail == "pressed")
         drained = any(e.kind == ev.DRAIN for e in events)
@@ -304,12 +290,9 @@ class PinballEnv(gym.Env):
         self._steps = 0
         self._t0 = self.game.t
         self._hit_sides: list[str] = []
-        self._swinging = {s: False for s in SIDES}  # between press and end-of-stroke
         self._paid = {s: False for s in SIDES}  # this swing's hit already rewarded
         self._cradle_s = 0.0
-        self._face_hits: list[float] = []  # times the ball struck the target's face
         self._cradled = False
-        self._last_target_hit = -math.inf
         self._last_xy = (0.0, 0.0)
         self._prev_xy: tuple[float, float] | None = None
         self._remember_ball()
@@ -341,85 +324,27 @@ class PinballEnv(gym.Env):
         raise RuntimeError(f"{pf.name}: found no free spot above the flippers to drop the ball")
 
     # --- rewards ---------------------------------------------------------------------------
-    def _watch_targets(self) -> None:
-        """Listen to ball-target contacts (the game rebuilds its space on every reset).
+    def _flipper_hits(self, events) -> list[str]:
+        """Sides whose bat hit the ball on its way up in this step, each paid once per swing.
 
-        The game's target events also count a ball that touches a stand-up target from
-        behind or settles on it; this handler sees where the ball is and how fast it strikes.
-        pymunk calls it besides the game's own handler, the most specific first.
-        """
-        g = self.game
-        names = g.table.names
-        faces = {
-            n: (
-                t.center,
-                (math.cos(math.radians(t.facing_deg)), math.sin(math.radians(t.facing_deg))),
-            )
-            for n, t in g.pf.targets.items()
-            if t.kind == "stand"
-        }
-
-        def target_begin(arbiter, space, data):
-            name = names.get(arbiter.shapes[1])
-            if name != self.target or name not in faces:
-                return
-            (cx, cy), (nx, ny) = faces[name]
-            p, v = g.ball.body.position, g.ball.body.velocity
-            in_front = (p.x - cx) * nx + (p.y - cy) * ny > 0
-            if in_front and -(v.x * nx + v.y * ny) >= _TARGET_MIN_SPEED:
-                self._face_hits.append(_now(g))
-
-        g.space.on_collision(BALL, TARGET, begin=target_begin)
-
-    def _touching(self, side: str) -> bool:
-        """Whether the ball lies on (or within a hair of) ``side``'s bat now."""
-        g = self.game
-        if not g.ball_in_play:
-            return False
-        q = g.bats[side].shape.point_query(g.ball.body.position)
-        return q.distance - g.pf.ball.radius < _TOUCH_GAP
-
-    def _flipper_hits(self, events, touching: dict[str, bool]) -> list[str]:
-        """Sides whose bat hit the ball on its way up in this step, each once per swing.
-
-        A bat hits the ball when a contact begins while it swings up (from its press to the
-        end-of-stroke stop), or when the ball already lay on it as it was pressed: a cradled
-        ball stays in contact through the shot, so no contact begins.
+        The game reports a ``flipper_hit`` when a contact begins while a bat swings up, or
+        when a bat is pressed under a ball already lying on it (a cradled ball).
         """
         hits = []
         for e in events:
-            if e.kind == ev.FLIPPER:
-                side = e.element.removeprefix("flipper_")
-                if e.detail == "pressed":
-                    self._swinging[side], self._paid[side] = True, False
-                    hit = touching.get(side, False)
-                elif e.detail in ("up", "released"):
-                    self._swinging[side] = hit = False
-                else:
-                    continue
-            elif e.kind == ev.CONTACT and e.element in _BAT_NAMES:
+            if e.kind == ev.FLIPPER and e.detail == "pressed":
+                self._paid[_BAT_NAMES[e.element]] = False
+            elif e.kind == ev.FLIPPER_HIT:
                 side = _BAT_NAMES[e.element]
-                hit = self._swinging[side]
-            else:
-                continue
-            if hit and not self._paid[side]:
-                self._paid[side] = True
-                hits.append(side)
+                if not self._paid[side]:
+                    self._paid[side] = True
+                    hits.append(side)
         return hits
 
     def _count_target_hits(self, events) -> int:
-        """Hits of the episode's target in this step: struck faces of a stand-up target,
-        entries of a ramp entrance."""
-        if self.target in self._stand_targets:
-            times, self._face_hits = self._face_hits, []
-        else:
-            times = [e.t for e in events if e.kind == ev.RAMP_ENTER and e.element == self.target]
-        n = 0
-        for t in times:
-            if t - self._last_target_hit >= _TARGET_DEBOUNCE_S:
-                n += 1
-            self._last_target_hit = t
-        return n
+        """Hits of the episode's target in this step: the game's ``target_hit`` events, which
+        count a stand-up target struck on its face (debounced) and a ramp entered."""
+        return sum(1 for e in events if e.kind == ev.TARGET_HIT and e.element == self.target)
 
     def _incentive(self) -> float:
         if self.incentive == "none" or not self.game.ball_in_play:
@@ -488,14 +413,15 @@ class PinballEnv(gym.Env):
             x, y, vx, vy = g.ball_state()
         else:  # drained or on a ramp: where it was last seen, not moving
             (x, y), vx, vy = self._last_xy, 0.0, 0.0
-        o = np.array([x, y, vx, vy, g.flipper_up("left"), g.flipper_up("right")], np.float32)
-        sp = self.observation_space
-        return np.clip(o, sp.low, sp.high)
+        # The table keeps the position in bounds; only the speeds can pass theirs.
+        m = _MAX_SPEED
+        vx, vy = min(max(vx, -m), m), min(max(vy, -m), m)
+        return np.array([x, y, vx, vy, g.flipper_up("left"), g.flipper_up("right")], np.float32)
 
     def _info(self, events, target_hits: int) -> dict[str, Any]:
         g = self.game
         return {
-            "events": [e.as_dict() for e in events],
+            "events": events,  # pipeline.sim.events.Event records; .as_dict() for plain dicts
             "score": g.score,
             "target": self.target,
             "ball": g.ball_state(),
@@ -504,11 +430,6 @@ class PinballEnv(gym.Env):
             "target_hits": target_hits,
             "cradled": self._cradled,
         }
-
-
-def _now(game: PinballGame) -> float:
-    """Simulation time inside a collision callback (``t`` is the last whole step's)."""
-    return getattr(game, "now", game.t)
 
 
 def _choose(key: str, value, allowed: tuple) -> None:

@@ -92,7 +92,8 @@ class FlipperBat:
         for shape in self.shapes:
             shape.elasticity, shape.friction = material
         self._cbody = self.body._body
-        self.pivot: pymunk.PivotJoint | None = None  # exists only while the bat is dynamic
+        self.pivot: pymunk.PivotJoint | None = None  # in the space only while dynamic
+        self._pivot_v = tuple(spec.pivot)
         space.add(self.body, *self.shapes)
         s = self.s = state
         s.body = kernel.body_handle(self.body)
@@ -191,25 +192,29 @@ class FlipperBat:
         return kernel.bat_torque(self.s, t)
 
     # --- body type switching ------------------------------------------------------------
+    # Type switches happen at every press, release and settle, many times a second under an
+    # agent: Chipmunk's setters directly, and one pivot joint kept for the bat's lifetime.
     def _start_moving(self) -> None:
         if self.s.moving:
             return
         self.s.moving = 1
-        self.body.body_type = pymunk.Body.DYNAMIC
-        self.body.mass = self.coil.mass
-        self.body.moment = self.coil.moment
-        self.body.angular_velocity = 0.0
-        self.pivot = pymunk.PivotJoint(self.space.static_body, self.body, self.spec.pivot)
+        cb = self._cbody
+        _cp.cpBodySetType(cb, pymunk.Body.DYNAMIC)
+        _cp.cpBodySetMass(cb, self.coil.mass)
+        _cp.cpBodySetMoment(cb, self.coil.moment)
+        _cp.cpBodySetAngularVelocity(cb, 0.0)
+        if self.pivot is None:
+            self.pivot = pymunk.PivotJoint(self.space.static_body, self.body, self.spec.pivot)
         self.space.add(self.pivot)
 
     def _stop_at(self, angle: float) -> None:
+        cb = self._cbody
         if self.s.moving:
             self.space.remove(self.pivot)
-            self.pivot = None
-            self.body.body_type = pymunk.Body.STATIC
+            _cp.cpBodySetType(cb, pymunk.Body.STATIC)
             self.s.moving = 0
-        self.body.position = self.spec.pivot
-        self.body.angle = angle
+        _cp.cpBodySetPosition(cb, self._pivot_v)
+        _cp.cpBodySetAngle(cb, angle)
         self.space.reindex_shapes_for_body(self.body)
 
     @property
@@ -223,7 +228,22 @@ class FlipperBat:
 
     def surface_distance(self, point) -> float:
         """Distance from ``point`` to the bat's outline, m (negative inside it)."""
-        return min(s.point_query(point).distance for s in self.shapes)
+        # In the bat's frame the outline is the hull of the base and tip circles: the distance
+        # to it is that to the nearer of the circles, or to a tangent edge where the point
+        # projects onto one.
+        f = self.spec
+        a = _cp.cpBodyGetAngle(self._cbody)
+        dx, dy = point[0] - f.pivot[0], point[1] - f.pivot[1]
+        c, sn = math.cos(a), math.sin(a)
+        x, y = dx * c + dy * sn, abs(-dx * sn + dy * c)
+        d = min(math.hypot(x, y) - f.base_radius, math.hypot(x - f.length, y) - f.tip_radius)
+        # Outward normal of the upper tangent edge, and its offset from the pivot.
+        phi = math.asin((f.base_radius - f.tip_radius) / f.length)
+        nx, ny = math.sin(phi), math.cos(phi)
+        t0, t1 = f.base_radius * nx, f.length + f.tip_radius * nx  # edge's extent along x
+        if t0 <= x - (x * nx + y * ny - f.base_radius) * nx <= t1:
+            d = min(d, x * nx + y * ny - f.base_radius) if d > 0 else d
+        return d
 
     def tip_speed(self) -> float:
         """Speed of the tip's outer edge, m/s."""

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pymunk
+from pymunk._chipmunk import lib as _cp
 
 from pipeline.playfield import Playfield, load_playfield
 from pipeline.sim import events as ev
@@ -88,7 +89,7 @@ class PinballGame:
         self.clock.velocity = (1.0, 0.0)
         space.add(self.clock)
         self.ball = BallBody(pf, space)
-        self.loop = kernel.Loop(space, storage, len(SIDES))
+        self.loop = kernel.Loop(space, storage, len(SIDES), self.ball.body)
         space.on_collision(self.ball.shape.collision_type, None, begin=self._on_begin)
         half = min(self.table.min_half_thickness, pf.flippers["left"].tip_radius)
         self.max_travel = pf.physics.max_travel_fraction * (pf.ball.radius + half)
@@ -124,7 +125,7 @@ class PinballGame:
         if bat.press(self.t, self.rng):
             self._emit(ev.FLIPPER, f"flipper_{side}", detail="pressed")
             # A ball already lying on the bat starts no new contact: it is hit all the same.
-            if self.ball.in_space and bat.surface_distance(self.ball.body.position) < \
+            if self.ball.in_space and bat.surface_distance(self.ball_state()[:2]) < \
                     self.ball.radius + _TOUCH:
                 self._emit(ev.FLIPPER_HIT, f"flipper_{side}")
 
@@ -225,7 +226,7 @@ class PinballGame:
             k = min(n - done, _CHUNK - self.steps % _CHUNK)
             if self._timer is not None:
                 k = max(1, min(k, int(math.ceil((self._timer[0] - self.t) / self.dt - 1e-9))))
-            self.loop.set_ball(self.ball.body if self.ball.in_space else None)
+            self.loop.set_ball(self.ball.in_space)
             ran = self.loop.run(self.steps, k, self.dt, self.max_travel, phys.solver_iterations,
                                 phys.flipper_iterations)
             done += ran
@@ -346,7 +347,7 @@ class PinballGame:
     @property
     def now(self) -> float:
         """Simulation time of the substep being run, s (``t`` is that of the last whole step)."""
-        return round(self.clock.position.x, 9)
+        return round(_cp.cpBodyGetPosition(self.clock._body).x, 9)
 
     def _award(self, element: str, t: float | None = None) -> None:
         points = self.pf.scoring.get(element, 0)
@@ -370,8 +371,8 @@ class PinballGame:
         """(x, y, xdot, ydot) of the ball in the playfield frame; NaN when it is off the table."""
         if not self.ball.in_space:
             return (math.nan, math.nan, math.nan, math.nan)
-        b = self.ball.body
-        p, v = b.position, b.velocity
+        cb = self.ball.body._body  # Chipmunk's getters: this is read every decision step
+        p, v = _cp.cpBodyGetPosition(cb), _cp.cpBodyGetVelocity(cb)
         return (p.x, p.y, v.x, v.y)
 
     def flipper_angle(self, side: str) -> float:

@@ -92,18 +92,19 @@ _API = _api() if COMPILED else None
 class Loop:
     """The step loop over one space, its ball body and its bats."""
 
-    def __init__(self, space, bats_storage, nbats: int):
+    def __init__(self, space, bats_storage, nbats: int, ball_body):
         self.space = space
         self.bats = bats_storage
         self.nbats = nbats
         self.stop = _kffi.new("int[1]") if COMPILED else [0]
         self._space_c = _kffi.cast("void *", int(_pffi.cast("uintptr_t", space._space))) \
             if COMPILED else space._space
+        self._ball_handle = body_handle(ball_body)
         self._ball_c = None
 
-    def set_ball(self, body) -> None:
-        """The ball body whose speed sizes the substeps, or None when it is off the table."""
-        self._ball_c = None if body is None else body_handle(body)
+    def set_ball(self, in_play: bool) -> None:
+        """Whether the ball, whose speed sizes the substeps, is on the table."""
+        self._ball_c = self._ball_handle if in_play else None
 
     def run(self, k0: int, n: int, dt: float, max_travel: float, iterations_idle: int,
             iterations_moving: int) -> int:

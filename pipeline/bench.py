@@ -1,8 +1,10 @@
 """Benchmark of the simulator's hot paths: ``python -m pipeline.bench [--quick]``.
 
 Measures physics steps per second and the real-time factor (simulated seconds per wall
-second) on the full default table, in one process and in two at once, and decision steps
-per second of the Gymnasium environment with feature and pixel observations. Writes
+second spent in ``PinballGame.advance``; the factor with the scripted player's own time
+included is reported beside it) on the full default table, in one process and in two at
+once, and decision steps per second of the Gymnasium environment with feature and pixel
+observations (random actions drawn beforehand). Writes
 ``reports/bench/sim.json`` and prints a table with the goals and whether they are met.
 
 Speed is measured here and only here, never asserted in a test: these machines are shared.
@@ -63,6 +65,19 @@ def measure_sim(
         else:
             game.drop("left.upper")
 
+    # The simulator's own time: inside game.advance (physics, rules, events). The scripted
+    # player's thinking and this loop's bookkeeping are counted separately.
+    phys_wall = [0.0]
+    advance = game.advance
+
+    def timed_advance(seconds: float):
+        t = time.perf_counter()
+        try:
+            return advance(seconds)
+        finally:
+            phys_wall[0] += time.perf_counter() - t
+
+    game.advance = timed_advance
     serve()
     steps = flips = drains = 0
     stuck: list[tuple[float, float]] = []  # where balls lodged, for the physics' owners
@@ -99,8 +114,10 @@ def measure_sim(
         "steps": steps,
         "sim_s": sim_s,
         "wall_s": wall,
-        "steps_per_s": steps / wall,
-        "x_real_time": sim_s / wall,
+        "sim_wall_s": phys_wall[0],
+        "steps_per_s": steps / phys_wall[0],
+        "x_real_time": sim_s / phys_wall[0],
+        "x_real_time_with_player": sim_s / wall,
         "ball_in_play_fraction": in_play[0] / max(1, in_play[1]),
         "flips_per_sim_min": 60 * flips / sim_s,
         "drains": drains,
@@ -127,14 +144,15 @@ def measure_env(obs: str, wall_s: float = 3.0) -> dict:
     except Exception as e:  # the env is optional here: report why it was skipped
         return {"obs": obs, "skipped": f"{type(e).__name__}: {e}"}
     try:
-        env.action_space.seed(0)
         env.reset(seed=0)
+        # Random actions drawn beforehand: the sampler is the agent's cost, not the env's.
+        actions = np.random.default_rng(0).integers(env.action_space.n, size=100).tolist()
         steps = episodes = 0
         t0 = time.perf_counter()
         wall = 0.0
         while wall < wall_s:
-            for _ in range(100):
-                _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            for a in actions:
+                _, _, terminated, truncated, _ = env.step(a)
                 steps += 1
                 if terminated or truncated:
                     env.reset()
@@ -220,6 +238,7 @@ def table(result: dict) -> str:
     rows = [("measurement", "steps/s", "x real time", "notes")]
     for w, m in result["sim_one_process"].items():
         rows.append((f"sim {w}, 1 process", f"{m['steps_per_s']:,.0f}", f"{m['x_real_time']:.0f}",
+                     f"{m['x_real_time_with_player']:.0f}x with the scripted player; "
                      f"ball in play {m['ball_in_play_fraction']:.0%}, "
                      f"{m['flips_per_sim_min']:.0f} flips/min, "
                      f"{m['stuck_balls_reserved']} stuck"))  # fmt: skip

@@ -248,7 +248,8 @@ class Playfield(_Strict):
         for name, t in self.targets.items():
             if t.kind == "ramp_entrance" and t.returns_to not in drops:
                 raise ValueError(
-                    f"targets.{name}.returns_to '{t.returns_to}' must be a drop point: {sorted(drops)}"
+                    f"targets.{name}.returns_to '{t.returns_to}' must be a drop point: "
+                    f"{sorted(drops)}"
                 )
         return self
 
@@ -307,7 +308,9 @@ def load_playfield(name_or_path: str | Path) -> Playfield:
     except yaml.YAMLError as e:
         raise PlayfieldError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(raw, dict):
-        raise PlayfieldError(f"{path}: top level must be a mapping of keys, got {type(raw).__name__}")
+        raise PlayfieldError(
+            f"{path}: top level must be a mapping of keys, got {type(raw).__name__}"
+        )
     raw["source"] = str(path)
     try:
         return Playfield.model_validate(raw)

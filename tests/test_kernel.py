@@ -45,8 +45,14 @@ def _play(env_kernel: str | None) -> dict:
     env = {k: v for k, v in os.environ.items() if k != "PINBALL_KERNEL"}
     if env_kernel:
         env["PINBALL_KERNEL"] = env_kernel
-    out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,
-                         text=True, check=True, timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-c", SCRIPT],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=300,
+    )
     return json.loads(out.stdout.replace("NaN", "null"))
 
 

@@ -43,8 +43,12 @@ def test_ball_on_resting_flipper_rolls_down_it(game):
     a = bat.rest
     normal = a + bat.dir * math.pi / 2
     s, off = 0.3 * spec.length, spec.base_radius + game.pf.ball.radius + 0.0005
-    game.place_ball((spec.pivot[0] + s * math.cos(a) + off * math.cos(normal),
-                     spec.pivot[1] + s * math.sin(a) + off * math.sin(normal)))
+    game.place_ball(
+        (
+            spec.pivot[0] + s * math.cos(a) + off * math.cos(normal),
+            spec.pivot[1] + s * math.sin(a) + off * math.sin(normal),
+        )
+    )
     game.advance(0.3)
     x, y, vx, vy = game.ball_state()
     along = (x - spec.pivot[0]) * math.cos(a) + (y - spec.pivot[1]) * math.sin(a)
@@ -143,8 +147,11 @@ def _segments(game):
     out = []
     for shape, name in game.table.names.items():
         # One-way gates are crossed on purpose; test_gate_is_one_way covers them.
-        if isinstance(shape, pymunk.Segment) and not shape.sensor and shape.collision_type not in (
-            DRAIN, RAMP, GATE):
+        if (
+            isinstance(shape, pymunk.Segment)
+            and not shape.sensor
+            and shape.collision_type not in (DRAIN, RAMP, GATE)
+        ):
             a, b = shape.a, shape.b
             if (b - a).length > 0.02:
                 on_ramp = shape.filter.categories == RAMP_LAYER
@@ -201,8 +208,11 @@ def test_no_tunnelling_through_walls_at_15_m_s(playfield):
             if not game.ball_in_play:
                 break
             x, y, *_ = game.ball_state()
-            if _within((x, y), a, b) and _side((x, y), a, b) * side0 < 0 and \
-                    _dist_to_line((x, y), a, b) < rad + r:
+            if (
+                _within((x, y), a, b)
+                and _side((x, y), a, b) * side0 < 0
+                and _dist_to_line((x, y), a, b) < rad + r
+            ):
                 crossed.append((name, start, (vx, vy)))
                 break
     assert trials > 80
@@ -255,8 +265,10 @@ def test_no_tunnelling_through_flippers_at_15_m_s(playfield):
         normal = a + bat.dir * math.pi / 2
         s = rng.uniform(0.2, 0.9) * spec.length
         dist = spec.base_radius + game.pf.ball.radius + rng.uniform(0.002, 0.03)
-        start = (spec.pivot[0] + s * math.cos(a) + dist * math.cos(normal),
-                 spec.pivot[1] + s * math.sin(a) + dist * math.sin(normal))
+        start = (
+            spec.pivot[0] + s * math.cos(a) + dist * math.cos(normal),
+            spec.pivot[1] + s * math.sin(a) + dist * math.sin(normal),
+        )
         v = (-15 * math.cos(normal), -15 * math.sin(normal))
         game.place_ball(start, v, rolling=False)
         if k % 3 == 0:
@@ -267,8 +279,7 @@ def test_no_tunnelling_through_flippers_at_15_m_s(playfield):
             if not game.ball_in_play:
                 break
             x, y, *_ = game.ball_state()
-            rel = ((x - spec.pivot[0]) * math.cos(normal) + (y - spec.pivot[1]) *
-                   math.sin(normal))
+            rel = (x - spec.pivot[0]) * math.cos(normal) + (y - spec.pivot[1]) * math.sin(normal)
             along = (x - spec.pivot[0]) * math.cos(a) + (y - spec.pivot[1]) * math.sin(a)
             if rel < 0 and 0 < along < spec.length and not game.bats[side].moving:
                 passed.append((k, start))
@@ -284,7 +295,7 @@ def test_same_seed_same_game_bit_for_bit():
         g.advance(0.7)
         g.release_plunger()
         trace = []
-        for i in range(600):
+        for _ in range(600):
             g.advance(0.01)
             x, y, vx, vy = g.ball_state()
             near = g.ball_in_play and y < 0.08 and vy < 0

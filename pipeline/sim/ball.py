@@ -52,14 +52,14 @@ class BallBody:
         self.in_space = False
         self.set_on_ramp(False)
 
-    def place(self, pos, vel=(0.0, 0.0), rolling: bool = True, spin: float = 0.0,
-              on_ramp: bool = False) -> None:
+    def place(
+        self, pos, vel=(0.0, 0.0), rolling: bool = True, spin: float = 0.0, on_ramp: bool = False
+    ) -> None:
         """Put the ball at ``pos`` with velocity ``vel``; ``rolling`` sets no slip at the patch,
         ``on_ramp`` puts it on a ramp's layer rather than on the playfield."""
         self.set_on_ramp(on_ramp)
         if not self.in_space:
-            self.space.add(self.body, self.shape, self.roll, self.contact, self.sink,
-                           self.gravity)
+            self.space.add(self.body, self.shape, self.roll, self.contact, self.sink, self.gravity)
             self.in_space = True
         self.body.position = pos
         self.body.velocity = vel
@@ -79,8 +79,9 @@ class BallBody:
     def remove(self) -> None:
         """Take the ball off the playfield (drained, or travelling along a ramp)."""
         if self.in_space:
-            self.space.remove(self.body, self.shape, self.roll, self.contact, self.sink,
-                              self.gravity)
+            self.space.remove(
+                self.body, self.shape, self.roll, self.contact, self.sink, self.gravity
+            )
             self.in_space = False
 
     @property

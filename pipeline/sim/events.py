@@ -18,8 +18,20 @@ BALL_START = "ball_start"
 GAME_OVER = "game_over"
 SCORE = "score"
 
-KINDS = (CONTACT, TARGET_HIT, RAMP_ENTER, RAMP_EXIT, KICK, FLIPPER, FLIPPER_HIT, PLUNGER, DRAIN,
-         BALL_START, GAME_OVER, SCORE)
+KINDS = (
+    CONTACT,
+    TARGET_HIT,
+    RAMP_ENTER,
+    RAMP_EXIT,
+    KICK,
+    FLIPPER,
+    FLIPPER_HIT,
+    PLUNGER,
+    DRAIN,
+    BALL_START,
+    GAME_OVER,
+    SCORE,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,5 +49,10 @@ class Event:
     detail: str = ""
 
     def as_dict(self) -> dict:
-        return {"t": self.t, "kind": self.kind, "element": self.element, "value": self.value,
-                "detail": self.detail}
+        return {
+            "t": self.t,
+            "kind": self.kind,
+            "element": self.element,
+            "value": self.value,
+            "detail": self.detail,
+        }

@@ -27,7 +27,6 @@ from pipeline.playfield import Coil, Flipper
 from pipeline.sim import kernel
 
 
-
 def bat_outline(f: Flipper) -> tuple[list[tuple[float, float]], float]:
     """The bat's blade in its own frame (pivot at origin, pointing along +x).
 
@@ -39,23 +38,39 @@ def bat_outline(f: Flipper) -> tuple[list[tuple[float, float]], float]:
     rho = f.tip_radius
     r = max(f.base_radius - rho, 1e-6)
     theta = math.acos(min(1.0, r / f.length))  # the tangent from the tip centre touches here
-    return [(f.length, 0.0), (r * math.cos(theta), r * math.sin(theta)),
-            (r * math.cos(theta), -r * math.sin(theta))], rho
+    return [
+        (f.length, 0.0),
+        (r * math.cos(theta), r * math.sin(theta)),
+        (r * math.cos(theta), -r * math.sin(theta)),
+    ], rho
 
 
 def bat_polygon(f: Flipper, points_per_circle: int = 24) -> list[tuple[float, float]]:
     """The whole outline as a plain convex polygon (counter-clockwise), for drawing."""
     verts, rho = bat_outline(f)
     circles = [(x, y, rho) for x, y in verts] + [(0.0, 0.0, f.base_radius)]
-    pts = sorted({(x + r * math.cos(2 * math.pi * k / points_per_circle),
-                   y + r * math.sin(2 * math.pi * k / points_per_circle))
-                  for x, y, r in circles for k in range(points_per_circle)})
+    pts = sorted(
+        {
+            (
+                x + r * math.cos(2 * math.pi * k / points_per_circle),
+                y + r * math.sin(2 * math.pi * k / points_per_circle),
+            )
+            for x, y, r in circles
+            for k in range(points_per_circle)
+        }
+    )
 
     def half(points):  # Andrew's monotone chain
         hull: list[tuple[float, float]] = []
         for p in points:
-            while len(hull) >= 2 and ((hull[-1][0] - hull[-2][0]) * (p[1] - hull[-2][1])
-                                      - (hull[-1][1] - hull[-2][1]) * (p[0] - hull[-2][0])) <= 0:
+            while (
+                len(hull) >= 2
+                and (
+                    (hull[-1][0] - hull[-2][0]) * (p[1] - hull[-2][1])
+                    - (hull[-1][1] - hull[-2][1]) * (p[0] - hull[-2][0])
+                )
+                <= 0
+            ):
                 hull.pop()
             hull.append(p)
         return hull[:-1]
@@ -71,8 +86,15 @@ class FlipperBat:
     per press, release or settle.
     """
 
-    def __init__(self, side: str, spec: Flipper, coil: Coil, space: pymunk.Space,
-                 material: tuple[float, float], state):
+    def __init__(
+        self,
+        side: str,
+        spec: Flipper,
+        coil: Coil,
+        space: pymunk.Space,
+        material: tuple[float, float],
+        state,
+    ):
         self.side = side
         self.spec = spec
         self.coil = coil
@@ -101,8 +123,16 @@ class FlipperBat:
         s.rest, s.up = self.rest, self.up
         s.eos = self.up - self.dir * math.radians(coil.eos_deg)
         s.tip_arm = spec.length + spec.tip_radius
-        for name in ("torque", "ramp_s", "ramp_start_fraction", "hold_torque", "return_torque",
-                     "eos_torque_fraction", "stop_restitution", "rest_restitution"):
+        for name in (
+            "torque",
+            "ramp_s",
+            "ramp_start_fraction",
+            "hold_torque",
+            "return_torque",
+            "eos_torque_fraction",
+            "stop_restitution",
+            "rest_restitution",
+        ):
             setattr(s, name, getattr(coil, name))
         s.moving = s.pressed = s.eos_latched = s.hit_stop = s.flags = 0
         s.strength = 1.0

@@ -47,8 +47,12 @@ class PinballGame:
     :class:`~pipeline.playfield.Playfield`. ``dt`` overrides the playfield's physics step.
     """
 
-    def __init__(self, playfield: str | Path | Playfield = "default", seed: int | None = None,
-                 dt: float | None = None):
+    def __init__(
+        self,
+        playfield: str | Path | Playfield = "default",
+        seed: int | None = None,
+        dt: float | None = None,
+    ):
         self.pf = playfield if isinstance(playfield, Playfield) else load_playfield(playfield)
         self.dt = float(dt if dt is not None else self.pf.physics.dt)
         if not 0 < self.dt <= 0.001:
@@ -74,7 +78,7 @@ class PinballGame:
         self._bat_of: dict[pymunk.Shape, str] = {}
         self._last_hit: dict[str, float] = {}
         storage, states = kernel.new_bats(len(SIDES))
-        for side, state in zip(SIDES, states):
+        for side, state in zip(SIDES, states, strict=True):
             spec = pf.flippers[side]
             mat = pf.materials[spec.material]
             bat = FlipperBat(side, spec, pf.coil, space, (mat.elasticity, mat.friction), state)
@@ -125,8 +129,10 @@ class PinballGame:
         if bat.press(self.t, self.rng):
             self._emit(ev.FLIPPER, f"flipper_{side}", detail="pressed")
             # A ball already lying on the bat starts no new contact: it is hit all the same.
-            if self.ball.in_space and bat.surface_distance(self.ball_state()[:2]) < \
-                    self.ball.radius + _TOUCH:
+            if (
+                self.ball.in_space
+                and bat.surface_distance(self.ball_state()[:2]) < self.ball.radius + _TOUCH
+            ):
                 self._emit(ev.FLIPPER_HIT, f"flipper_{side}")
 
     def release(self, side: str) -> None:
@@ -168,15 +174,16 @@ class PinballGame:
         self._emit(ev.PLUNGER, "plunger", speed, detail="release")
         return speed
 
-    def place_ball(self, pos, vel=(0.0, 0.0), rolling: bool = True,
-                   on_ramp: bool = False) -> None:
+    def place_ball(self, pos, vel=(0.0, 0.0), rolling: bool = True, on_ramp: bool = False) -> None:
         """Put the ball at ``pos`` (m) with velocity ``vel`` (m/s); rolling without slip
         unless ``rolling`` is False; on a ramp's layer when ``on_ramp``."""
         x, y = float(pos[0]), float(pos[1])
         tb = self.pf.table
         if not (tb.x_min < x < tb.x_max and tb.y_min < y < tb.y_max):
-            raise ValueError(f"ball position ({x:.3f}, {y:.3f}) m is outside the cabinet "
-                             f"x in ({tb.x_min}, {tb.x_max}), y in ({tb.y_min}, {tb.y_max})")
+            raise ValueError(
+                f"ball position ({x:.3f}, {y:.3f}) m is outside the cabinet "
+                f"x in ({tb.x_min}, {tb.x_max}), y in ({tb.y_min}, {tb.y_max})"
+            )
         self._timer = None
         self.ball.place((x, y), (float(vel[0]), float(vel[1])), rolling, on_ramp=on_ramp)
 
@@ -227,8 +234,14 @@ class PinballGame:
             if self._timer is not None:
                 k = max(1, min(k, int(math.ceil((self._timer[0] - self.t) / self.dt - 1e-9))))
             self.loop.set_ball(self.ball.in_space)
-            ran = self.loop.run(self.steps, k, self.dt, self.max_travel, phys.solver_iterations,
-                                phys.flipper_iterations)
+            ran = self.loop.run(
+                self.steps,
+                k,
+                self.dt,
+                self.max_travel,
+                phys.solver_iterations,
+                phys.flipper_iterations,
+            )
             done += ran
             self.steps += ran
             self.t = self.steps * self.dt
@@ -283,8 +296,11 @@ class PinballGame:
         p = self.ball.body.position
         in_front = (p.x - t.center[0]) * math.cos(f) + (p.y - t.center[1]) * math.sin(f) > 0
         now = self.now
-        if in_front and vn >= _HIT_MIN_SPEED and now - self._last_hit.get(name, -1.0) >= \
-                _HIT_COOLDOWN:
+        if (
+            in_front
+            and vn >= _HIT_MIN_SPEED
+            and now - self._last_hit.get(name, -1.0) >= _HIT_COOLDOWN
+        ):
             self._last_hit[name] = now
             self._emit(ev.TARGET_HIT, name, vn)
             self._award(name)
@@ -339,10 +355,10 @@ class PinballGame:
             self._emit(ev.RAMP_EXIT, back)
 
     # --- bookkeeping -------------------------------------------------------------------
-    def _emit(self, kind: str, element: str, value: float = 0.0, detail: str = "",
-              t: float | None = None) -> None:
-        self.events.append(Event(self.now if t is None else t, kind, element, float(value),
-                                 detail))
+    def _emit(
+        self, kind: str, element: str, value: float = 0.0, detail: str = "", t: float | None = None
+    ) -> None:
+        self.events.append(Event(self.now if t is None else t, kind, element, float(value), detail))
 
     @property
     def now(self) -> float:

@@ -35,9 +35,11 @@ try:
 except ImportError as _err:  # pragma: no cover - depends on the install
     _kffi = _klib = None
     if os.environ.get("PINBALL_KERNEL") != "python":
-        warnings.warn(f"C physics kernel not built ({_err}); the simulator runs ~5x slower. "
-                      "Reinstall with `pip install -e .` on a machine with a C compiler.",
-                      stacklevel=2)
+        warnings.warn(
+            f"C physics kernel not built ({_err}); the simulator runs ~5x slower. "
+            "Reinstall with `pip install -e .` on a machine with a C compiler.",
+            stacklevel=2,
+        )
 
 COMPILED = _klib is not None
 
@@ -45,10 +47,30 @@ COMPILED = _klib is not None
 class PyBatState:
     """A bat's state for the Python loop: the fields of ``pl_bat`` in kernel.h."""
 
-    __slots__ = ("body", "moving", "pressed", "dir", "eos_latched", "hit_stop", "flags", "rest",
-                 "up", "eos", "tip_arm", "torque", "ramp_s", "ramp_start_fraction",
-                 "hold_torque", "return_torque", "eos_torque_fraction", "stop_restitution",
-                 "rest_restitution", "strength", "press_time", "stroke_time")
+    __slots__ = (
+        "body",
+        "moving",
+        "pressed",
+        "dir",
+        "eos_latched",
+        "hit_stop",
+        "flags",
+        "rest",
+        "up",
+        "eos",
+        "tip_arm",
+        "torque",
+        "ramp_s",
+        "ramp_start_fraction",
+        "hold_torque",
+        "return_torque",
+        "eos_torque_fraction",
+        "stop_restitution",
+        "rest_restitution",
+        "strength",
+        "press_time",
+        "stroke_time",
+    )
 
     def __init__(self):
         for name in self.__slots__:
@@ -73,14 +95,16 @@ def body_handle(body):
 
 def _api():
     api = _kffi.new("pl_api *")
-    for field, name in (("space_step", "cpSpaceStep"),
-                        ("space_set_iterations", "cpSpaceSetIterations"),
-                        ("body_get_angle", "cpBodyGetAngle"),
-                        ("body_set_angle", "cpBodySetAngle"),
-                        ("body_get_angular_velocity", "cpBodyGetAngularVelocity"),
-                        ("body_set_angular_velocity", "cpBodySetAngularVelocity"),
-                        ("body_set_torque", "cpBodySetTorque"),
-                        ("body_get_velocity", "cpBodyGetVelocity")):
+    for field, name in (
+        ("space_step", "cpSpaceStep"),
+        ("space_set_iterations", "cpSpaceSetIterations"),
+        ("body_get_angle", "cpBodyGetAngle"),
+        ("body_set_angle", "cpBodySetAngle"),
+        ("body_get_angular_velocity", "cpBodyGetAngularVelocity"),
+        ("body_set_angular_velocity", "cpBodySetAngularVelocity"),
+        ("body_set_torque", "cpBodySetTorque"),
+        ("body_get_velocity", "cpBodyGetVelocity"),
+    ):
         ptr = int(_pffi.cast("uintptr_t", _pffi.addressof(_cp, name)))
         setattr(api, field, _kffi.cast(_kffi.typeof(getattr(api, field)), ptr))
     return api
@@ -97,8 +121,11 @@ class Loop:
         self.bats = bats_storage
         self.nbats = nbats
         self.stop = _kffi.new("int[1]") if COMPILED else [0]
-        self._space_c = _kffi.cast("void *", int(_pffi.cast("uintptr_t", space._space))) \
-            if COMPILED else space._space
+        self._space_c = (
+            _kffi.cast("void *", int(_pffi.cast("uintptr_t", space._space)))
+            if COMPILED
+            else space._space
+        )
         self._ball_handle = body_handle(ball_body)
         self._ball_c = None
 
@@ -106,17 +133,46 @@ class Loop:
         """Whether the ball, whose speed sizes the substeps, is on the table."""
         self._ball_c = self._ball_handle if in_play else None
 
-    def run(self, k0: int, n: int, dt: float, max_travel: float, iterations_idle: int,
-            iterations_moving: int) -> int:
+    def run(
+        self,
+        k0: int,
+        n: int,
+        dt: float,
+        max_travel: float,
+        iterations_idle: int,
+        iterations_moving: int,
+    ) -> int:
         """Run up to ``n`` steps from step index ``k0``; returns how many it ran."""
         self.space._locked = True  # pymunk's guard against adds/removes inside callbacks
         try:
             if COMPILED:
                 ball = self._ball_c if self._ball_c is not None else _kffi.NULL
-                return _klib.pl_run(_API, self._space_c, ball, self.bats, self.nbats, k0, n, dt,
-                                    max_travel, iterations_idle, iterations_moving, self.stop)
-            return run_python(self._space_c, self._ball_c, self.bats, k0, n, dt, max_travel,
-                              iterations_idle, iterations_moving, self.stop)
+                return _klib.pl_run(
+                    _API,
+                    self._space_c,
+                    ball,
+                    self.bats,
+                    self.nbats,
+                    k0,
+                    n,
+                    dt,
+                    max_travel,
+                    iterations_idle,
+                    iterations_moving,
+                    self.stop,
+                )
+            return run_python(
+                self._space_c,
+                self._ball_c,
+                self.bats,
+                k0,
+                n,
+                dt,
+                max_travel,
+                iterations_idle,
+                iterations_moving,
+                self.stop,
+            )
         finally:
             self.space._locked = False
 
@@ -171,8 +227,9 @@ def _after_substep(b, t: float) -> int:
     return fl
 
 
-def run_python(space, ball, bats, k0, n, dt, max_travel, iterations_idle, iterations_moving,
-               stop) -> int:
+def run_python(
+    space, ball, bats, k0, n, dt, max_travel, iterations_idle, iterations_moving, stop
+) -> int:
     """kernel.c's ``pl_run`` in Python."""
     step = _cp.cpSpaceStep
     for i in range(n):

@@ -40,7 +40,7 @@ class Table:
 
 def _segments(space: pymunk.Space, points, radius: float, closed: bool = False):
     pts = list(points) + ([points[0]] if closed else [])
-    return [pymunk.Segment(space.static_body, a, b, radius) for a, b in zip(pts, pts[1:])]
+    return [pymunk.Segment(space.static_body, a, b, radius) for a, b in zip(pts, pts[1:], strict=False)]
 
 
 def build_table(pf: Playfield, space: pymunk.Space) -> Table:
@@ -66,11 +66,13 @@ def build_table(pf: Playfield, space: pymunk.Space) -> Table:
     ramp_filter = pymunk.ShapeFilter(categories=RAMP_LAYER)
     for name, r in pf.ramps.items():
         for w in r.walls:
-            for seg in add(_segments(space, w.points, w.thickness / 2, w.closed), w.name,
-                           w.material):
+            for seg in add(
+                _segments(space, w.points, w.thickness / 2, w.closed), w.name, w.material
+            ):
                 seg.filter = ramp_filter
-        exit_line = add(_segments(space, list(r.exit), 0.002), f"{name}_ramp_exit", None,
-                        RAMP_EXIT, sensor=True)
+        exit_line = add(
+            _segments(space, list(r.exit), 0.002), f"{name}_ramp_exit", None, RAMP_EXIT, sensor=True
+        )
         exit_line[0].filter = ramp_filter
 
     for g in pf.gates:
@@ -86,16 +88,24 @@ def build_table(pf: Playfield, space: pymunk.Space) -> Table:
             a, b = s.points[k], s.points[(k + 1) % 3]
             edge = {k, (k + 1) % 3}
             is_kick = edge == {i, j}
-            seg = add(_segments(space, [a, b], rubber_r), s.name, s.material,
-                      KICKER if is_kick else WALL)[0]
+            seg = add(
+                _segments(space, [a, b], rubber_r), s.name, s.material, KICKER if is_kick else WALL
+            )[0]
             if is_kick:
-                table.kickers[seg] = Kicker(s.name, s.kick_speed, s.cooldown_s, m.elasticity,
-                                            normal=_outward_normal(a, b, s.points))
+                table.kickers[seg] = Kicker(
+                    s.name,
+                    s.kick_speed,
+                    s.cooldown_s,
+                    m.elasticity,
+                    normal=_outward_normal(a, b, s.points),
+                )
     for b in pf.bumpers:
-        shape = add([pymunk.Circle(space.static_body, b.radius, b.center)], b.name, b.material,
-                    KICKER)[0]
-        table.kickers[shape] = Kicker(b.name, b.kick_speed, b.cooldown_s,
-                                      mats[b.material].elasticity, center=b.center)
+        shape = add(
+            [pymunk.Circle(space.static_body, b.radius, b.center)], b.name, b.material, KICKER
+        )[0]
+        table.kickers[shape] = Kicker(
+            b.name, b.kick_speed, b.cooldown_s, mats[b.material].elasticity, center=b.center
+        )
 
     for name, t in pf.targets.items():
         nx, ny = math.cos(math.radians(t.facing_deg)), math.sin(math.radians(t.facing_deg))
@@ -125,8 +135,10 @@ def build_table(pf: Playfield, space: pymunk.Space) -> Table:
     # The drain: a sensor box below the drain line across the whole cabinet.
     tb = pf.table
     y = pf.drain.y
-    box = pymunk.Poly(space.static_body, [(tb.x_min, y), (tb.x_max, y), (tb.x_max, y - 0.06),
-                                          (tb.x_min, y - 0.06)])
+    box = pymunk.Poly(
+        space.static_body,
+        [(tb.x_min, y), (tb.x_max, y), (tb.x_max, y - 0.06), (tb.x_min, y - 0.06)],
+    )
     add([box], "drain", None, DRAIN, sensor=True)
 
     # The plunger tip: the ball rests on it in the shooter lane.
@@ -134,8 +146,11 @@ def build_table(pf: Playfield, space: pymunk.Space) -> Table:
     r = pf.ball.radius
     tip_y = by - r - 0.004
     w = pf.plunger.lane_width / 2
-    add(_segments(space, [(bx - w + 0.004, tip_y), (bx + w - 0.004, tip_y)], 0.004), "plunger",
-        "plunger_tip" if "plunger_tip" in mats else None)
+    add(
+        _segments(space, [(bx - w + 0.004, tip_y), (bx + w - 0.004, tip_y)], 0.004),
+        "plunger",
+        "plunger_tip" if "plunger_tip" in mats else None,
+    )
     return table
 
 

@@ -40,7 +40,9 @@ class Table:
 
 def _segments(space: pymunk.Space, points, radius: float, closed: bool = False):
     pts = list(points) + ([points[0]] if closed else [])
-    return [pymunk.Segment(space.static_body, a, b, radius) for a, b in zip(pts, pts[1:], strict=False)]
+    return [
+        pymunk.Segment(space.static_body, a, b, radius) for a, b in zip(pts, pts[1:], strict=False)
+    ]
 
 
 def build_table(pf: Playfield, space: pymunk.Space) -> Table:

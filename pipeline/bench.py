@@ -13,17 +13,16 @@ Speed is measured here and only here, never asserted in a test: these machines a
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
-import tempfile
 import time
 from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
+from pipeline.io import write_json
 from pipeline.sim import events as ev
 from pipeline.sim.game import PinballGame
 from pipeline.sim.parallel import run_parallel
@@ -271,19 +270,6 @@ def table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def _write_json(path: Path, data: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def main(argv: list[str] | None = None) -> int:
     """Command line: ``python -m pipeline.bench [--quick] [--out FILE] [--playfield NAME]``."""
     ap = argparse.ArgumentParser(prog="pipeline.bench", description=__doc__.splitlines()[0])
@@ -292,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--playfield", default="default")
     args = ap.parse_args(argv)
     result = run_bench(args.quick, args.playfield)
-    _write_json(args.out, result)
+    write_json(args.out, result)
     print(table(result))
     print(f"written: {args.out}")
     return 0

@@ -193,11 +193,7 @@ class TableView:
 
 def _bat_points(spec) -> list[tuple[float, float]]:
     """The bat's outline as a polygon in its own frame (pivot at origin, along +x)."""
-    if hasattr(flipper, "bat_polygon"):  # the rounded outline, finely segmented for drawing
-        return flipper.bat_polygon(spec)
-    outline = flipper.bat_outline(spec)
-    # bat_outline gives (vertices, rounding radius) where the collision shape is rounded.
-    return outline[0] if isinstance(outline, tuple) else outline
+    return flipper.bat_polygon(spec)
 
 
 class PlaySession:

@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 import zlib
 from collections import Counter
 from collections.abc import Sequence
@@ -25,6 +23,7 @@ import pyarrow.parquet as pq
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from pipeline.io import atomic_write
 from pipeline.playfield import available_playfields, load_playfield
 from pipeline.sim import events as ev
 from pipeline.sim.parallel import run_parallel
@@ -161,19 +160,6 @@ def metrics(results: Sequence[GameResult]) -> dict:
     return out
 
 
-def _atomic_write(path: Path, write) -> None:
-    """Call ``write(tmp_path)`` and move the result over ``path`` in one step."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def run(params_path: Path, root: Path, processes: int | None = None, progress: bool = True) -> dict:
     """Play every game of the stage and write its outputs under ``root``; returns metrics."""
     p, sim = load_params(params_path)
@@ -182,10 +168,10 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
         play_scripted_game, tasks, processes=processes, progress=progress, desc="simulate"
     )
     table = events_table(results)
-    _atomic_write(root / EVENTS_PATH, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
+    atomic_write(root / EVENTS_PATH, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
     report = metrics(results)
     text = json.dumps(report, indent=2, sort_keys=True) + "\n"
-    _atomic_write(root / METRICS_PATH, lambda tmp: Path(tmp).write_text(text))
+    atomic_write(root / METRICS_PATH, lambda tmp: Path(tmp).write_text(text))
     return report
 
 

@@ -123,16 +123,7 @@ class FlipperBat:
         s.rest, s.up = self.rest, self.up
         s.eos = self.up - self.dir * math.radians(coil.eos_deg)
         s.tip_arm = spec.length + spec.tip_radius
-        for name in (
-            "torque",
-            "ramp_s",
-            "ramp_start_fraction",
-            "hold_torque",
-            "return_torque",
-            "eos_torque_fraction",
-            "stop_restitution",
-            "rest_restitution",
-        ):
+        for name in kernel.COIL_FIELDS:
             setattr(s, name, getattr(coil, name))
         s.moving = s.pressed = s.eos_latched = s.hit_stop = s.flags = 0
         s.strength = 1.0

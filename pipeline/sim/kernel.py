@@ -36,7 +36,7 @@ except ImportError as _err:  # pragma: no cover - depends on the install
     _kffi = _klib = None
     if os.environ.get("PINBALL_KERNEL") != "python":
         warnings.warn(
-            f"C physics kernel not built ({_err}); the simulator runs ~5x slower. "
+            f"C physics kernel not built ({_err}); the simulator runs ~3.5x slower. "
             "Reinstall with `pip install -e .` on a machine with a C compiler.",
             stacklevel=2,
         )
@@ -44,33 +44,25 @@ except ImportError as _err:  # pragma: no cover - depends on the install
 COMPILED = _klib is not None
 
 
+# The coil's parameters, copied from the playfield into each bat's state.
+COIL_FIELDS = (
+    "torque",
+    "ramp_s",
+    "ramp_start_fraction",
+    "hold_torque",
+    "return_torque",
+    "eos_torque_fraction",
+    "stop_restitution",
+    "rest_restitution",
+)
+
+
 class PyBatState:
     """A bat's state for the Python loop: the fields of ``pl_bat`` in kernel.h."""
 
-    __slots__ = (
-        "body",
-        "moving",
-        "pressed",
-        "dir",
-        "eos_latched",
-        "hit_stop",
-        "flags",
-        "rest",
-        "up",
-        "eos",
-        "tip_arm",
-        "torque",
-        "ramp_s",
-        "ramp_start_fraction",
-        "hold_torque",
-        "return_torque",
-        "eos_torque_fraction",
-        "stop_restitution",
-        "rest_restitution",
-        "strength",
-        "press_time",
-        "stroke_time",
-    )
+    __slots__ = (("body", "moving", "pressed", "dir", "eos_latched", "hit_stop", "flags",
+                  "rest", "up", "eos", "tip_arm") + COIL_FIELDS
+                 + ("strength", "press_time", "stroke_time"))  # fmt: skip
 
     def __init__(self):
         for name in self.__slots__:

@@ -26,6 +26,7 @@ import numpy as np
 import pymunk
 
 from pipeline.playfield import Playfield
+from pipeline.sim.flipper import bat_polygon
 from pipeline.sim.game import SIDES, PinballGame
 
 View = tuple[float, float, float, float]  # x0, x1, y0, y1 in playfield metres
@@ -287,10 +288,10 @@ class _BatSprites:
     def __init__(self, bat, r: Renderer):
         self.r = r
         self.pivot = bat.spec.pivot
-        # Drawn from the bat's collision shape (a polygon, possibly rounded by a radius),
-        # so the picture is what the ball bounces off.
-        self.outline = np.asarray([tuple(v) for v in bat.shape.get_vertices()], np.float64)
-        self.rounding = float(bat.shape.radius)
+        # The bat's whole outline (blade and base circle), so the picture is what the ball
+        # bounces off.
+        self.outline = np.asarray(bat_polygon(bat.spec), np.float64)
+        self.rounding = 0.0
         self.rest, self.up = bat.rest, bat.up
         self.masks: dict[int, tuple] = {}
 

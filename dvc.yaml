@@ -14,3 +14,13 @@ stages:
     metrics:
       - reports/metrics/simulate.json:
           cache: false
+  report:
+    cmd: python -m stages.report
+    deps:
+      - stages/report.py
+      - pipeline/report
+      - datasets/simulate/events.parquet
+      - reports/metrics/simulate.json
+    outs:
+      - reports/report.html:
+          cache: false

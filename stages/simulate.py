@@ -145,7 +145,6 @@ def metrics(results: Sequence[GameResult]) -> dict:
                 elif e.kind == ev.FLIPPER and e.detail == "pressed":
                     flips += 1
         sim_s = sum(r.sim_s for r in mine)
-        wall_s = sum(r.wall_s for r in mine)
         out[name] = {
             "games": len(mine),
             "games_finished": sum(r.game_over for r in mine),
@@ -154,8 +153,6 @@ def metrics(results: Sequence[GameResult]) -> dict:
             "drains": kinds[ev.DRAIN],
             "flips": flips,
             "target_hits": hits,
-            # Per worker process: wall time is measured inside each game, not end to end.
-            "sim_s_per_wall_s": sim_s / wall_s if wall_s > 0 else None,
         }
     return out
 

@@ -50,13 +50,14 @@ def test_stage_writes_events_and_metrics(tmp_path):
     assert set(m["target_hits"]) == {"A", "B", "C", "D"}
     assert 0 < m["mean_game_s"] <= 4.0
     assert m["drains"] == int((df["kind"] == ev.DRAIN).sum())
-    assert m["sim_s_per_wall_s"] > 0
     # Atomic writes leave no temporary files behind.
     assert not [p for p in (tmp_path / "a").rglob("*.tmp")]
 
     # Same params, same bytes, whatever the number of processes.
     assert _main(params, tmp_path / "b", processes=1) == 0
     assert (tmp_path / "b" / simulate.EVENTS_PATH).read_bytes() == events.read_bytes()
+    metrics_a = (tmp_path / "a" / simulate.METRICS_PATH).read_bytes()
+    assert (tmp_path / "b" / simulate.METRICS_PATH).read_bytes() == metrics_a
 
 
 def test_more_games_leave_the_first_ones_unchanged(tmp_path):

@@ -1,0 +1,81 @@
+"""dvc stage ``report``: the HTML report, one section per experiment whose outputs exist.
+
+Reads the stage outputs named in ``dvc.yaml`` and writes ``reports/report.html``, a single
+self-contained file (figures embedded) to open in any browser. Each section builder takes
+the repository root and returns a :class:`~pipeline.report.html.Section`, or None when its
+experiment has not produced outputs (so a partial pipeline still gets a report).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import pyarrow.parquet as pq
+
+from pipeline.report.html import Section, write_report
+from stages import simulate
+
+REPORT_PATH = Path("reports/report.html")
+TITLE = "pinball-lab report"
+
+
+def simulator_section(root: Path) -> Section | None:
+    """Scripted games on every playfield: scores, game lengths, target hits."""
+    metrics_path, events_path = root / simulate.METRICS_PATH, root / simulate.EVENTS_PATH
+    if not metrics_path.is_file() or not events_path.is_file():
+        return None
+    m = json.loads(metrics_path.read_text())
+    s = Section("Simulator: scripted games")
+    s.text(
+        "A scripted player (auto plunge, flip when the ball comes down onto a flipper) plays "
+        "whole games on every playfield of params.yaml's simulate section. It is a baseline "
+        "of what the table does, not a good player."
+    )
+    targets = sorted({t for v in m.values() for t in v["target_hits"]})
+    rows = [
+        [name, v["games"], v["mean_score"], v["mean_game_s"], v["drains"], v["flips"]]
+        + [v["target_hits"].get(t, 0) for t in targets]
+        for name, v in m.items()
+    ]
+    s.table(
+        ["playfield", "games", "mean score", "mean game (s)", "drains", "flips"]
+        + [f"hits {t}" for t in targets],
+        rows,
+    )
+    df = pq.read_table(events_path).to_pandas()
+    fig, axes = plt.subplots(1, len(m), figsize=(5.5 * len(m), 3.4), squeeze=False)
+    for ax, name in zip(axes[0], m, strict=True):
+        mine = df[(df.playfield == name) & (df.kind == "score")]
+        for game, g in mine.groupby("game"):
+            ax.step(g.t, g.value.cumsum(), where="post", label=f"game {game}")
+        ax.set(title=name, xlabel="simulated time (s)", ylabel="score")
+        ax.legend(fontsize=8)
+    s.figure(fig, "Score over each scripted game.")
+    return s
+
+
+SECTIONS: list[Callable[[Path], Section | None]] = [simulator_section]
+
+
+def build(root: Path) -> list[Section]:
+    """Every section whose experiment has outputs under ``root``."""
+    return [s for s in (make(root) for make in SECTIONS) if s is not None]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="stages.report", description=__doc__.splitlines()[0])
+    ap.add_argument("--root", type=Path, default=Path("."), help="repository root")
+    args = ap.parse_args(argv)
+    sections = build(args.root)
+    write_report(args.root / REPORT_PATH, TITLE, sections)
+    print(f"report: {len(sections)} section(s) -> {args.root / REPORT_PATH}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -14,6 +14,66 @@ stages:
     metrics:
       - reports/metrics/simulate.json:
           cache: false
+  rl_image:
+    cmd: python -m stages.rl_image
+    deps:
+      - stages/rl_image.py
+      - stages/_rl_stage.py
+      - pipeline/rl
+      - pipeline/sim
+      - playfields
+    params:
+      - rl
+    outs:
+      - datasets/rl/image
+    metrics:
+      - reports/metrics/rl_image.json:
+          cache: false
+  rl_features:
+    cmd: python -m stages.rl_features
+    deps:
+      - stages/rl_features.py
+      - stages/_rl_stage.py
+      - pipeline/rl
+      - pipeline/sim
+      - playfields
+    params:
+      - rl
+    outs:
+      - datasets/rl/features
+    metrics:
+      - reports/metrics/rl_features.json:
+          cache: false
+  rl_modular:
+    cmd: python -m stages.rl_modular
+    deps:
+      - stages/rl_modular.py
+      - stages/_rl_stage.py
+      - pipeline/rl
+      - pipeline/sim
+      - playfields
+    params:
+      - rl
+    outs:
+      - datasets/rl/modular
+    metrics:
+      - reports/metrics/rl_modular.json:
+          cache: false
+  rl_peer:
+    cmd: python -m stages.rl_peer
+    deps:
+      - stages/rl_peer.py
+      - stages/_rl_stage.py
+      - pipeline/rl
+      - pipeline/sim
+      - playfields
+    params:
+      - rl
+    outs:
+      - datasets/rl/peer
+    metrics:
+      - reports/metrics/rl_peer.json:
+          cache: false
   report:
     cmd: python -m stages.report
     deps:
@@ -21,6 +81,10 @@ stages:
       - pipeline/report
       - datasets/simulate/events.parquet
       - reports/metrics/simulate.json
+      - datasets/rl/image
+      - datasets/rl/features
+      - datasets/rl/modular
+      - datasets/rl/peer
     outs:
       - reports/report.html:
           cache: false

@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt
 import pyarrow.parquet as pq
 
 from pipeline.report.html import Section, write_report
+from pipeline.report.rl import rl_section
 from stages import simulate
 
 REPORT_PATH = Path("reports/report.html")
@@ -59,7 +60,7 @@ def simulator_section(root: Path) -> Section | None:
     return s
 
 
-SECTIONS: list[Callable[[Path], Section | None]] = [simulator_section]
+SECTIONS: list[Callable[[Path], Section | None]] = [simulator_section, rl_section]
 
 
 def build(root: Path) -> list[Section]:

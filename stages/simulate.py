@@ -144,7 +144,6 @@ def metrics(results: Sequence[GameResult]) -> dict:
                     hits[e.element] = hits.get(e.element, 0) + 1
                 elif e.kind == ev.FLIPPER and e.detail == "pressed":
                     flips += 1
-        sim_s = sum(r.sim_s for r in mine)
         out[name] = {
             "games": len(mine),
             "games_finished": sum(r.game_over for r in mine),

@@ -238,9 +238,10 @@ class PinballEnv(gym.Env):
         swings = sum(1 for e in events if e.kind == ev.FLIPPER and e.detail == "pressed")
         drained = any(e.kind == ev.DRAIN for e in events)
         terminated = drained
+        # Tracked in every task: the modular controller (section 3.6.2) hands over on it.
+        cradled = self._update_cradle()
         if self.task == "cradle":
             reward = rw.cradle_flip * swings
-            cradled = self._update_cradle()
             if cradled:
                 reward += rw.cradled
                 terminated = True

@@ -1,0 +1,142 @@
+"""Report section of the model-free experiments (thesis chapter 3, Figures 3.3 to 3.8)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+
+from pipeline.report.html import Section
+
+RESULTS = Path("datasets/rl")
+
+
+def _load(root: Path, name: str) -> dict | None:
+    path = root / RESULTS / name / "results.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _curves(ax, runs, key: str, label: str) -> None:
+    for run in runs:
+        h = [r for r in run["history"] if r.get(key) is not None]
+        ax.plot([r["samples"] for r in h], [r[key] for r in h], marker="o", ms=3,
+                label=run["name"])  # fmt: skip
+    ax.set(xlabel="training samples", ylabel=label)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+
+
+def _curve_figure(runs, title: str):
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.4))
+    _curves(a, runs, "eval_mean_return", "greedy return per game")
+    _curves(b, runs, "eval_hit_rate", "target hits per game")
+    fig.suptitle(title)
+    return fig
+
+
+def samples_to_reach(history: list[dict], level: float, key: str = "eval_hit_rate") -> int | None:
+    """Samples at the first save point whose ``key`` reaches ``level``; None if none does."""
+    for r in history:
+        if r.get(key) is not None and r[key] >= level:
+            return r["samples"]
+    return None
+
+
+def rl_section(root: Path) -> Section | None:
+    """Learning curves and final scores of every RL experiment that has results."""
+    image, feats, modular, peer = (_load(root, n) for n in ("image", "features", "modular",
+                                                            "peer"))  # fmt: skip
+    if not any((image, feats, modular, peer)):
+        return None
+    s = Section("Model-free learning (thesis chapter 3)")
+    budget = next(r for r in (image, feats, modular, peer) if r)["params"]["budget"]
+    s.text(
+        f"DQN agents trained with the '{budget}' budget of params.yaml (rl.budget). Each point "
+        "is a save point: the greedy agent evaluated on the same seeded games every time. "
+        "Rewards of Table 3.2 (swing -0.9, flipper hits the ball +1, target +10) and 3.5."
+    )
+    rows = []
+    for res in (image, feats, modular, peer):
+        for run in (res or {}).get("runs", []):
+            last = run["history"][-1]
+            rows.append([run["name"], run["samples"], last.get("eval_mean_return"),
+                         last.get("eval_hit_rate"), last.get("eval_mean_flips"),
+                         run["samples_per_s"]])  # fmt: skip
+    s.table(["run", "samples", "final return", "hits/game", "flips/game", "samples/s"], rows,
+            caption="Final save point of every run")  # fmt: skip
+    if image:
+        s.figure(
+            _curve_figure(image["runs"], "Image-based DQN (cf. Figure 3.3)"),
+            "Image DQN: return and target hits per evaluation game vs samples.",
+        )
+    if feats:
+        s.figure(_curve_figure(feats["runs"], "Motion-feature DQN, three incentives "
+                               "(cf. Figure 3.4)"),
+                 "Feature DQN with the original, field-based (eq 3.7) and horizontal-line "
+                 "(eq 3.8) incentives.")  # fmt: skip
+    if image and feats:
+        img = image["runs"][0]
+        level = img["history"][-1]["eval_hit_rate"]
+        base = next(r for r in feats["runs"] if r["name"] == "features_none")
+        reach = samples_to_reach(base["history"], level)
+        ratio = reach / img["samples"] if reach else math.nan
+        s.text(
+            f"Finding of section 3.5: the image agent ends at {level:.2f} target hits per game "
+            f"after {img['samples']:,} samples; the feature agent (no incentive) reaches that "
+            + (
+                f"after {reach:,} samples, {ratio:.2f} of the image agent's (thesis: 1/4)."
+                if reach
+                else "at none of its save points."
+            )
+        )
+    if modular:
+        s.figure(
+            _curve_figure(
+                modular["runs"], "Cradle, shoot-from-cradle and direct agents (cf. Figures 3.5-3.7)"
+            ),
+            "The modular scheme's two agents and the direct agent, each on its own task.",
+        )
+        lg = modular["long_games"]
+        if lg:
+            fig, ax = plt.subplots(figsize=(6, 3.4))
+            xs = [g["samples"] for g in lg]
+            ax.plot(xs, [g["modular"]["score"] for g in lg], marker="o", label="modular")
+            ax.plot(xs, [g["direct"]["score"] for g in lg], marker="s", label="direct")
+            ax.set(xlabel="training samples of each agent",
+                   ylabel=f"score in {modular['long_game_s']:.0f} s (10 per hit)",
+                   title="Modular vs direct (cf. Figure 3.8)")  # fmt: skip
+            ax.grid(alpha=0.3)
+            ax.legend()
+            s.figure(
+                fig,
+                "Long games with random targets: the rule-based modular combination "
+                "against the direct agent, at save points of their training.",
+            )
+            first = lg[0]
+            s.text(
+                f"At the first compared save point ({first['samples']:,} samples) the modular "
+                f"scheme scored {first['modular']['score']} and the direct agent "
+                f"{first['direct']['score']} (thesis: modular ahead early)."
+            )
+    if peer:
+        fig = _curve_figure(peer["runs"], "Ours vs Stable-Baselines3 DQN")
+        s.figure(fig, "Same env, budget, seeds and evaluation games.")
+        sm = peer["summary"]
+        s.table(
+            ["agent", "samples/s", "final return", "mean return over save points"],
+            [
+                [
+                    k,
+                    v["samples_per_s"],
+                    v["final_eval_mean_return"],
+                    v["mean_eval_return_over_save_points"],
+                ]
+                for k, v in sm.items()
+                if isinstance(v, dict)
+            ],  # fmt: skip
+            caption="Peer comparison; speed ratio ours/SB3 = "
+            f"{sm['speed_ratio_ours_over_sb3']:.2f}",
+        )
+    return s

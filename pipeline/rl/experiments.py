@@ -1,0 +1,157 @@
+"""The model-free experiments of thesis chapter 3, as the ``rl_*`` dvc stages run them.
+
+Each experiment trains one or more DQN agents with :func:`pipeline.rl.dqn.train` and returns
+plain records (JSON-ready): the per-save-point history of every run and a summary. The
+``budget`` decides the size: ``small`` fits all RL stages in a few minutes of a 2-core CPU
+(the default of ``dvc repro``); ``thesis`` is the thesis' own (2e6 image samples, 5e5
+feature samples, evaluation on 50 games).
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from pipeline.rl.config import DQNConfig
+from pipeline.rl.dqn import load_q_network, train
+from pipeline.rl.evaluate import greedy_policy
+from pipeline.rl.modular import ModularController, long_game
+
+INCENTIVES = ("none", "field", "horizontal")
+
+
+class RunSize(BaseModel):
+    """Budget of one kind of run in the ``small`` preset."""
+
+    model_config = ConfigDict(extra="forbid")
+    samples: int = Field(gt=0)
+    save_every: int = Field(gt=0)
+    eval_games: int = Field(ge=1)
+
+
+class RLParams(BaseModel):
+    """``params.yaml``'s ``rl`` section."""
+
+    model_config = ConfigDict(extra="forbid")
+    seed: int = 7
+    budget: Literal["small", "thesis"] = "small"
+    playfield: str = "default"
+    decision_hz: float = Field(50.0, gt=0)
+    target: str = "A"  # the one scoring target of section 3.3
+    incentive_c: float = 1.0  # C of eqs 3.7 and 3.8
+    image: RunSize
+    features: RunSize
+    modular: RunSize
+    long_game_s: float = Field(100.0, gt=0)  # small budget; the thesis budget plays 1000 s
+    long_game_points: int = Field(4, ge=1)  # save points at which the long games are played
+
+
+def config(p: RLParams, size: RunSize, obs: str, task: str, **env: Any) -> DQNConfig:
+    """The DQN configuration of one run: the budget's preset with this run's env."""
+    env_kwargs = {"obs": obs, "task": task, "playfield": p.playfield,
+                  "decision_hz": p.decision_hz, **env}  # fmt: skip
+    if p.budget == "thesis":
+        preset = DQNConfig.thesis_image if obs == "pixels" else DQNConfig.thesis_features
+        return preset(env_kwargs=env_kwargs, seed=p.seed)
+    small = dict(
+        total_steps=size.samples,
+        save_every=size.save_every,
+        eval_games=size.eval_games,
+        learning_starts=min(1000, size.samples // 10),
+    )
+    if obs == "pixels":  # frames are 28 KB a transition: a smaller memory
+        small.update(buffer_size=min(10_000, size.samples), train_frequency=4)
+    return DQNConfig(env_kwargs=env_kwargs, seed=p.seed, **small)
+
+
+def _run(cfg: DQNConfig, name: str, checkpoints: Path | None, keep_nets: bool = False):
+    cfg = cfg.replace(checkpoint_dir=str(checkpoints / name) if checkpoints else None)
+    nets: list[tuple[int, dict]] = []
+
+    def keep(record, q_network):
+        if keep_nets:
+            nets.append((record["samples"], copy.deepcopy(q_network.state_dict())))
+
+    result = train(cfg, progress=True, on_save_point=keep)
+    record = {
+        "name": name,
+        "config": cfg.to_dict(),
+        "history": result.history,
+        "episodes": result.episodes,
+        "samples": result.samples,
+        "wall_s": result.wall_s,
+        "samples_per_s": result.samples_per_s,
+    }
+    return record, nets, result
+
+
+def image_dqn(p: RLParams, checkpoints: Path | None = None) -> dict:
+    """Section 3.4: the CNN agent on the pixels of the flipper camera, one target."""
+    cfg = config(p, p.image, "pixels", "target", target=p.target)
+    record, _, _ = _run(cfg, "image", checkpoints)
+    return {"runs": [record]}
+
+
+def feature_dqn(p: RLParams, checkpoints: Path | None = None) -> dict:
+    """Section 3.5: the MLP agent on the motion features, with each incentive scheme."""
+    runs = []
+    for incentive in INCENTIVES:
+        cfg = config(p, p.features, "features", "target", target=p.target,
+                     incentive=incentive, incentive_c=p.incentive_c)  # fmt: skip
+        runs.append(_run(cfg, f"features_{incentive}", checkpoints)[0])
+    return {"runs": runs}
+
+
+def modular_vs_direct(p: RLParams, checkpoints: Path | None = None) -> dict:
+    """Section 3.6: cradle, shoot-from-cradle and direct agents; then, at some save points,
+    the rule-based modular combination against the direct agent in long games."""
+    runs, nets = [], {}
+    for task in ("cradle", "shoot_from_cradle", "direct"):
+        cfg = config(p, p.modular, "features", task)
+        record, kept, _ = _run(cfg, task, checkpoints, keep_nets=True)
+        runs.append(record)
+        nets[task] = kept
+    seconds = 1000.0 if p.budget == "thesis" else p.long_game_s  # section 3.6.2: 1000 s
+    # The same save points of the three runs (they share the schedule).
+    n = min(len(v) for v in nets.values())
+    step = max(1, n // p.long_game_points)
+    picks = list(range(step - 1, n, step))[-p.long_game_points :]
+    comparison = []
+    for k in picks:
+        samples = nets["direct"][k][0]
+        policies = {}
+        for task in nets:
+            bundle = {"network": "mlp", "q_network": nets[task][k][1],
+                      "config": runs[0]["config"]}  # fmt: skip
+            policies[task] = greedy_policy(load_q_network(bundle))
+        seed = p.seed + 10_000 + k
+        modular = ModularController(policies["cradle"], policies["shoot_from_cradle"])
+        m = long_game(modular, seconds, seed, p.playfield, p.decision_hz)
+        d = long_game(policies["direct"], seconds, seed, p.playfield, p.decision_hz)
+        comparison.append({"samples": samples, "modular": m, "direct": d})
+    return {"runs": runs, "long_games": comparison, "long_game_s": seconds}
+
+
+def peer_comparison(p: RLParams, checkpoints: Path | None = None) -> dict:
+    """Ours against Stable-Baselines3's DQN: same env, budget, seeds and evaluation games."""
+    from pipeline.rl.peer import area_under_curve, sb3_dqn
+
+    cfg = config(p, p.features, "features", "target", target=p.target)
+    ours, _, result = _run(cfg, "ours", None)
+    theirs = sb3_dqn(cfg, games_per_sample=len(result.episodes) / max(result.samples, 1))
+    summary = {
+        run["name"]: {
+            "samples_per_s": run["samples_per_s"],
+            "final_eval_mean_return": run["history"][-1]["eval_mean_return"],
+            "final_eval_hit_rate": run["history"][-1]["eval_hit_rate"],
+            "mean_eval_return_over_save_points": area_under_curve(run["history"]),
+        }
+        for run in (ours, theirs)
+    }
+    summary["speed_ratio_ours_over_sb3"] = (
+        summary["ours"]["samples_per_s"] / summary["sb3_dqn"]["samples_per_s"]
+    )
+    return {"runs": [ours, theirs], "summary": summary}

@@ -1,0 +1,105 @@
+"""Modular control of thesis section 3.6.2, and the long games that compare it with a direct agent.
+
+The modular scheme chains two agents with a simple rule: the *cradle* agent plays until the
+ball lies cradled on a held-up flipper; then the *shoot* agent takes over and shoots; a hit
+of the target, or the ball falling back down the playfield, hands control back to the cradle
+agent. The direct agent plays alone throughout.
+
+:func:`long_game` plays one such game for ``seconds`` of simulated time (thesis: 1000 s, 10
+points per hit of the target): a drained ball is dropped again at a random point and a hit
+target is replaced by a new random one, so that the score counts aimed shots only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.sim.env import PinballEnv
+
+Policy = Callable[[np.ndarray], int]
+POINTS_PER_HIT = 10  # section 3.6.2: "just 10 points for each successful hit to the target"
+# The ball is "falling down the playfield" (the shot is over) once it comes down through
+# this height above the flipper pivots, moving down.
+FALL_LINE_M = 0.25
+
+
+@dataclass
+class ModularController:
+    """Rule-based switching between a cradling agent and a shooting agent (section 3.6.2)."""
+
+    cradle: Policy
+    shoot: Policy
+    mode: str = "cradle"
+    switches: int = 0
+
+    def reset(self) -> None:
+        self.mode = "cradle"
+
+    def act(self, obs: np.ndarray, info: dict, fall_line: float) -> int:
+        """The action for ``obs``; ``info`` is the env's last info (cradled, target hits)."""
+        if self.mode == "cradle" and info.get("cradled"):
+            self._switch("shoot")
+        elif self.mode == "shoot":
+            _, y, _, vy = info.get("ball", (math.nan,) * 4)
+            if info.get("target_hits") or (vy < 0 and y < fall_line):
+                self._switch("cradle")
+        return (self.cradle if self.mode == "cradle" else self.shoot)(obs)
+
+    def _switch(self, mode: str) -> None:
+        self.mode = mode
+        self.switches += 1
+
+
+def long_game(
+    agent: Policy | ModularController,
+    seconds: float,
+    seed: int,
+    playfield: str = "default",
+    decision_hz: float = 50.0,
+) -> dict:
+    """Play ``seconds`` of simulated time with random targets and drops; hits x 10 points.
+
+    ``agent`` is a policy (the direct agent) or a :class:`ModularController`.
+    """
+    env = PinballEnv(
+        playfield=playfield,
+        obs="features",
+        task="direct",
+        decision_hz=decision_hz,
+        max_steps=int(round(seconds * decision_hz)),
+        end_on_hit=False,
+    )
+    rng = np.random.default_rng(seed)
+    modular = isinstance(agent, ModularController)
+    fall_line = env.game.pf.flippers["left"].pivot[1] + FALL_LINE_M
+    obs, info = env.reset(seed=seed)
+    steps = hits = drains = 0
+    total = int(round(seconds * decision_hz))
+    while steps < total:
+        if modular:
+            action = agent.act(obs, info, fall_line)
+        else:
+            action = agent(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        if info["target_hits"]:
+            hits += info["target_hits"]
+            env.target = env.targets[rng.integers(len(env.targets))]
+        if terminated or truncated:  # the ball drained: a new ball, the clock runs on
+            drains += terminated
+            env.max_steps = total - steps
+            obs, info = env.reset(seed=int(rng.integers(2**31)))
+            if modular:
+                agent.reset()
+    env.close()
+    return {
+        "seconds": seconds,
+        "hits": hits,
+        "score": hits * POINTS_PER_HIT,
+        "drains": drains,
+        "switches": agent.switches if modular else 0,
+    }

@@ -1,0 +1,99 @@
+"""The chapter 3 experiments as stages: plumbing with tiny budgets, the modular switch."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from pipeline.report.rl import rl_section, samples_to_reach
+from pipeline.rl.experiments import RLParams, config
+from pipeline.rl.modular import ModularController, long_game
+from stages import _rl_stage, rl_features, rl_modular
+
+TINY = {
+    "seed": 3,
+    "image": {"samples": 400, "save_every": 200, "eval_games": 1},
+    "features": {"samples": 400, "save_every": 200, "eval_games": 1},
+    "modular": {"samples": 400, "save_every": 200, "eval_games": 1},
+    "long_game_s": 2.0,
+    "long_game_points": 2,
+}
+
+
+def _params(tmp_path, **over):
+    rl = {**TINY, **over}
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump({"rl": rl}))
+    return path
+
+
+def test_budgets_map_to_the_thesis_presets():
+    p = RLParams.model_validate({**TINY, "budget": "thesis"})
+    img = config(p, p.image, "pixels", "target")
+    feat = config(p, p.features, "features", "target")
+    assert img.total_steps == 2_000_000 and img.eval_games == 50 and img.learning_rate == 1e-6
+    assert feat.total_steps == 500_000 and feat.buffer_size == 50_000
+    small = RLParams.model_validate(TINY)
+    assert config(small, small.features, "features", "target").total_steps == 400
+
+
+def test_bad_params_name_the_key(tmp_path):
+    path = _params(tmp_path, budget="huge")
+    with pytest.raises(ValueError, match=r"rl\.budget"):
+        _rl_stage.load_params(path)
+
+
+@pytest.mark.slow
+def test_feature_and_modular_stages_write_results_metrics_and_a_report(tmp_path):
+    params = _params(tmp_path)
+    assert _rl_stage.main("features", rl_features.feature_dqn,
+                          ["--params", str(params), "--root", str(tmp_path)]) == 0  # fmt: skip
+    assert _rl_stage.main("modular", rl_modular.modular_vs_direct,
+                          ["--params", str(params), "--root", str(tmp_path)]) == 0  # fmt: skip
+    res = json.loads((tmp_path / "datasets/rl/features/results.json").read_text())
+    assert [r["name"] for r in res["runs"]] == [
+        "features_none", "features_field", "features_horizontal"]  # fmt: skip
+    assert all(r["history"][-1]["samples"] >= 400 for r in res["runs"])
+    # Every save point left a verified checkpoint behind.
+    assert list((tmp_path / "datasets/rl/features/checkpoints/features_none").glob("*.pt"))
+    mod = json.loads((tmp_path / "datasets/rl/modular/results.json").read_text())
+    assert {r["name"] for r in mod["runs"]} == {"cradle", "shoot_from_cradle", "direct"}
+    assert mod["long_games"] and {"modular", "direct"} <= set(mod["long_games"][0])
+    metrics = json.loads((tmp_path / "reports/metrics/rl_features.json").read_text())
+    assert set(metrics) == {"features_none", "features_field", "features_horizontal"}
+    section = rl_section(tmp_path)
+    assert section is not None and sum("<img" in i for i in section.items) == 3
+
+
+def test_modular_controller_hands_over_on_cradle_and_back_on_hit_or_fall():
+    calls = []
+    m = ModularController(lambda o: calls.append("c") or 2, lambda o: calls.append("s") or 0)
+    obs = np.zeros(6, np.float32)
+    ball = (0.0, 0.02, 0.0, 0.0)
+    m.act(obs, {"cradled": False, "ball": ball}, fall_line=0.25)
+    m.act(obs, {"cradled": True, "ball": ball}, fall_line=0.25)
+    assert m.mode == "shoot" and calls == ["c", "s"]
+    m.act(obs, {"ball": (0.0, 0.5, 0.0, 2.0)}, fall_line=0.25)  # flying up: still shooting
+    assert m.mode == "shoot"
+    m.act(obs, {"ball": (0.0, 0.2, 0.0, -1.0)}, fall_line=0.25)  # falls back down
+    assert m.mode == "cradle"
+    m.act(obs, {"cradled": True, "ball": ball}, fall_line=0.25)
+    m.act(obs, {"target_hits": 1, "ball": (0.0, 0.6, 0.0, 1.0)}, fall_line=0.25)
+    assert m.mode == "cradle" and m.switches == 4
+
+
+def test_long_game_counts_ten_points_per_hit_and_is_deterministic():
+    def always(action):
+        return lambda obs: action
+
+    a = long_game(always(0), 5.0, seed=4)
+    assert a == long_game(always(0), 5.0, seed=4)
+    assert a["score"] == 10 * a["hits"] and a["seconds"] == 5.0
+
+
+def test_samples_to_reach():
+    h = [{"samples": 100, "eval_hit_rate": 0.1}, {"samples": 200, "eval_hit_rate": 0.5}]
+    assert samples_to_reach(h, 0.4) == 200 and samples_to_reach(h, 0.9) is None

@@ -18,8 +18,8 @@ rl:
   decision_hz: 50
   target: A
   incentive_c: 1.0
-  image: {samples: 8000, save_every: 2000, eval_games: 5}
-  features: {samples: 12000, save_every: 2000, eval_games: 10}
-  modular: {samples: 9000, save_every: 3000, eval_games: 5}
+  image: {samples: 4000, save_every: 1000, eval_games: 5}
+  features: {samples: 10000, save_every: 2000, eval_games: 10}
+  modular: {samples: 6000, save_every: 2000, eval_games: 5}
   long_game_s: 60
-  long_game_points: 4
+  long_game_points: 3

@@ -30,6 +30,7 @@ from pipeline.sim.realtime import run_headless
 from pipeline.sim.scripted import ScriptedPlayer
 
 OUT = Path("reports/bench/sim.json")
+RL_OUT = Path("reports/bench/rl.json")
 GOAL_REAL_TIME = 500.0  # x real time per core at 1 kHz physics
 GOAL_FEATURES_STEPS = 10_000.0  # features-env decision steps per second per core
 CHUNK_S = 0.2  # simulated seconds between checks of the wall clock and the workload
@@ -270,6 +271,20 @@ def table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def run_rl_bench(quick: bool = False) -> dict:
+    """Env + learner throughput of our DQN (samples/s), features and pixels, 1 and 4 envs."""
+    from pipeline.rl.dqn import benchmark
+
+    n = 1_000 if quick else 6_000
+    cases = [("features", 1, "sync"), ("features", 4, "sync"), ("features", 4, "async"),
+             ("pixels", 1, "sync")]  # fmt: skip
+    rows = []
+    for obs, envs, mode in cases:
+        samples = n if obs == "features" else n // 4
+        rows.append(benchmark(obs, envs, samples, vectorization=mode))
+    return {"quick": quick, "machine": machine(), "dqn": rows}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command line: ``python -m pipeline.bench [--quick] [--out FILE] [--playfield NAME]``."""
     ap = argparse.ArgumentParser(prog="pipeline.bench", description=__doc__.splitlines()[0])
@@ -281,6 +296,16 @@ def main(argv: list[str] | None = None) -> int:
     write_json(args.out, result)
     print(table(result))
     print(f"written: {args.out}")
+    rl = run_rl_bench(args.quick)
+    out = args.out.with_name(RL_OUT.name)
+    write_json(out, rl)
+    print("\nDQN (acting + env + learning), samples/s:")
+    for r in rl["dqn"]:
+        print(
+            f"  {r['obs']:8} {r['num_envs']} env(s) {r['vectorization']:5}  "
+            f"{r['samples_per_s']:8,.0f}"
+        )
+    print(f"written: {out}")
     return 0
 
 

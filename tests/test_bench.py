@@ -17,3 +17,6 @@ def test_bench_quick_writes_report(tmp_path, capsys):
     assert {"cpu_count", "python", "pymunk"} <= set(result["machine"])
     assert set(result["goals"]) == {"x_real_time_per_core", "features_env_steps_per_s_per_core"}
     assert "goal >=" in capsys.readouterr().out
+    rl = json.loads((tmp_path / "rl.json").read_text())
+    assert {(r["obs"], r["num_envs"]) for r in rl["dqn"]} >= {("features", 1), ("pixels", 1)}
+    assert all(r["samples_per_s"] > 0 for r in rl["dqn"])

@@ -81,16 +81,25 @@ def rl_section(root: Path) -> Section | None:
         level = img["history"][-1]["eval_hit_rate"]
         base = next(r for r in feats["runs"] if r["name"] == "features_none")
         reach = samples_to_reach(base["history"], level)
-        ratio = reach / img["samples"] if reach else math.nan
-        s.text(
-            f"Finding of section 3.5: the image agent ends at {level:.2f} target hits per game "
-            f"after {img['samples']:,} samples; the feature agent (no incentive) reaches that "
-            + (
-                f"after {reach:,} samples, {ratio:.2f} of the image agent's (thesis: 1/4)."
-                if reach
-                else "at none of its save points."
+        if not level:
+            s.text(
+                "Finding of section 3.5 (the feature agent reaches the image agent's final "
+                "target-hit rate with a quarter of its samples): not measurable at this "
+                f"budget, since the image agent hit the target in none of its evaluation games "
+                f"after {img['samples']:,} samples. Run rl.budget: thesis to compare."
             )
-        )
+        else:
+            ratio = reach / img["samples"] if reach else math.nan
+            s.text(
+                f"Finding of section 3.5: the image agent ends at {level:.2f} target hits per "
+                f"game after {img['samples']:,} samples; the feature agent (no incentive) "
+                + (
+                    f"reaches that after {reach:,} samples, {ratio:.2f} of the image agent's "
+                    "(thesis: 1/4)."
+                    if reach
+                    else "reaches it at none of its save points."
+                )
+            )
     if modular:
         s.figure(
             _curve_figure(

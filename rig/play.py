@@ -23,10 +23,9 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import numpy as np  # noqa: E402
 import pygame  # noqa: E402
 
-from pipeline.playfield import Playfield  # noqa: E402
-from pipeline.sim import flipper  # noqa: E402
 from pipeline.sim.game import SIDES, PinballGame  # noqa: E402
 from pipeline.sim.realtime import RealTimeRunner  # noqa: E402
+from pipeline.sim.render import render_rgb, table_view  # noqa: E402
 from pipeline.sim.scripted import Buttons, ScriptedPlayer  # noqa: E402
 
 WINDOW_HEIGHT = 800
@@ -50,13 +49,7 @@ AXIS_PRESSED = 0.5
 # The keys the scripted player "presses" in unattended runs.
 AUTO_KEYS = {LEFT: pygame.K_LSHIFT, RIGHT: pygame.K_RSHIFT, PLUNGER: pygame.K_SPACE}
 
-COLOURS = {
-    "bg": (18, 22, 30), "cabinet": (40, 44, 56), "wall": (200, 200, 210), "ramp": (120, 170, 230),
-    "sling": (230, 120, 60), "bumper": (230, 80, 120), "stand": (250, 220, 60),
-    "ramp_entrance": (90, 210, 140), "flipper": (240, 240, 240), "ball": (210, 215, 225),
-    "plunger": (170, 120, 70), "drain": (120, 40, 40), "region": (60, 80, 110),
-    "text": (235, 235, 235), "dim": (150, 150, 160),
-}  # fmt: skip
+COLOURS = {"bg": (18, 22, 30), "text": (235, 235, 235), "plunger": (170, 120, 70)}
 
 
 class Controls:
@@ -101,99 +94,45 @@ class Controls:
 
 
 class TableView:
-    """Draws a playfield, its flippers and ball into a pygame surface, 800 px tall."""
+    """Shows a game in a pygame window, 800 px tall: the table drawn by the simulator's own
+    renderer (:func:`pipeline.sim.render.render_rgb`, the same pictures the Gymnasium env and
+    the reports see), with target labels, the plunger's pull and a status bar on top."""
 
-    def __init__(self, pf: Playfield, height: int = WINDOW_HEIGHT):
-        tb = pf.table
-        self.pf = pf
-        self.x0, self.y1 = tb.x_min - MARGIN, tb.y_max + MARGIN
-        span_y = tb.y_max - tb.y_min + 2 * MARGIN
-        self.scale = (height - HUD_HEIGHT) / span_y  # px per m
-        self.size = (int(round((tb.x_max - tb.x_min + 2 * MARGIN) * self.scale)), height)
+    def __init__(self, game: PinballGame, height: int = WINDOW_HEIGHT):
+        tb = game.pf.table
+        h = height - HUD_HEIGHT
+        w = int(round(h * (tb.width + 2 * MARGIN) / (tb.length + 2 * MARGIN)))
+        self.size = (w, height)
+        self.table_size = (w, h)
+        self.view = table_view(game, w, h)
+        self.pf = game.pf
         self.font = pygame.font.Font(None, 26)
-        self.background = pygame.Surface(self.size)
-        self._draw_table(self.background)
-        self.outlines = {s: _bat_points(pf.flippers[s]) for s in SIDES}
+        self.table = pygame.Surface(self.table_size)
 
     def px(self, x: float, y: float) -> tuple[int, int]:
-        """Screen pixel of a playfield point (y up the playfield is up the screen)."""
-        return (
-            int(round((x - self.x0) * self.scale)),
-            int(round(HUD_HEIGHT + (self.y1 - y) * self.scale)),
-        )
-
-    def width_px(self, metres: float) -> int:
-        return max(1, int(round(metres * self.scale)))
-
-    def _draw_table(self, surf: pygame.Surface) -> None:
-        pf, c = self.pf, COLOURS
-        surf.fill(c["bg"])
-        tb = pf.table
-        inner = pygame.Rect(self.px(tb.x_min, tb.y_max), (0, 0))
-        inner.size = (self.width_px(tb.width), self.width_px(tb.length))
-        pygame.draw.rect(surf, c["cabinet"], inner)
-        for poly in pf.control_region.values():
-            pygame.draw.polygon(surf, c["region"], [self.px(*p) for p in poly], 1)
-        # Plunger lane: the channel the ball is launched up, and the drain line below play.
-        bx, by = pf.plunger.ball_rest
-        w = pf.plunger.lane_width
-        lane = pygame.Rect(self.px(bx - w / 2, by + 0.05), (self.width_px(w), self.width_px(0.06)))
-        pygame.draw.rect(surf, c["dim"], lane, 1)
-        y = pf.drain.y
-        for x in np.arange(tb.x_min, tb.x_max, 0.02):
-            pygame.draw.line(surf, c["drain"], self.px(x, y), self.px(min(x + 0.01, tb.x_max), y))
-        walls = [(w, c["wall"]) for w in pf.walls]
-        walls += [(w, c["ramp"]) for r in pf.ramps.values() for w in r.walls]
-        for wall, colour in walls:
-            pts = [self.px(*p) for p in wall.points] + (
-                [self.px(*wall.points[0])] if wall.closed else []
-            )
-            pygame.draw.lines(surf, colour, False, pts, self.width_px(wall.thickness))
-        for s in pf.slingshots:
-            pygame.draw.polygon(surf, c["sling"], [self.px(*p) for p in s.points])
-            i, j = s.kick_edge
-            pygame.draw.line(surf, c["text"], self.px(*s.points[i]), self.px(*s.points[j]), 3)
-        for b in pf.bumpers:
-            pygame.draw.circle(surf, c["bumper"], self.px(*b.center), self.width_px(b.radius))
-            pygame.draw.circle(surf, c["text"], self.px(*b.center), self.width_px(b.radius), 2)
-        for name, t in pf.targets.items():
-            nx, ny = math.cos(math.radians(t.facing_deg)), math.sin(math.radians(t.facing_deg))
-            ux, uy, h = -ny, nx, t.width / 2
-            cx, cy = t.center
-            a, b = self.px(cx - ux * h, cy - uy * h), self.px(cx + ux * h, cy + uy * h)
-            pygame.draw.line(surf, c[t.kind], a, b, 5)
-            label = self.font.render(name, True, c[t.kind])
-            # The label sits behind the face, away from where the ball comes from.
-            lx, ly = self.px(cx - nx * 0.03, cy - ny * 0.03)
-            surf.blit(label, label.get_rect(center=(lx, ly)))
+        """Window pixel of a playfield point (y up the playfield is up the screen)."""
+        x0, x1, y0, y1 = self.view
+        w, h = self.table_size
+        return int((x - x0) / (x1 - x0) * w), HUD_HEIGHT + int((y1 - y) / (y1 - y0) * h)
 
     def draw(self, surf: pygame.Surface, game: PinballGame, pulled: float, hud: str) -> None:
-        """One frame: table, plunger at ``pulled`` (0..1), flippers, ball and status bar."""
-        pf, c = self.pf, COLOURS
-        surf.blit(self.background, (0, 0))
-        bx, by = pf.plunger.ball_rest
-        tip = by - pf.ball.radius - 0.004 - 0.03 * pulled
-        w = pf.plunger.lane_width / 2 - 0.004
-        pygame.draw.line(surf, c["plunger"], self.px(bx - w, tip), self.px(bx + w, tip), 6)
-        pygame.draw.line(surf, c["plunger"], self.px(bx, tip), self.px(bx, tip - 0.04), 4)
-        for side in SIDES:
-            a = game.flipper_angle(side)
-            ca, sa = math.cos(a), math.sin(a)
-            px, py = pf.flippers[side].pivot
-            pts = [
-                self.px(px + ca * x - sa * y, py + sa * x + ca * y) for x, y in self.outlines[side]
-            ]
-            pygame.draw.polygon(surf, c["flipper"], pts)
-        if game.ball_in_play:
-            x, y, _, _ = game.ball_state()
-            pygame.draw.circle(surf, c["ball"], self.px(x, y), self.width_px(pf.ball.radius))
-        pygame.draw.rect(surf, c["bg"], pygame.Rect(0, 0, self.size[0], HUD_HEIGHT))
+        """One frame: table, flippers and ball, labels, plunger pull (0..1), status bar."""
+        c = COLOURS
+        img = render_rgb(game, *self.table_size)
+        pygame.surfarray.blit_array(self.table, img.swapaxes(0, 1))
+        surf.fill(c["bg"])
+        surf.blit(self.table, (0, HUD_HEIGHT))
+        for name, t in self.pf.targets.items():
+            f = math.radians(t.facing_deg)
+            # The label sits behind the face, away from where the ball comes from.
+            label = self.font.render(name, True, c["text"])
+            pos = self.px(t.center[0] - 0.03 * math.cos(f), t.center[1] - 0.03 * math.sin(f))
+            surf.blit(label, label.get_rect(center=pos))
+        if pulled > 0:
+            bx, by = self.pf.plunger.ball_rest
+            top, bottom = self.px(bx, by), self.px(bx, by - 0.06 * pulled)
+            pygame.draw.line(surf, c["plunger"], top, bottom, 4)
         surf.blit(self.font.render(hud, True, c["text"]), (8, 10))
-
-
-def _bat_points(spec) -> list[tuple[float, float]]:
-    """The bat's outline as a polygon in its own frame (pivot at origin, along +x)."""
-    return flipper.bat_polygon(spec)
 
 
 class PlaySession:
@@ -213,7 +152,7 @@ class PlaySession:
         self.game = game
         self.runner = runner
         self.screen = screen
-        self.view = TableView(game.pf, screen.get_height()) if screen is not None else None
+        self.view = TableView(game, screen.get_height()) if screen is not None else None
         self.controls = Controls()
         self.autopilot = autopilot
         self._auto = Buttons()
@@ -343,7 +282,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         game = PinballGame(args.playfield, seed=args.seed)
         runner = RealTimeRunner(game, speed=args.speed, clock=time.perf_counter)
-        view_size = TableView(game.pf).size
+        view_size = TableView(game).size
         screen = pygame.display.set_mode(view_size)
         pygame.display.set_caption(f"pinball-lab: {game.pf.name}")
         autoplay = getattr(args, "autoplay", False) or (args.headless and args.seconds is not None)

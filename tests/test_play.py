@@ -71,7 +71,7 @@ def session(monkeypatch):
     game = PinballGame("default", seed=1)
     clock = FakeClock()
     runner = RealTimeRunner(game, clock=clock)
-    screen = pygame.display.set_mode(play.TableView(game.pf).size)
+    screen = pygame.display.set_mode(play.TableView(game).size)
     s = play.PlaySession(game, runner, screen)
     s.clock = clock
     pygame.event.clear()

@@ -137,34 +137,11 @@ class Loop:
         """Run up to ``n`` steps from step index ``k0``; returns how many it ran."""
         self.space._locked = True  # pymunk's guard against adds/removes inside callbacks
         try:
+            schedule = (k0, n, dt, max_travel, iterations_idle, iterations_moving, self.stop)
             if COMPILED:
                 ball = self._ball_c if self._ball_c is not None else _kffi.NULL
-                return _klib.pl_run(
-                    _API,
-                    self._space_c,
-                    ball,
-                    self.bats,
-                    self.nbats,
-                    k0,
-                    n,
-                    dt,
-                    max_travel,
-                    iterations_idle,
-                    iterations_moving,
-                    self.stop,
-                )
-            return run_python(
-                self._space_c,
-                self._ball_c,
-                self.bats,
-                k0,
-                n,
-                dt,
-                max_travel,
-                iterations_idle,
-                iterations_moving,
-                self.stop,
-            )
+                return _klib.pl_run(_API, self._space_c, ball, self.bats, self.nbats, *schedule)
+            return run_python(self._space_c, self._ball_c, self.bats, *schedule)
         finally:
             self.space._locked = False
 

@@ -44,6 +44,39 @@ def build_parser() -> argparse.ArgumentParser:
         help="let the scripted player press the keys (on with --headless --seconds)",
     )
     play.set_defaults(handler=_play)
+
+    calibrate = commands.add_parser(
+        "calibrate", help="calibrate a camera from photos of a printed ChArUco board"
+    )
+    calibrate.add_argument("--images", required=True, help="folder of board photos")
+    calibrate.add_argument(
+        "--squares", default="5x7", help="squares across x down, e.g. 5x7 (default: %(default)s)"
+    )
+    calibrate.add_argument(
+        "--square",
+        type=_positive_float,
+        default=0.04,
+        help="square side in metres (default: %(default)s)",
+    )
+    calibrate.add_argument(
+        "--marker",
+        type=_positive_float,
+        default=0.02,
+        help="marker side in metres (default: %(default)s)",
+    )
+    calibrate.add_argument(
+        "--dictionary", default="DICT_6X6_250", help="ArUco dictionary (default: %(default)s)"
+    )
+    calibrate.add_argument(
+        "--legacy", action="store_true", help="board printed with the pre-4.6 OpenCV layout"
+    )
+    calibrate.add_argument(
+        "--no-second-pass",
+        action="store_true",
+        help="skip the second detection through the first estimate's distortion",
+    )
+    calibrate.add_argument("--out", required=True, help="camera model YAML to write")
+    calibrate.set_defaults(handler=_calibrate)
     return parser
 
 
@@ -53,6 +86,13 @@ def _play(args: argparse.Namespace) -> int | None:
     import rig.play
 
     return rig.play.run(args)
+
+
+def _calibrate(args: argparse.Namespace) -> int | None:
+    # Imported only when used: OpenCV takes a while to load.
+    import rig.calibrate
+
+    return rig.calibrate.run(args)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -74,6 +74,18 @@ stages:
     metrics:
       - reports/metrics/rl_peer.json:
           cache: false
+  calibrate:
+    cmd: python -m stages.calibrate
+    deps:
+      - stages/calibrate.py
+      - pipeline/camera
+    params:
+      - calibrate
+    outs:
+      - datasets/calibration/camera.yaml
+    metrics:
+      - reports/metrics/calibrate.json:
+          cache: false
   report:
     cmd: python -m stages.report
     deps:
@@ -81,6 +93,7 @@ stages:
       - pipeline/report
       - datasets/simulate/events.parquet
       - reports/metrics/simulate.json
+      - reports/metrics/calibrate.json
       - datasets/rl/image
       - datasets/rl/features
       - datasets/rl/modular

@@ -23,3 +23,15 @@ rl:
   modular: {samples: 6000, save_every: 2000, eval_games: 5}
   long_game_s: 60
   long_game_points: 3
+
+# Camera calibration from ChArUco views (stage calibrate). source: synthetic renders views of
+# the board from synthetic_camera (a wide-angle 2048x1140 overhead camera) at random poses;
+# a folder path calibrates from the photos in it instead.
+calibrate:
+  source: synthetic
+  seed: 11
+  views: 10
+  board: {squares_x: 5, squares_y: 7, square: 0.04, marker: 0.02, dictionary: DICT_6X6_250,
+          legacy: false}
+  synthetic_camera: {width: 2048, height: 1140, fx: 1150.0, fy: 1150.0, cx: 1024.0, cy: 570.0,
+                     distortion: [-0.30, 0.10, 0.0, 0.0, -0.015]}

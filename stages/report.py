@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 
 from pipeline.report.html import Section, write_report
 from pipeline.report.rl import rl_section
-from stages import simulate
+from stages import calibrate, simulate
 
 REPORT_PATH = Path("reports/report.html")
 TITLE = "pinball-lab report"
@@ -60,7 +60,32 @@ def simulator_section(root: Path) -> Section | None:
     return s
 
 
-SECTIONS: list[Callable[[Path], Section | None]] = [simulator_section, rl_section]
+def calibration_section(root: Path) -> Section | None:
+    """The camera calibration: views, RMS, per-view errors, recovered intrinsics."""
+    path = root / calibrate.METRICS_PATH
+    if not path.is_file():
+        return None
+    m = json.loads(path.read_text())
+    s = Section("Camera calibration (ChArUco)")
+    s.text(
+        f"Source: {m['source']}. {m['views_used']} of {m['views']} views used; RMS "
+        f"reprojection error {m['rms_px']:.3f} px (first detection pass "
+        f"{m['first_pass_rms_px']:.3f} px). The camera model is "
+        "datasets/calibration/camera.yaml, in OpenCV's format."
+    )
+    rows = [[v, m["corners_per_view"][v], e] for v, e in m["per_view_error_px"].items()]
+    s.table(["view", "corners", "error (px)"], rows)
+    if "intrinsics_error" in m:
+        s.table(["intrinsic", "recovered", "error vs truth"],
+                [[k, m[k], f"{v:+.3%}"] for k, v in m["intrinsics_error"].items()])  # fmt: skip
+    return s
+
+
+SECTIONS: list[Callable[[Path], Section | None]] = [
+    simulator_section,
+    calibration_section,
+    rl_section,
+]
 
 
 def build(root: Path) -> list[Section]:

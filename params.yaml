@@ -31,7 +31,7 @@ calibrate:
   source: synthetic
   seed: 11
   views: 10
-  board: {squares_x: 5, squares_y: 7, square: 0.04, marker: 0.02, dictionary: DICT_6X6_250,
-          legacy: false}
+  board: {squares_x: 5, squares_y: 7, square_length: 0.04, marker_length: 0.02,
+          dictionary: DICT_6X6_250, legacy: false}
   synthetic_camera: {width: 2048, height: 1140, fx: 1150.0, fy: 1150.0, cx: 1024.0, cy: 570.0,
                      distortion: [-0.30, 0.10, 0.0, 0.0, -0.015]}

@@ -9,10 +9,8 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import yaml
-from pydantic import ValidationError
-
 from pipeline.io import write_json
+from pipeline.params import load_section
 from pipeline.rl.experiments import RLParams
 
 RESULTS = Path("datasets/rl")
@@ -21,14 +19,7 @@ METRICS = Path("reports/metrics")
 
 def load_params(path: Path) -> RLParams:
     """The ``rl`` section of ``path``, validated; errors name the file and the key."""
-    raw = yaml.safe_load(Path(path).read_text()) or {}
-    try:
-        return RLParams.model_validate(raw.get("rl", {}))
-    except ValidationError as e:
-        where = "; ".join(
-            f"rl.{'.'.join(str(x) for x in err['loc'])}: {err['msg']}" for err in e.errors()
-        )
-        raise ValueError(f"{path}: {where}") from None
+    return load_section(path, "rl", RLParams)
 
 
 def summary(result: dict) -> dict:

@@ -14,27 +14,17 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.camera.calibrate import CalibrationError, calibrate, load_images
 from pipeline.camera.charuco import BoardSpec
 from pipeline.camera.model import CameraModel
 from pipeline.camera.views import board_views
 from pipeline.io import write_json
+from pipeline.params import load_section
 
 CAMERA_PATH = Path("datasets/calibration/camera.yaml")
 METRICS_PATH = Path("reports/metrics/calibrate.json")
-
-
-class Board(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    squares_x: int = 5
-    squares_y: int = 7
-    square: float = 0.04
-    marker: float = 0.02
-    dictionary: str = "DICT_6X6_250"
-    legacy: bool = False
 
 
 class SyntheticCamera(BaseModel):
@@ -54,25 +44,18 @@ class CalibrateParams(BaseModel):
     source: str = "synthetic"  # or a folder of photos
     seed: int = 11
     views: int = Field(10, ge=3)
-    board: Board = Board()
+    board: BoardSpec = BoardSpec()  # the printed board; BoardSpec validates it
     synthetic_camera: SyntheticCamera = SyntheticCamera()
 
 
 def load_params(path: Path) -> CalibrateParams:
-    raw = yaml.safe_load(Path(path).read_text()) or {}
-    try:
-        return CalibrateParams.model_validate(raw.get("calibrate", {}))
-    except ValidationError as e:
-        where = "; ".join(
-            f"calibrate.{'.'.join(str(x) for x in err['loc'])}: {err['msg']}" for err in e.errors()
-        )
-        raise ValueError(f"{path}: {where}") from None
+    """The ``calibrate`` section of ``path``, validated."""
+    return load_section(path, "calibrate", CalibrateParams)
 
 
 def run(p: CalibrateParams, root: Path) -> dict:
     """Calibrate and write the outputs under ``root``; returns the metrics."""
-    b = p.board
-    spec = BoardSpec(b.squares_x, b.squares_y, b.square, b.marker, b.dictionary, b.legacy)
+    spec = p.board
     truth = None
     if p.source == "synthetic":
         c = p.synthetic_camera

@@ -20,10 +20,10 @@ from typing import Annotated
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from pipeline.io import atomic_write
+from pipeline.params import load_section
 from pipeline.playfield import available_playfields, load_playfield
 from pipeline.sim import events as ev
 from pipeline.sim.parallel import run_parallel
@@ -76,18 +76,8 @@ class SimParams(_Strict):
 
 def load_params(path: Path) -> tuple[SimulateParams, SimParams]:
     """Read and validate the ``simulate`` and ``sim`` sections of ``path``."""
-    raw = yaml.safe_load(Path(path).read_text()) or {}
-    out = []
-    for key, model in (("simulate", SimulateParams), ("sim", SimParams)):
-        try:
-            out.append(model.model_validate(raw.get(key, {})))
-        except ValidationError as e:
-            lines = [f"{path}: {e.error_count()} problem(s) in section '{key}'"]
-            for err in e.errors():
-                where = ".".join([key, *(str(p) for p in err["loc"])])
-                lines.append(f"  key '{where}': {err['msg']}")
-            raise ValueError("\n".join(lines)) from None
-    sim_p, sim = out
+    sim_p = load_section(path, "simulate", SimulateParams)
+    sim = load_section(path, "sim", SimParams)
     if sim_p.decision_hz * sim.dt > 1:
         raise ValueError(
             f"{path}: key 'simulate.decision_hz' = {sim_p.decision_hz} must not "

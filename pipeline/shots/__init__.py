@@ -1,0 +1,1 @@
+"""Shot records: their schema, the rolling-shot scenario, launch segmentation, Deming labels."""

@@ -99,5 +99,5 @@ stages:
       - datasets/rl/modular
       - datasets/rl/peer
     outs:
-      - reports/report.html:
+      - reports/index.html:
           cache: false

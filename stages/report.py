@@ -1,6 +1,6 @@
 """dvc stage ``report``: the HTML report, one section per experiment whose outputs exist.
 
-Reads the stage outputs named in ``dvc.yaml`` and writes ``reports/report.html``, a single
+Reads the stage outputs named in ``dvc.yaml`` and writes ``reports/index.html``, a single
 self-contained file (figures embedded) to open in any browser. Each section builder takes
 the repository root and returns a :class:`~pipeline.report.html.Section`, or None when its
 experiment has not produced outputs (so a partial pipeline still gets a report).
@@ -21,7 +21,7 @@ from pipeline.report.html import Section, write_report
 from pipeline.report.rl import rl_section
 from stages import calibrate, simulate
 
-REPORT_PATH = Path("reports/report.html")
+REPORT_PATH = Path("reports/index.html")
 TITLE = "pinball-lab report"
 
 

@@ -200,6 +200,15 @@ class Drain(_Strict):
     y: float  # the ball is lost when its centre passes below this line
 
 
+class Fiducial(_Strict):
+    """A square ArUco marker printed on the playfield, for the pixel -> playfield mapping."""
+
+    id: Annotated[int, Field(ge=0)]  # marker id in the dictionary of pipeline.camera.fiducials
+    center: Point
+    size: Positive = 0.03  # side of the black square, m
+    angle_deg: float = 0.0  # direction of the marker's top edge (its +x), CCW from +x
+
+
 class Rules(_Strict):
     balls_per_game: Annotated[int, Field(ge=1)] = 3
     ramp_transit_s: NonNegative = 1.0
@@ -227,6 +236,8 @@ class Playfield(_Strict):
     control_region: dict[Literal["left", "right"], list[Point]] = {}
     scoring: dict[str, int] = {}
     rules: Rules = Rules()
+    # ArUco markers at known positions; empty: pipeline.camera.fiducials derives a layout.
+    fiducials: list[Fiducial] = []
     source: str = ""  # file it was loaded from
 
     @model_validator(mode="after")

@@ -1,0 +1,241 @@
+"""Pixels <-> playfield coordinates: point undistortion, then a plane homography.
+
+The thesis corrects points, never whole frames (section 4.2): a detected centroid in the raw,
+distorted image is undistorted with the camera model to an ideal (pinhole) pixel, and a 3x3
+homography maps ideal pixels onto the playfield plane (z = 0 of the playfield frame, metres).
+The homography comes either exactly from the camera's playfield pose (``from_pose``) or from
+fiducials found in a frame (``pipeline.camera.fiducials``, ``from_correspondences``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from pipeline.camera.model import CameraModel, CameraModelError
+from pipeline.io import atomic_write
+
+HOMOGRAPHY_KEY = "playfield_homography"  # ideal pixel (u, v, 1) -> playfield (x, y, 1)
+
+
+class MappingError(ValueError):
+    """A mapping that cannot be built or a file that cannot be read; the message says why."""
+
+
+@dataclass
+class PlayfieldMapping:
+    """Distorted pixels (u, v) <-> playfield (x, y) metres for one camera and one playfield.
+
+    ``homography`` maps *ideal* (undistorted) pixels to the playfield plane; distortion is
+    handled per point by ``camera``. ``fit_rms_m`` is the residual of the fit it came from
+    (0 for ``from_pose``, NaN when unknown).
+    """
+
+    camera: CameraModel
+    homography: np.ndarray
+    fit_rms_m: float = float("nan")
+
+    def __post_init__(self) -> None:
+        h = np.asarray(self.homography, dtype=np.float64)
+        if h.shape != (3, 3) or not np.all(np.isfinite(h)):
+            raise MappingError(f"homography must be a finite 3x3 matrix, got shape {h.shape}")
+        if abs(np.linalg.det(h)) < 1e-300 or abs(h[2, 2]) < 1e-300:
+            raise MappingError("homography is singular: the points it came from are degenerate")
+        self.homography = h / h[2, 2]
+        self._inverse = np.linalg.inv(self.homography)
+        self.fit_rms_m = float(self.fit_rms_m)
+
+    # -- construction ---------------------------------------------------------------------
+
+    @classmethod
+    def from_pose(cls, camera: CameraModel) -> PlayfieldMapping:
+        """The exact mapping from the camera's playfield pose (rvec, tvec).
+
+        A playfield point p = (x, y, 0) lands at ideal pixel K (R p + t) = K [r1 r2 t] (x, y, 1),
+        so the ideal-pixel -> playfield homography is the inverse of K [r1 r2 t].
+        """
+        if camera.rvec is None or camera.tvec is None:
+            raise MappingError(
+                "camera model has no playfield pose (rvec/tvec): use fiducials "
+                "(pipeline.camera.fiducials.find_mapping) or give a posed model"
+            )
+        r, _ = cv2.Rodrigues(camera.rvec)
+        plane_to_ideal = camera.camera_matrix @ np.column_stack([r[:, 0], r[:, 1], camera.tvec])
+        return cls(camera, np.linalg.inv(plane_to_ideal), fit_rms_m=0.0)
+
+    @classmethod
+    def from_correspondences(
+        cls, camera: CameraModel, pixels: np.ndarray, playfield_xy: np.ndarray
+    ) -> PlayfieldMapping:
+        """Fit the mapping to (N, 2) *distorted* pixels and their (N, 2) playfield points.
+
+        Pixels are undistorted first, so the fit is a plain least-squares homography
+        (:func:`fit_homography`; no RANSAC: fiducial corners are sub-pixel and outlier-free).
+        """
+        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        xy = np.asarray(playfield_xy, dtype=np.float64).reshape(-1, 2)
+        if len(px) != len(xy):
+            raise MappingError(f"{len(px)} pixels but {len(xy)} playfield points: give pairs")
+        if len(px) < 4:
+            raise MappingError(f"a homography needs >= 4 point pairs, got {len(px)}")
+        ideal = camera.undistort_points(px)
+        mapping = cls(camera, fit_homography(ideal, xy))
+        residual = mapping._apply(mapping.homography, ideal) - xy
+        mapping.fit_rms_m = float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))
+        return mapping
+
+    def at_height(self, height: float) -> PlayfieldMapping:
+        """The mapping onto the plane ``height`` metres above the playfield (z towards the camera).
+
+        A ball's image centre is that of its centre, one radius above the playfield: map a
+        ball centroid with ``at_height(ball_radius)``, or it lands up to ~1 cm off near the
+        image edges (parallax). The pose is recovered from the homography and the camera
+        matrix: inv(H) = s K [r1 r2 t], and the plane z = h has K [r1 r2 (t + h r3)].
+        """
+        k = self.camera.camera_matrix
+        m = np.linalg.inv(k) @ self._inverse
+        scale = (np.linalg.norm(m[:, 0]) + np.linalg.norm(m[:, 1])) / 2
+        if m[2, 2] < 0:  # the playfield lies in front of the camera: t_z > 0
+            scale = -scale
+        r1, r2, t = m[:, 0] / scale, m[:, 1] / scale, m[:, 2] / scale
+        r3 = np.cross(r1, r2)
+        r3 /= np.linalg.norm(r3)
+        plane_to_ideal = k @ np.column_stack([r1, r2, t + float(height) * r3])
+        return PlayfieldMapping(self.camera, np.linalg.inv(plane_to_ideal), self.fit_rms_m)
+
+    # -- use ------------------------------------------------------------------------------
+
+    def to_playfield(self, uv: np.ndarray) -> np.ndarray:
+        """(N, 2) distorted pixels -> (N, 2) playfield x, y in metres."""
+        return self._apply(self.homography, self.camera.undistort_points(_points(uv, "uv")))
+
+    def to_pixels(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) playfield x, y in metres -> (N, 2) distorted pixels."""
+        ideal = self._apply(self._inverse, _points(xy, "xy"))
+        # Ideal pixel -> normalised ray (x/z, y/z, 1), then distort it with an identity pose.
+        k = self.camera.camera_matrix
+        rays = np.column_stack(
+            [
+                (ideal[:, 0] - k[0, 2]) / k[0, 0],
+                (ideal[:, 1] - k[1, 2]) / k[1, 1],
+                np.ones(len(ideal)),
+            ]
+        )
+        rays[:, 0] -= rays[:, 1] * k[0, 1] / k[0, 0]  # skew, zero for every model we make
+        return self.camera.project(rays, np.zeros(3), np.zeros(3))
+
+    def scale_m_per_px(self, xy: tuple[float, float]) -> float:
+        """Playfield metres per distorted pixel at ``xy`` (geometric mean of both axes)."""
+        p = np.asarray(xy, dtype=np.float64).reshape(1, 2)
+        eps = 1e-3
+        pts = self.to_pixels(np.vstack([p, p + [eps, 0.0], p + [0.0, eps]]))
+        du = np.linalg.norm(pts[1] - pts[0])
+        dv = np.linalg.norm(pts[2] - pts[0])
+        return eps / float(np.sqrt(du * dv))
+
+    @staticmethod
+    def _apply(h: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        q = np.column_stack([pts, np.ones(len(pts))]) @ h.T
+        return q[:, :2] / q[:, 2:3]
+
+    # -- files ----------------------------------------------------------------------------
+
+    def to_yaml(self) -> str:
+        """OpenCV FileStorage YAML: the camera model's keys plus ``playfield_homography``."""
+        flags = cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY | cv2.FILE_STORAGE_FORMAT_YAML
+        fs = cv2.FileStorage("mapping.yml", flags)
+        cam = self.camera
+        fs.write("image_width", cam.image_width)
+        fs.write("image_height", cam.image_height)
+        fs.write("camera_matrix", cam.camera_matrix)
+        fs.write("distortion_coefficients", cam.distortion_coefficients.reshape(1, -1))
+        fs.write("rms", cam.rms)
+        if cam.rvec is not None:
+            fs.write("rvec", cam.rvec.reshape(3, 1))
+            fs.write("tvec", cam.tvec.reshape(3, 1))
+        fs.write(HOMOGRAPHY_KEY, self.homography)
+        fs.write("fit_rms_m", self.fit_rms_m)
+        return fs.releaseAndGetString()
+
+    def save(self, path: str | Path) -> None:
+        """Write the YAML atomically (a reader sees the old file or the new one)."""
+        text = self.to_yaml()
+        atomic_write(Path(path), lambda tmp: Path(tmp).write_text(text))
+
+    @classmethod
+    def load(cls, path: str | Path) -> PlayfieldMapping:
+        """Read a file written by ``save``; a bad file raises MappingError naming what is wrong."""
+        path = Path(path)
+        try:
+            camera = CameraModel.load(path)
+        except CameraModelError as exc:
+            raise MappingError(f"{exc} (a mapping file holds a camera model)") from None
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        try:
+            node = fs.getNode(HOMOGRAPHY_KEY)
+            if node.empty() or node.isNone():
+                raise MappingError(
+                    f"{path}: missing key {HOMOGRAPHY_KEY!r}: this is a camera model, not a "
+                    "playfield mapping (build one with PlayfieldMapping.from_pose or fiducials)"
+                )
+            h = node.mat() if node.isMap() else None
+            if h is None or h.shape != (3, 3):
+                shape = None if h is None else h.shape
+                raise MappingError(
+                    f"{path}: key {HOMOGRAPHY_KEY!r} must be a 3x3 matrix, got {shape}"
+                )
+            rms_node = fs.getNode("fit_rms_m")
+            rms = rms_node.real() if not rms_node.empty() and rms_node.isReal() else float("nan")
+        finally:
+            fs.release()
+        try:
+            return cls(camera, h, fit_rms_m=rms)
+        except MappingError as exc:
+            raise MappingError(f"{path}: {exc}") from None
+
+
+def fit_homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """3x3 homography with dst ~ H src: the DLT on Hartley-normalised points, in float64.
+
+    cv2.findHomography leaves ~1e-4 px of error on exact data; this solves it to ~1e-12.
+    """
+    src = np.asarray(src, dtype=np.float64).reshape(-1, 2)
+    dst = np.asarray(dst, dtype=np.float64).reshape(-1, 2)
+    ts, td = _normaliser(src), _normaliser(dst)
+    a = PlayfieldMapping._apply(ts, src)
+    b = PlayfieldMapping._apply(td, dst)
+    n = len(a)
+    rows = np.zeros((2 * n, 9))
+    one = np.ones(n)
+    rows[0::2, 0:3] = np.column_stack([a, one])
+    rows[0::2, 6:9] = -b[:, 0:1] * np.column_stack([a, one])
+    rows[1::2, 3:6] = np.column_stack([a, one])
+    rows[1::2, 6:9] = -b[:, 1:2] * np.column_stack([a, one])
+    _, sing, vt = np.linalg.svd(rows)
+    # A second zero singular value: the points do not pin the plane down (collinear, repeated).
+    if sing[-2] < 1e-9 * sing[0]:
+        raise MappingError("no unique homography fits these points (collinear or repeated?)")
+    h = np.linalg.inv(td) @ vt[-1].reshape(3, 3) @ ts
+    return h / h[2, 2]
+
+
+def _normaliser(pts: np.ndarray) -> np.ndarray:
+    """Similarity moving the points' centroid to 0 and their mean distance to sqrt(2)."""
+    c = pts.mean(axis=0)
+    d = np.mean(np.linalg.norm(pts - c, axis=1))
+    if d <= 0:
+        raise MappingError("all points coincide: no homography")
+    s = np.sqrt(2) / d
+    return np.array([[s, 0.0, -s * c[0]], [0.0, s, -s * c[1]], [0.0, 0.0, 1.0]])
+
+
+def _points(a: np.ndarray, name: str) -> np.ndarray:
+    pts = np.asarray(a, dtype=np.float64)
+    if pts.ndim == 1 and pts.size == 2:
+        pts = pts.reshape(1, 2)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"{name} must be (N, 2), got shape {pts.shape}")
+    return pts

@@ -1,0 +1,257 @@
+"""The simulated actuator: presses the simulator's buttons as the thesis' synchroniser does.
+
+The camera's sync pulse of frame k reaches the actuator as :meth:`SimActuator.sync`; a fire
+for frame k is scheduled at that edge plus the delay, quantised to the firmware's Timer1
+tick of 0.5 us (clk/8 at 16 MHz), with an optional timing jitter (uniform in +-``jitter_s``,
+seeded; the firmware's input capture latches an edge within one tick, so one tick is the
+realistic figure). A fire for a frame whose edge has not come yet waits for that edge.
+
+The game's clock moves in whole physics steps (1 ms by default), but a fire lands between
+two steps. The press is applied at the start of the step that contains the fire instant,
+with the coil's ramp timed from the exact instant and the first step's drive scaled by the
+part of that step after the instant: the angular impulse the bat receives is then that of a
+press at the exact instant, to first order, so a shot's outcome moves continuously with its
+fire time (A-SAC's sub-frame delays are not rounded away to the physics grid).
+
+Time only moves through :meth:`advance_to`, which the simulated camera calls before every
+frame; everything scheduled before that instant happens in the game in time order.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.sim.game import PinballGame
+from rig.actuators.base import OUTPUTS, Actuator, ActuatorError
+
+TICK_S = 0.5e-6  # Timer1 at clk/8, 16 MHz
+_EPS = 1e-9  # s: round-off guard when comparing simulation times
+
+
+@dataclass(frozen=True)
+class FireRecord:
+    """One press that happened in the game: when it was asked for and when it was applied."""
+
+    output: str
+    frame: int | None  # the sync edge it was scheduled on (None: an immediate press)
+    edge_s: float  # simulation time of that edge (or of the press call)
+    delay_s: float  # commanded delay after the edge
+    t_s: float  # the fire instant in the game: edge + quantised delay (+ jitter)
+    hold_s: float | None
+
+
+@dataclass(order=True)
+class _Event:
+    t: float
+    seq: int
+    kind: str = ""  # "press" | "release"
+    output: str = ""
+    record: FireRecord | None = None
+
+
+class SimActuator(Actuator):
+    """An :class:`Actuator` on a :class:`~pipeline.sim.game.PinballGame` ``world``.
+
+    ``jitter_s`` is the half-width of a uniform timing error added to every scheduled fire
+    (drawn from ``seed``'s generator); ``max_hold_s`` caps a press as the firmware does;
+    ``clock_ppm`` is the actuator crystal's rate error, which only its reported clock shows
+    (what :class:`rig.loop.ClockMap` measures as drift).
+    """
+
+    def __init__(
+        self,
+        world: PinballGame,
+        tick_s: float = TICK_S,
+        jitter_s: float = 0.0,
+        seed: int | None = None,
+        max_hold_s: float = 2.0,
+        clock_ppm: float = 0.0,
+    ):
+        if not tick_s > 0:
+            raise ValueError(f"tick_s must be > 0, got {tick_s}")
+        if not 0 <= jitter_s < 1e-3:
+            raise ValueError(f"jitter_s must lie in [0, 1 ms), got {jitter_s}")
+        self.game = world
+        self.tick_s = float(tick_s)
+        self.jitter_s = float(jitter_s)
+        self.max_hold_s = float(max_hold_s)
+        self.clock_ppm = float(clock_ppm)
+        self.rng = np.random.default_rng(seed)
+        self.edges: dict[int, float] = {}  # frame counter -> sync edge, simulation s
+        self.last_frame: int | None = None
+        self._waiting: dict[int, list[tuple[str, float, float]]] = {}  # frame -> fires
+        self._queue: list[_Event] = []
+        self._seq = 0
+        self._partial: list[tuple[object, float]] = []  # (bat state, full strength)
+        self.fired: list[FireRecord] = []
+        self.refused = 0
+        self.cancelled = 0
+        self.closed = False
+
+    # --- the sync pulse and the clock -----------------------------------------------------
+    def sync(self, frame: int, t_s: float) -> None:
+        """The camera's sync edge of ``frame`` at simulation time ``t_s``."""
+        if self.last_frame is not None and frame <= self.last_frame:
+            raise ValueError(f"sync edges must count up: frame {frame} after {self.last_frame}")
+        self.edges[frame] = float(t_s)
+        self.last_frame = frame
+        # Keep a few seconds of edges: enough for any fire the contract allows.
+        for old in [k for k in self.edges if k < frame - 1000]:
+            del self.edges[old]
+        for output, delay, hold in self._waiting.pop(frame, []):
+            self._schedule(output, frame, delay, hold)
+
+    def advance_to(self, t_s: float) -> None:
+        """Run the game to simulation time ``t_s``, applying every scheduled press and
+        release up to it at its own instant. The game stops at the last physics step at or
+        before ``t_s`` (a press between that step and ``t_s`` is already applied)."""
+        game = self.game
+        target = int(math.floor(t_s / game.dt + 1e-6))
+        while self._queue and self._queue[0].t <= t_s + _EPS:
+            ev = heapq.heappop(self._queue)
+            # The step that contains the instant starts at step k.
+            k = int(math.floor(ev.t / game.dt + _EPS))
+            self._run_to_step(max(k, game.steps))
+            self._apply(ev)
+        self._run_to_step(target)
+
+    def _run_to_step(self, k: int) -> None:
+        game = self.game
+        if k <= game.steps:
+            return
+        if self._partial:  # the step with a partial press: run it alone, then restore
+            game.advance(game.dt)
+            for state, strength in self._partial:
+                state.strength = strength
+            self._partial = []
+        if k > game.steps:
+            game.advance((k - game.steps) * game.dt)
+
+    def _apply(self, ev: _Event) -> None:
+        game = self.game
+        if ev.output == "start":
+            if ev.kind == "press":
+                game.pull_plunger()
+            else:
+                game.release_plunger()
+        elif ev.kind == "press":
+            bat = game.bats[ev.output]
+            if not bat.pressed:
+                game.press(ev.output)
+                s = bat.s
+                s.press_time = ev.t
+                frac = ev.t / game.dt - game.steps  # part of the step before the instant
+                if frac > 1e-6:
+                    self._partial.append((s, s.strength))
+                    s.strength = s.strength * (1.0 - frac)
+        else:
+            game.release(ev.output)
+        if ev.kind == "press" and ev.record is not None:
+            self.fired.append(ev.record)
+
+    def _push(self, t: float, kind: str, output: str, record: FireRecord | None = None) -> None:
+        self._seq += 1
+        heapq.heappush(self._queue, _Event(t, self._seq, kind, output, record))
+
+    # --- the Actuator interface -----------------------------------------------------------
+    def _check(self, output: str, hold_s: float | None) -> None:
+        if self.closed:
+            raise ActuatorError("the simulated actuator is closed")
+        if output not in OUTPUTS:
+            raise ActuatorError(f"unknown output '{output}'; use one of {OUTPUTS}")
+        if hold_s is not None and not 0 < hold_s <= self.max_hold_s:
+            raise ActuatorError(f"hold_s = {hold_s} s must lie in (0, {self.max_hold_s}] s")
+
+    def fire(self, output: str, frame: int, delay_s: float, hold_s: float) -> None:
+        self._check(output, hold_s)
+        if not delay_s >= 0:
+            raise ActuatorError(f"delay_s must be >= 0, got {delay_s}")
+        if self.last_frame is None or frame > self.last_frame:
+            self._waiting.setdefault(frame, []).append((output, float(delay_s), float(hold_s)))
+            return
+        if frame not in self.edges:
+            self.refused += 1
+            raise ActuatorError(f"frame {frame} is too old: its sync edge is no longer known")
+        self._schedule(output, frame, delay_s, hold_s)
+
+    def _schedule(self, output: str, frame: int, delay_s: float, hold_s: float) -> None:
+        edge = self.edges[frame]
+        d = delay_s / (1.0 + self.clock_ppm * 1e-6)  # the delay is counted on its crystal
+        if self.jitter_s:
+            d += self.rng.uniform(-self.jitter_s, self.jitter_s)
+        t = edge + max(0, round(d / self.tick_s)) * self.tick_s
+        if t < self.game.t - _EPS:
+            self.refused += 1
+            raise ActuatorError(
+                f"fire for frame {frame} + {delay_s * 1e3:.3f} ms is {1e3 * (self.game.t - t):.3f}"
+                " ms in the past: refused, never fired late"
+            )
+        rec = FireRecord(output, frame, edge, float(delay_s), t, float(hold_s))
+        self._push(t, "press", output, rec)
+        self._push(t + hold_s, "release", output)
+
+    def press(self, output: str, hold_s: float | None = None) -> None:
+        self._check(output, hold_s)
+        t = self.game.t
+        self._push(t, "press", output, FireRecord(output, None, t, 0.0, t, hold_s))
+        if hold_s is not None:
+            self._push(t + hold_s, "release", output)
+        self.advance_to(t)  # apply it now, without moving the clock
+
+    def release(self, output: str | None = None) -> None:
+        for out in OUTPUTS if output is None else (output,):
+            if out not in OUTPUTS:
+                raise ActuatorError(f"unknown output '{out}'; use one of {OUTPUTS}")
+            # Releases pending for the output are moot now; its later presses stay.
+            self._queue = [e for e in self._queue if not (e.output == out and e.kind == "release")]
+            heapq.heapify(self._queue)
+            if out == "start":
+                if self.game._pull_start is not None:
+                    self.game.release_plunger()
+            else:
+                self.game.release(out)
+
+    def cancel(self, output: str | None = None) -> None:
+        outs = OUTPUTS if output is None else (output,)
+        before = len(self._queue) + sum(len(v) for v in self._waiting.values())
+        self._queue = [e for e in self._queue if not (e.output in outs and e.kind == "press")]
+        heapq.heapify(self._queue)
+        for k in list(self._waiting):
+            self._waiting[k] = [w for w in self._waiting[k] if w[0] not in outs]
+            if not self._waiting[k]:
+                del self._waiting[k]
+        after = len(self._queue) + sum(len(v) for v in self._waiting.values())
+        self.cancelled += before - after
+
+    def status(self) -> dict:
+        """Counters, and the last latched edge on the actuator's own clock (``frame``,
+        ``edge_s``): what the firmware reports and :class:`rig.loop.ClockMap` reads."""
+        edge = None if self.last_frame is None else self.edges[self.last_frame]
+        return {
+            "backend": "sim",
+            "tick_s": self.tick_s,
+            "jitter_s": self.jitter_s,
+            "max_hold_s": self.max_hold_s,
+            "frame": self.last_frame,
+            "edge_s": None if edge is None else edge * (1.0 + self.clock_ppm * 1e-6),
+            "fired": len(self.fired),
+            "refused": self.refused,
+            "cancelled": self.cancelled,
+            "pending": len([e for e in self._queue if e.kind == "press"])
+            + sum(len(v) for v in self._waiting.values()),
+        }
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self._queue.clear()
+        self._waiting.clear()
+        for state, strength in self._partial:
+            state.strength = strength
+        self._partial = []
+        self.release()
+        self.closed = True

@@ -1,0 +1,288 @@
+"""dvc stage ``collect``: rolling shots through the rig loop on the simulator (thesis 5.1.2).
+
+For each start of the rolling-shot scenario (three ramp drops and cradled), ``train_shots``
++ ``validation_shots`` shots go through the same rig loop the hardware uses, with the
+simulated camera and actuator: frames at ``camera_hz``, the flip fired at a frame edge plus
+a delay (Figure 5.6). The collection controller fires when the ball reaches a target
+distance along the flipper; the targets sweep ``sweep_m`` evenly (one per stratum, per start
+and split), which spreads the shots evenly over the shot region. A shot in which the flipper
+never fired is run again from a new seed, up to ``max_attempts``; one that still does not
+fire is kept with flags ``no_flip`` and counted, never dropped.
+
+Writes ``datasets/shots/shots.parquet`` (SHOTS; z_F and the labels are NaN and flags
+``unlabelled``: the ``label`` stage fills them), ``datasets/shots/tracks.parquet`` (TRACKS;
+phase ``approach`` before the flip reaches the coil, ``after`` from then on) and
+``reports/metrics/collect.json``. Same params, same tables, whatever the worker count:
+every shot's seed derives from ``collect.seed``, its start, split and index.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import math
+import sys
+import time
+import zlib
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+import pyarrow.parquet as pq
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from pipeline.io import atomic_write, write_json
+from pipeline.params import load_section
+from pipeline.playfield import available_playfields, load_playfield
+from pipeline.shots.scenario import ScenarioParams, SweepController, sweep_positions
+from pipeline.shots.schema import SHOTS, SPLITS, STARTS, TRACKS, table
+from pipeline.sim.parallel import run_parallel
+from rig.loop import LATENCY_FIELDS, latency_percentiles, run_sim_shot
+from rig.perception import build_tracker_path, reseed_renderer
+
+SHOTS_PATH = Path("datasets/shots/shots.parquet")
+TRACKS_PATH = Path("datasets/shots/tracks.parquet")
+METRICS_PATH = Path("reports/metrics/collect.json")
+UNLABELLED = "unlabelled"
+NO_FLIP = "no_flip"
+
+
+class CollectParams(BaseModel):
+    """params.yaml ``collect:``; every field documented there."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    seed: int = 20261214
+    playfield: str = "default"
+    perception: Literal["truth_noise", "tracker"] = "truth_noise"
+    noise_sigma_m: Annotated[float, Field(ge=0, le=0.05)] = 0.0015
+    camera_hz: Annotated[float, Field(gt=0, le=1000)] = 50.0
+    actuator_jitter_s: Annotated[float, Field(ge=0, lt=1e-3)] = 0.5e-6
+    train_shots: Annotated[int, Field(ge=1)] = 120
+    validation_shots: Annotated[int, Field(ge=1)] = 80
+    starts: Annotated[list[str], Field(min_length=1)] = list(STARTS)
+    sweep_m: tuple[float, float] = (0.0, 0.07)
+    hold_s: Annotated[float, Field(gt=0, le=2)] = 0.3
+    after_flip_s: Annotated[float, Field(gt=0)] = 0.4
+    timeout_s: Annotated[float, Field(gt=0)] = 4.0
+    max_attempts: Annotated[int, Field(ge=1)] = 3
+    processes: Annotated[int, Field(ge=1)] = 2
+
+    @field_validator("playfield")
+    @classmethod
+    def _known_playfield(cls, name: str) -> str:
+        if name not in available_playfields():
+            raise ValueError(f"unknown playfield '{name}'; allowed: {available_playfields()}")
+        return name
+
+    @field_validator("starts")
+    @classmethod
+    def _known_starts(cls, starts: list[str]) -> list[str]:
+        bad = [s for s in starts if s not in STARTS]
+        if bad or len(set(starts)) != len(starts):
+            raise ValueError(f"starts must be distinct names from {list(STARTS)}, got {starts}")
+        return starts
+
+    @model_validator(mode="after")
+    def _sweep(self) -> CollectParams:
+        lo, hi = self.sweep_m
+        if not hi > lo:
+            raise ValueError(f"sweep_m = {list(self.sweep_m)} must be [low, high] with high > low")
+        return self
+
+
+@dataclass(frozen=True)
+class ShotTask:
+    """One shot to collect: everything a worker process needs."""
+
+    shot_id: int
+    split: str
+    start: str
+    index: int  # within its start and split
+    target_m: float  # distance along the bat at which the flip is aimed
+    p: CollectParams
+
+
+def shot_seed(seed: int, start: str, split: str, index: int, attempt: int) -> int:
+    """Seed of one attempt of one shot (crc32 of names: str hashes are salted per process)."""
+    ss = np.random.SeedSequence(
+        [seed, zlib.crc32(start.encode()), zlib.crc32(split.encode()), index, attempt]
+    )
+    return int(ss.generate_state(1, dtype=np.uint32)[0])
+
+
+def make_tasks(p: CollectParams) -> list[ShotTask]:
+    """Every shot of the stage, start by start, train before validation."""
+    tasks = []
+    for start in p.starts:
+        for split, n in zip(SPLITS, (p.train_shots, p.validation_shots), strict=True):
+            rng = np.random.default_rng(
+                [p.seed, zlib.crc32(start.encode()), zlib.crc32(split.encode())]
+            )
+            targets = sweep_positions(n, *p.sweep_m, rng)
+            for i, target in enumerate(targets):
+                tasks.append(ShotTask(len(tasks), split, start, i, float(target), p))
+    return tasks
+
+
+@functools.lru_cache(maxsize=4)
+def _playfield(name: str):
+    return load_playfield(name)
+
+
+@functools.lru_cache(maxsize=1)
+def _tracker_path(playfield: str, rate_hz: float, seed: int):
+    # Built once per worker process (tens of seconds) and shared by its shots; every shot
+    # restarts the renderer's noise from its own seed and the tracker from scratch.
+    return build_tracker_path(playfield, rate_hz, seed)
+
+
+def collect_shot(task: ShotTask) -> dict:
+    """Run one shot (retrying one that never fired); its SHOTS row, TRACKS rows and facts."""
+    p = task.p
+    pf = _playfield(p.playfield)
+    scenario = ScenarioParams(after_flip_s=p.after_flip_s, timeout_s=p.timeout_s)
+    renderer = perception = None
+    for attempt in range(p.max_attempts):
+        seed = shot_seed(p.seed, task.start, task.split, task.index, attempt)
+        if p.perception == "tracker":
+            renderer, perception = _tracker_path(p.playfield, p.camera_hz, p.seed)
+            reseed_renderer(renderer, seed)
+        ctl = SweepController(pf, task.target_m, hold_s=p.hold_s)
+        shot = run_sim_shot(
+            pf,
+            task.start,
+            ctl,
+            seed,
+            perception=perception,
+            renderer=renderer,
+            sigma_m=p.noise_sigma_m,
+            camera_hz=p.camera_hz,
+            jitter_s=p.actuator_jitter_s,
+            scenario=scenario,
+        )
+        if shot.fire is not None:
+            break
+    fire = shot.fire
+    flip_t = fire.t_s if fire is not None else math.nan
+    fire_reason = next((r.reason for r in shot.records if r.fire), "")
+    row = {
+        "shot_id": task.shot_id,
+        "split": task.split,
+        "start": task.start,
+        "seed": seed,
+        "flip_time": flip_t,
+        "flip_delay": fire.delay_s if fire is not None else math.nan,
+        **dict.fromkeys(("x_F", "y_F", "xdot_F", "ydot_F", "beta1", "beta0"), math.nan),
+        "launch_points": 0,
+        "flags": UNLABELLED if fire is not None else NO_FLIP,
+    }
+    found = [r for r in shot.records if r.found]
+    tracks = {
+        "shot_id": [task.shot_id] * len(found),
+        "t": [r.t for r in found],
+        "u": [r.u for r in found],
+        "v": [r.v for r in found],
+        "x": [r.x for r in found],
+        "y": [r.y for r in found],
+        "phase": ["approach" if not (r.t >= flip_t) else "after" for r in found],
+        "source": [shot.source] * len(found),
+    }
+    lat = {k: np.array([getattr(r, k) for r in shot.records], np.float32) for k in LATENCY_FIELDS}
+    return {
+        "row": row,
+        "tracks": tracks,
+        "attempts": attempt + 1,
+        "end": shot.end,
+        "fire_reason": fire_reason,
+        "frames": shot.summary["frames"],
+        "dropped": shot.summary["dropped_frames"],
+        "stale": shot.summary["stale"],
+        "latency": lat,
+    }
+
+
+def metrics(p: CollectParams, results: Sequence[dict], wall_s: float) -> dict:
+    """Counts per start and split, retries, end reasons, dropped frames, latencies."""
+    counts = {s: dict.fromkeys(SPLITS, 0) for s in p.starts}
+    no_flip = {s: 0 for s in p.starts}
+    ends: Counter[str] = Counter()
+    fires: Counter[str] = Counter()
+    stale: Counter[str] = Counter()
+    for r in results:
+        row = r["row"]
+        counts[row["start"]][row["split"]] += 1
+        no_flip[row["start"]] += row["flags"] == NO_FLIP
+        ends[r["end"]] += 1
+        fires[r["fire_reason"] or "none"] += 1
+        stale.update(r["stale"])
+    lat = {k: np.concatenate([r["latency"][k] for r in results]) for k in LATENCY_FIELDS}
+    return {
+        "shots": len(results),
+        "counts": counts,
+        "no_flip": no_flip,
+        "retried_shots": sum(r["attempts"] > 1 for r in results),
+        "end_reasons": dict(sorted(ends.items())),
+        "fire_reasons": dict(sorted(fires.items())),
+        "frames": int(sum(r["frames"] for r in results)),
+        "dropped_frames": int(sum(r["dropped"] for r in results)),
+        "stale_decisions": dict(stale),
+        "latency_us": latency_percentiles(lat),
+        "camera_hz": p.camera_hz,
+        "perception": p.perception,
+        "wall_s": wall_s,
+    }
+
+
+def run(params_path: Path, root: Path, processes: int | None = None, progress: bool = True) -> dict:
+    """Collect every shot and write the stage's outputs under ``root``; returns metrics."""
+    p = load_section(params_path, "collect", CollectParams)
+    tasks = make_tasks(p)
+    t0 = time.perf_counter()
+    results = run_parallel(
+        collect_shot,
+        tasks,
+        processes=processes or p.processes,
+        progress=progress,
+        desc="collect",
+    )
+    wall = time.perf_counter() - t0
+    shots = table([r["row"] for r in results], SHOTS)
+    cols = {name: [v for r in results for v in r["tracks"][name]] for name in TRACKS.names}
+    tracks = table(cols, TRACKS)
+    for path, tab in ((SHOTS_PATH, shots), (TRACKS_PATH, tracks)):
+        atomic_write(root / path, lambda tmp, tab=tab: pq.write_table(tab, tmp, compression="zstd"))
+    report = metrics(p, results, wall)
+    write_json(root / METRICS_PATH, report)
+    return report
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: ``python -m stages.collect [--params FILE] [--root DIR] [-j N]``."""
+    ap = argparse.ArgumentParser(prog="stages.collect", description=__doc__.splitlines()[0])
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--root", type=Path, default=Path("."), help="where the outputs go")
+    ap.add_argument(
+        "-j", "--processes", type=int, default=None, help="worker processes (default: params)"
+    )
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        m = run(args.params, args.root, args.processes, progress=not args.no_progress)
+    except ValueError as e:
+        print(f"collect: {e}", file=sys.stderr)
+        return 2
+    tot = m["latency_us"]["total_us"]
+    print(
+        f"collect: {m['shots']} shots ({sum(m['no_flip'].values())} without a flip), "
+        f"{m['frames']} frames, {m['dropped_frames']} dropped, loop latency p50 "
+        f"{tot['p50']:.0f} us p99 {tot['p99']:.0f} us, {m['wall_s']:.1f} s"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,176 @@
+"""Report section of the closed-loop evaluation (thesis 5.5, Figures 5.16-5.19).
+
+Reads ``datasets/evaluation/shots.parquet`` and ``reports/metrics/evaluate.json`` (stage
+``evaluate``): the hit-rate table beside the thesis' numbers, SAC vs A-SAC errors (5.16),
+the error distributions per model x target x start (5.17; 5.18 cradled, 5.19 ramp), hit
+rate versus training-set size, the decision-latency histogram and the shot counts.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from pipeline.control.evaluation import OUTLIER_IN, TOLERANCE_IN
+from pipeline.report.html import Section
+
+SHOTS = Path("datasets/evaluation/shots.parquet")
+METRICS = Path("reports/metrics/evaluate.json")
+# Thesis 5.5.3: the lowest hit rate over the targets of each model, cradled / ramp middle.
+THESIS_HIT_RATE = {
+    "polynomial": {"cradled": 0.92, "ramp_middle": 0.85},
+    "svr": {"cradled": 0.96, "ramp_middle": 0.85},
+    "mlp": {"cradled": 0.98, "ramp_middle": 0.96},
+}
+GOAL = 0.99  # the issue's goal: >= 99% in every target x start cell (MLP + A-SAC)
+MODEL_ORDER = ("polynomial", "svr", "mlp", "oracle")
+
+
+def _pct(v) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100 * v:.0f}%"
+
+
+def hit_rate_rows(m: dict) -> tuple[list[str], list[list]]:
+    """Header and rows of the hit-rate table (model x start; targets, min, thesis, goal)."""
+    hr = m["hit_rate"]
+    targets = sorted({t for ss in hr.values() for ts in ss.values() for t in ts})
+    rows = []
+    for model in [k for k in MODEL_ORDER if k in hr] + sorted(set(hr) - set(MODEL_ORDER)):
+        for start, ts in hr[model].items():
+            vals = [ts.get(t) for t in targets]
+            low = min((v for v in vals if v is not None), default=None)
+            thesis = THESIS_HIT_RATE.get(model, {}).get(start)
+            goal = "" if low is None or model == "oracle" else ("met" if low >= GOAL else "not met")
+            rows.append(
+                [model, start, *map(_pct, vals), _pct(low),
+                 f">= {_pct(thesis)}" if thesis else "", goal]
+            )  # fmt: skip
+    header = ["model", "start", *targets, "lowest", "thesis (lowest)", f"goal {_pct(GOAL)}"]
+    return header, rows
+
+
+def _band(ax, target: str) -> None:
+    tol = TOLERANCE_IN.get(target, 1.0)
+    ax.axhspan(-tol, tol, color="tab:green", alpha=0.12, lw=0)
+    ax.axhline(0, color="0.4", lw=0.6)
+
+
+def _strips(ax, groups: list[tuple[str, np.ndarray]], target: str) -> None:
+    """Box plots with the shots drawn over them, one per group."""
+    _band(ax, target)
+    data = [g[np.isfinite(g)] for _, g in groups]
+    if any(d.size for d in data):
+        ax.boxplot([d if d.size else [np.nan] for d in data], widths=0.5, showfliers=False)
+    rng = np.random.default_rng(0)  # jitter only, for legibility
+    for i, d in enumerate(data, start=1):
+        ax.plot(i + rng.uniform(-0.12, 0.12, d.size), np.clip(d, -OUTLIER_IN, OUTLIER_IN),
+                ".", ms=3, alpha=0.6)  # fmt: skip
+    ax.set_xticks(range(1, len(groups) + 1), [n for n, _ in groups], fontsize=8)
+
+
+def _grid_figure(df: pd.DataFrame, key: str, order: list[str], title: str):
+    """One panel per target (columns) x start (rows), one box per value of ``key``."""
+    targets, starts = sorted(df.target.unique()), sorted(df.start.unique())
+    fig, axes = plt.subplots(
+        len(starts), len(targets), figsize=(2.6 * len(targets), 2.6 * len(starts)),
+        squeeze=False, sharey=True,
+    )  # fmt: skip
+    for i, start in enumerate(starts):
+        for j, target in enumerate(targets):
+            cell = df[(df.start == start) & (df.target == target)]
+            groups = [(k, cell.loc[cell[key] == k, "error_in"].to_numpy(float)) for k in order]
+            ax = axes[i][j]
+            _strips(ax, groups, target)
+            ax.set_title(f"target {target}, {start}", fontsize=9)
+            if j == 0:
+                ax.set_ylabel("error (in)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def evaluation_section(root: Path) -> Section | None:
+    """The evaluation section, or None before the evaluate stage has run."""
+    shots_path, metrics_path = root / SHOTS, root / METRICS
+    if not shots_path.is_file() or not metrics_path.is_file():
+        return None
+    m = json.loads(metrics_path.read_text())
+    df = pd.read_parquet(shots_path)
+    s = Section("Closed-loop shot aiming (thesis 5.5)")
+    s.text(
+        "Every shot runs through the rig loop with the simulated camera and actuator: "
+        f"perception '{m['params']['perception']}', the ball's Kalman filter, the MPC "
+        "(trajectory prediction engine + SAC or A-SAC) and the actuator's 0.5 us tick. The "
+        "error is the signed perpendicular distance of the actual launch line (Deming fit of "
+        "the tracked launch) from the target centre; a hit is |error| <= 0.95 in for targets "
+        "A and B, <= 1.1 in for C and D (green bands). The oracle knows the true state and "
+        "times its flip exactly, planned on forks of each shot with the nominal coil: the "
+        "floor that no learned controller can beat under the same physics noise."
+    )
+    if m["hit_rate"]:
+        header, rows = hit_rate_rows(m)
+        s.table(header, rows, caption="Hit rate per target (trial 'models', A-SAC; oracle)")
+    models = df[df.trial.isin(["models", "oracle"])]
+    if len(models):
+        order = [k for k in MODEL_ORDER if k in set(models.model)]
+        s.figure(
+            _grid_figure(models, "model", order, "Errors per model, target and start"),
+            "Figures 5.17-5.19: error distributions of the polynomial, SVR and MLP predictors "
+            "with A-SAC (and the oracle), per target and start; errors beyond +-7 in are "
+            "drawn at the edge.",
+        )
+    sva = df[df.trial == "sac_vs_asac"]
+    if len(sva):
+        mae = m["sac_vs_asac"]["mean_abs_error_in"]
+        s.figure(
+            _grid_figure(sva, "controller", ["sac", "asac"], "MLP: SAC vs A-SAC"),
+            "Figure 5.16: errors of the MLP with the synchronous SAC (flips only at frame "
+            "edges) and with A-SAC (any 0.5 us tick). Mean |error|: SAC "
+            f"{_fmt(mae.get('sac'))} in, A-SAC {_fmt(mae.get('asac'))} in.",
+        )
+    ts = df[df.trial == "train_size"]
+    if len(ts):
+        fig, ax = plt.subplots(figsize=(5.5, 3.4))
+        for start, g in ts.groupby("start"):
+            rate = g.groupby("train_size").hit.mean()
+            ax.plot(rate.index, 100 * rate.values, marker="o", label=start)
+        overall = ts.groupby("train_size").hit.mean()
+        ax.plot(overall.index, 100 * overall.values, "k--", marker="s", label="all")
+        ax.set(xlabel="training shots", ylabel="hit rate (%)", ylim=(0, 102))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        s.figure(fig, "Hit rate of the MLP with A-SAC versus the number of training shots.")
+    lat = df.loc[df.controller != "oracle", "decision_latency_us"].dropna()
+    if len(lat):
+        fig, ax = plt.subplots(figsize=(5.5, 3.2))
+        ax.hist(lat, bins=40, color="tab:blue")
+        ax.set(xlabel="decision latency (us)", ylabel="firing decisions")
+        p = m["decision_latency_us"]
+        s.figure(
+            fig,
+            f"Latency of the firing decisions (controller only). Over every computed "
+            f"decision: p50 {_fmt(p['p50'])} us, p99 {_fmt(p['p99'])} us; the thesis' MLP "
+            "with the sampling solver needed ~14 ms.",
+        )
+    rows = [
+        [t, c["shots"], c["fired"], c["judged"], c["hits"], c["sim_hits"], c["outliers"],
+         ", ".join(f"{k}: {v}" for k, v in c["flags"].items())]
+        for t, c in m["counts"].items()
+    ]  # fmt: skip
+    s.table(
+        ["trial", "shots", "fired", "judged", "hits", "sim hits", f"|error| > {OUTLIER_IN:g} in",
+         "flags"],
+        rows,
+        caption="Shots per trial; sim hits = the simulator recorded the target struck. Shots "
+        "beyond 7 in are kept and counted (the thesis retook 9 of 720).",
+    )  # fmt: skip
+    return s
+
+
+def _fmt(v) -> str:
+    return "n/a" if v is None else f"{v:.3g}"

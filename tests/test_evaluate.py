@@ -1,0 +1,149 @@
+"""The evaluate stage on tiny params in a temporary tree: collected, labelled and trained
+upstream by the real stages, then every trial through the rig loop; schema, metrics keys,
+judging, and determinism across worker counts."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import yaml
+
+from pipeline.control import evaluation as E
+from pipeline.playfield import load_playfield
+from stages import collect, evaluate, label, train
+
+PARAMS = {
+    "collect": {"train_shots": 10, "validation_shots": 2, "starts": ["ramp_middle", "cradled"]},
+    "label": {},
+    "train": {"mlp_epochs": 60},
+    "evaluate": {
+        "targets": ["A"],
+        "starts": ["ramp_middle", "cradled"],
+        "shots": {"sac_vs_asac": 1, "models": 1, "oracle": 1, "train_size": 1},
+        "train_sizes": [6, 12],
+        "processes": 1,
+    },
+}
+
+
+@pytest.fixture(scope="module")
+def tree(tmp_path_factory):
+    """A tree with the upstream outputs the evaluate stage reads, made by their stages."""
+    root = tmp_path_factory.mktemp("evaluate")
+    params = root / "params.yaml"
+    params.write_text(yaml.safe_dump(PARAMS))
+    collect.run(params, root, processes=1, progress=False)
+    label.run(label.load_section(params, "label", label.LabelParams), root)
+    (root / "datasets/tune").mkdir(parents=True)
+    (root / "datasets/tune/best.json").write_text(json.dumps({"mlp": {"epochs": 60}}))
+    train.run(train.load_section(params, "train", train.TrainParams), root)
+    return root, params
+
+
+@pytest.fixture(scope="module")
+def result(tree):
+    root, params = tree
+    metrics = evaluate.run(params, root, progress=False)
+    shots = pq.read_table(root / evaluate.SHOTS_OUT)
+    return root, params, metrics, shots
+
+
+def test_one_row_per_shot_in_the_declared_schema(result):
+    _, _, _, shots = result
+    assert shots.schema.equals(E.SHOTS_SCHEMA)
+    df = shots.to_pandas()
+    # 2 starts x 1 target: oracle 1, sac_vs_asac 2 controllers, models 3, train_size 2 sizes.
+    assert df.groupby("trial").size().to_dict() == {
+        "oracle": 2,
+        "sac_vs_asac": 4,
+        "models": 6,
+        "train_size": 4,
+    }
+    assert set(df.loc[df.trial == "train_size", "train_size"]) == {6, 12}
+    assert set(df.loc[df.trial == "models", "model"]) == {"polynomial", "svr", "mlp"}
+    # Hits follow the tolerance; a shot without an error carries the reason.
+    judged = df[np.isfinite(df.error_in)]
+    assert (judged.hit == (judged.error_in.abs() <= 0.95)).all()
+    assert (df.loc[~np.isfinite(df.error_in), "flags"] != "").all()
+    assert (df.outlier == (df.error_in.abs() > 7)).all()
+    mpc = df[df.controller != "oracle"]
+    assert (np.isfinite(mpc.loc[mpc.fired, "decision_latency_us"])).all()
+    assert (df.loc[df.controller == "sac", "delay_s"].dropna() == 0).all()
+
+
+def test_metrics_keys(result):
+    root, _, m, _ = result
+    assert json.loads((root / evaluate.METRICS).read_text())["counts"] == m["counts"]
+    assert set(m["hit_rate"]) == {"polynomial", "svr", "mlp", "oracle"}
+    assert set(m["hit_rate"]["mlp"]) == {"ramp_middle", "cradled"}
+    assert set(m["hit_rate"]["mlp"]["cradled"]) == {"A"}
+    assert set(m["counts"]) == {"oracle", "sac_vs_asac", "models", "train_size"}
+    assert {"shots", "fired", "hits", "sim_hits", "outliers", "flags"} <= set(m["counts"]["models"])
+    assert set(m["train_size"]) == {"6", "12"}
+    assert set(m["sac_vs_asac"]["hit_rate"]) == {"sac", "asac"}
+    lat = m["decision_latency_us"]
+    assert lat["p50"] > 0 and lat["p99"] >= lat["p50"]
+
+
+def test_the_oracle_aims_within_the_tolerance(result):
+    df = result[3].to_pandas()
+    oracle = df[df.trial == "oracle"]
+    assert oracle.fired.all()
+    # True state and exact timing: its residual is the coil noise and the tracking of the
+    # launch line, far inside the 0.95 in of target A.
+    assert (oracle.error_in.abs() < 0.5).all()
+    assert oracle.hit.all()
+
+
+@pytest.mark.slow
+def test_same_params_same_shots_whatever_the_worker_count(result, tmp_path):
+    root, params, _, shots = result
+    again = yaml.safe_load(params.read_text())
+    again["evaluate"]["processes"] = 2
+    p2 = tmp_path / "params.yaml"
+    p2.write_text(yaml.safe_dump(again))
+    out = root / "second"
+    for sub in ("datasets/models", "datasets/labels", "datasets/tune"):
+        (out / sub).parent.mkdir(parents=True, exist_ok=True)
+        (out / sub).symlink_to(root / sub)
+    evaluate.run(p2, out, progress=False)
+    a = shots.to_pandas().drop(columns="decision_latency_us")
+    b = pq.read_table(out / evaluate.SHOTS_OUT).to_pandas().drop(columns="decision_latency_us")
+    assert a.equals(b)
+
+
+def test_judging_helpers():
+    pf = load_playfield("default")
+    assert E.tolerance_in("C") == 1.1
+    with pytest.raises(ValueError, match="no hit tolerance"):
+        E.tolerance_in("Z")
+    # A synthetic launch straight at target A, sampled like frames: error ~ 0.
+    tx, ty = pf.targets["A"].center
+
+    class Rec:
+        def __init__(self, t, x, y):
+            self.t, self.x, self.y, self.found, self.state = t, x, y, True, None
+
+    recs = [Rec(1.0 + 0.005 * k, 0.03 + k * 0.01 * tx, 0.02 + k * 0.01 * ty) for k in range(30)]
+    e, flag = E.launch_error(recs, 0.9, (tx + 0.03, ty + 0.02), pf, E.ShotConfig().launch, 1.0)
+    assert flag == "" and abs(e) < 1e-9
+    e, flag = E.launch_error(recs[:1], 0.9, (tx, ty), pf, E.ShotConfig().launch, 1.0)
+    assert math.isnan(e) and flag
+    assert E.nominal(pf).coil.strength_sigma == 0 and pf.coil.strength_sigma > 0
+
+
+def test_bad_params_are_refused_with_the_key(tmp_path):
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"evaluate": {"targets": ["A", "Z"]}}))
+    with pytest.raises(ValueError, match="evaluate.targets"):
+        evaluate.run(params, tmp_path, progress=False)
+    params.write_text(yaml.safe_dump({"evaluate": {"solver": "newton"}}))
+    with pytest.raises(ValueError, match="evaluate.solver"):
+        evaluate.run(params, tmp_path, progress=False)
+    params.write_text(yaml.safe_dump({"evaluate": {}}))
+    with pytest.raises(FileNotFoundError, match="run the train stage first"):
+        evaluate.run(params, tmp_path, progress=False)

@@ -549,6 +549,7 @@ def run_sim_shot(
     sink: Callable[[FrameRecord], None] | None = None,
     enforce_deadline: bool = False,
     dry_run: bool = False,
+    actuator: str = "sim",
 ) -> SimShot:
     """Run one rolling shot from ``start`` with ``controller`` through the rig loop, with a
     simulated camera (``renderer`` renders pixels; None: truth-only frames) and actuator.
@@ -556,10 +557,12 @@ def run_sim_shot(
     ``perception`` is a ready perception object (e.g. a TrackerPerception sharing a tracker
     across shots); None builds truth-plus-noise with ``sigma_m``. Same arguments and seed,
     same shot: the game, the noise and the actuator jitter draw from ``seed``'s streams.
+    ``actuator`` is ``sim`` (the simulated synchroniser, with ``jitter_s``) or ``simavr``
+    (the real firmware in simavr presses the flippers; :mod:`rig.actuators.factory`).
     """
     from pipeline.shots.scenario import ScenarioParams, ShotEnd, start_shot
     from pipeline.sim.game import PinballGame
-    from rig.actuators.sim import SimActuator
+    from rig.actuators.factory import make_actuator
     from rig.cameras.sim import SimCamera
     from rig.perception import TruthNoisePerception
 
@@ -567,7 +570,7 @@ def run_sim_shot(
     game_seed, noise_seed, act_seed = shot_seeds(seed)
     game = PinballGame(playfield, seed=game_seed)
     start_shot(game, start, sp)
-    act = SimActuator(game, jitter_s=jitter_s, seed=act_seed)
+    act = make_actuator(actuator, game, seed=act_seed, jitter_s=jitter_s)
     cam = SimCamera(game, act, camera_hz, renderer=renderer)
     if perception is None:
         perception = TruthNoisePerception(sigma_m, noise_seed)

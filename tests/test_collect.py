@@ -48,7 +48,8 @@ def test_collect_writes_the_declared_tables(tmp_path):
     ]
     assert (s["flags"] == collect.UNLABELLED).all() and (s.launch_points == 0).all()
     assert s[["x_F", "y_F", "xdot_F", "ydot_F", "beta1", "beta0"]].isna().all().all()
-    assert ((s.flip_delay >= 0) & (s.flip_delay < 1 / 125)).all()
+    period = 1 / collect.CollectParams().camera_hz  # a delay lies inside one frame period
+    assert ((s.flip_delay >= 0) & (s.flip_delay < period)).all()
     t = tracks.to_pandas()
     assert set(t.shot_id) == set(s.shot_id) and (t.source == "truth_noise").all()
     for sid, g in t.groupby("shot_id"):

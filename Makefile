@@ -3,8 +3,9 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-# Debian packages the tests need; none yet (the firmware issue will add avr-gcc, simavr, ...).
-DEBS ?=
+# Debian packages the tests need: the AVR toolchain for firmware/, simavr + libelf + pkg-config
+# for its harness (`pkg-config simavr` fails without libelf-dev), make and a C compiler.
+DEBS ?= gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev pkg-config make gcc
 
 # Tests and stages call `python`/`dvc` as subprocesses: they must resolve to the venv.
 RUN_ENV := PATH="$(abspath $(VENV))/bin:$$PATH" DVC_NO_ANALYTICS=1

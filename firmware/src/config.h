@@ -1,0 +1,38 @@
+/* Constants shared by every firmware module (and by the host unit tests). */
+#ifndef CONFIG_H
+#define CONFIG_H
+
+#include <stdint.h>
+
+#define FW_VERSION 0x0100u /* major.minor, reported by STATUS */
+#define PROTO_VERSION 1u
+
+/* Timer1 runs at F_CPU / 8 = 2 MHz: one tick is 0.5 us. */
+#define TICKS_PER_S 2000000UL
+#define TICKS_PER_MS 2000UL
+
+/* Outputs, in the host's order (rig/actuators/base.py OUTPUTS). */
+enum { OUT_LEFT = 0, OUT_RIGHT = 1, OUT_START = 2, N_OUT = 3 };
+#define OUT_ALL 0xFFu
+
+/* A new transition must lie at least this far ahead of "now": the compare unit needs the
+ * register write to land before TCNT1 reaches the value (otherwise it matches a wrap later). */
+#define SCHED_LEAD 128u /* 64 us */
+/* Longest delay after a frame edge, and the farthest future frame, that a FIRE may name. */
+#define MAX_DELAY_TICKS (10UL * TICKS_PER_S)
+#define MAX_FRAMES_AHEAD 255u
+
+/* Shortest press, and shortest gap between two presses of one output (closer ones merge):
+ * the release is armed from the press's interrupt, which other interrupts and the command
+ * parser's critical sections can delay by ~0.1 ms. A flipper coil needs ~20 ms anyway. */
+#define MIN_HOLD_TICKS (1UL * TICKS_PER_MS)
+#define MIN_GAP_TICKS (1UL * TICKS_PER_MS)
+
+#define DEFAULT_HB_TIMEOUT_MS 1000u
+#define MIN_HB_TIMEOUT_MS 10u
+#define MAX_HB_TIMEOUT_MS 60000u
+#define DEFAULT_MAX_HOLD_FLIPPER (10UL * TICKS_PER_S)
+#define DEFAULT_MAX_HOLD_START (2UL * TICKS_PER_S)
+#define MAX_MAX_HOLD (60UL * TICKS_PER_S)
+
+#endif

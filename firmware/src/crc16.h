@@ -1,0 +1,13 @@
+/* CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor). */
+#ifndef CRC16_H
+#define CRC16_H
+
+#include <stdint.h>
+
+#define CRC16_INIT 0xFFFFu
+
+/* One byte into a running CRC; branch-free so that it costs ~30 AVR cycles per byte. */
+uint16_t crc16_update(uint16_t crc, uint8_t byte);
+uint16_t crc16(const uint8_t *data, uint8_t len);
+
+#endif

@@ -1,0 +1,215 @@
+#include "outputs.h"
+
+#include <avr/interrupt.h>
+#include <avr/io.h>
+
+#include "fw.h"
+#include "port.h"
+#include "safety.h"
+
+extern fw_t g_fw;
+
+/* A compare armed less than ARM_GUARD ticks ahead could be passed by TCNT1 before the
+ * register write lands (then it would match a whole 32.768 ms wrap later), and one armed
+ * more than ARM_WINDOW ahead would match in the current wrap. Both are checked on every
+ * 1 ms tick, so anything due enters the window long before it is needed. */
+#define ARM_GUARD 48u
+#define ARM_WINDOW 0xC000u
+/* The start output acts on the 1 ms tick: it may be one tick late, by design. */
+#define SW_SLACK (2u * TICKS_PER_MS)
+
+static struct {
+    uint8_t armed, level;
+    tick_t t;
+} hw[2];
+static uint8_t pin_level[2]; /* OC1A/OC1B latch: the level after the last transition */
+
+void outputs_init(void)
+{
+    PORTB &= (uint8_t)~(_BV(PB1) | _BV(PB2));
+    DDRB |= _BV(PB1) | _BV(PB2);
+    PORTD &= (uint8_t)~_BV(PD4);
+    DDRD |= _BV(PD4);
+    TCCR1A = 0; /* compare outputs disconnected: the pins follow PORTB, low */
+}
+
+/* The level channel c's pin has now: a compare transition that is due has happened even if
+ * its interrupt has not run yet. */
+static uint8_t level_now(uint8_t c, tick_t now)
+{
+    return (hw[c].armed && tick_diff(hw[c].t, now) <= 0) ? hw[c].level : pin_level[c];
+}
+
+/* Sets PORTB's bit of channel c to `level`, the other channel's bit to that pin's level.
+ *
+ * Why: an idle channel is disconnected from its compare unit (COM1x = 0) and driven from
+ * PORTB holding its level, and simavr 1.6 re-drives every output pin of a port from PORTB on
+ * any write to it (and reads PINB of an output back from PORTB), so PORTB must mirror both
+ * pins, including one that its compare unit has just switched. PORTB is written only when
+ * it changes. (On the real part a connected channel ignores PORTB.) */
+static void port_level(uint8_t c, uint8_t level)
+{
+    uint8_t o = (uint8_t)(1u - c);
+    uint8_t mask_c = c == 0 ? _BV(PB1) : _BV(PB2);
+    uint8_t mask_o = o == 0 ? _BV(PB1) : _BV(PB2);
+    uint8_t old = PORTB;
+    uint8_t v = old & (uint8_t)~(mask_c | mask_o);
+    if (level)
+        v |= mask_c;
+    if (level_now(o, port_now()))
+        v |= mask_o;
+    if (v != old)
+        PORTB = v;
+}
+
+/* Connects channel c to its compare unit in "toggle on match" mode.
+ *
+ * An armed transition always goes to the opposite of the present level, so a toggle makes
+ * it on the part exactly as "set" or "clear" would. Why toggle: simavr 1.6 applies PWM
+ * rules in normal mode, so a channel in "set" or "clear" mode is driven to the opposite of
+ * that action on every Timer1 wrap, which undoes a transition made just before a wrap whose
+ * interrupt has not run yet; "toggle" has no wrap action there, and its match also updates
+ * PORTB. The channel is disconnected again right after its transition (before the same
+ * OCR1x could match again, 32.768 ms later). */
+static void com_mode(uint8_t c, uint8_t level)
+{
+    (void)level;
+    uint8_t shift = c == 0 ? COM1A0 : COM1B0;
+    uint8_t v = TCCR1A & (uint8_t)~(3u << shift);
+    TCCR1A = v | (uint8_t)(1u << shift);
+}
+
+/* Disconnects channel c from its compare unit, the pin held at its level from PORTB.
+ *
+ * Why: a connected idle channel would toggle at the stale OCR1x on the next wrap. On the
+ * real part the OC1x latch, which only an armed match changes, equals the pin level
+ * whenever the channel is connected again. */
+static void disarm(uint8_t c)
+{
+    port_level(c, pin_level[c]);
+    uint8_t shift = c == 0 ? COM1A0 : COM1B0;
+    TCCR1A &= (uint8_t)~(3u << shift);
+    hw[c].armed = 0;
+}
+
+/* Records a transition of channel c that the compare unit has made but whose interrupt has
+ * not run yet, and disconnects the channel. Why: every OCR1x write makes simavr 1.6 apply
+ * the wrap action of each connected channel, which would undo such a fresh transition. */
+static void settle(uint8_t c, tick_t now)
+{
+    if (hw[c].armed && tick_diff(hw[c].t, now) <= 0) {
+        pin_level[c] = hw[c].level;
+        hw[c].armed = 0;
+        sched_done(&g_fw.sched, c, pin_level[c]);
+        disarm(c);
+    }
+}
+
+/* Writes OCR1x, never within 4 ticks of a Timer1 wrap.
+ *
+ * Why: simavr 1.6 re-times Timer1 on every OCR1x write from the last overflow, and a write
+ * in the few cycles between the wrap and its processing loses that overflow (the extended
+ * clock then jumps back 32.768 ms). The wait is at most 4 us and harmless on the part. */
+static void write_ocr(uint8_t c, uint16_t v)
+{
+    while ((uint16_t)(TCNT1 + 4u) < 8u)
+        ;
+    /* No TIFR1 write to drop a stale match flag: simavr 1.6 then clears every pending
+     * Timer1 flag, overflow and capture included (lost wraps, lost frames). A stale match
+     * only runs the compare interrupt once more, which finds nothing to do. */
+    if (c == 0)
+        OCR1A = v;
+    else
+        OCR1B = v;
+}
+
+static void service_hw(uint8_t c, tick_t now)
+{
+    sched_t *s = &g_fw.sched;
+    if (hw[c].armed) {
+        int32_t d = tick_diff(hw[c].t, now);
+        if (d <= 0) {
+            pin_level[c] = hw[c].level;
+            hw[c].armed = 0;
+            port_level(c, pin_level[c]);
+            sched_done(s, c, pin_level[c]);
+        } else if (d < (int32_t)ARM_GUARD) {
+            return; /* too close to move: let it happen, the compare interrupt follows */
+        }
+    }
+    tick_t t;
+    uint8_t level;
+    if (!sched_next(s, c, now, 0, &t, &level)) {
+        disarm(c);
+        return;
+    }
+    if (hw[c].armed && hw[c].t == t && hw[c].level == level)
+        return;
+    int32_t d = tick_diff(t, now);
+    if (d < (int32_t)ARM_GUARD) {
+        if (level) { /* a press that can no longer be made on time */
+            sched_drop_late(s, c);
+            disarm(c);
+            service_hw(c, now);
+            return;
+        }
+        t = now + ARM_GUARD; /* an overdue release: as soon as possible */
+    } else if (d > (int32_t)ARM_WINDOW) {
+        disarm(c);
+        return;
+    }
+    settle((uint8_t)(1u - c), now);
+    com_mode(c, level);
+    write_ocr(c, (uint16_t)t);
+    hw[c].armed = 1;
+    hw[c].level = level;
+    hw[c].t = t;
+}
+
+static void service_sw(tick_t now)
+{
+    sched_t *s = &g_fw.sched;
+    tick_t t;
+    uint8_t level;
+    while (sched_next(s, OUT_START, now, SW_SLACK, &t, &level) && tick_diff(t, now) <= 0) {
+        if (level)
+            PORTD |= _BV(PD4);
+        else
+            PORTD &= (uint8_t)~_BV(PD4);
+        sched_done(s, OUT_START, level);
+    }
+}
+
+void port_outputs_changed(void)
+{
+    tick_t now = port_now();
+    service_hw(0, now);
+    service_hw(1, now);
+    service_sw(now);
+}
+
+uint8_t port_outputs_state(void)
+{
+    uint8_t b = PINB, d = PIND;
+    return (uint8_t)(((b >> PB1) & 1) | (((b >> PB2) & 1) << 1) | (((d >> PD4) & 1) << 2));
+}
+
+ISR(TIMER1_COMPA_vect) { service_hw(0, port_now()); }
+
+ISR(TIMER1_COMPB_vect) { service_hw(1, port_now()); }
+
+void tick_init(void)
+{
+    /* Clock before OCR0A: simavr 1.6 gives the timer its mode only once a clock runs. */
+    TCCR0A = _BV(WGM01);            /* CTC */
+    TCCR0B = _BV(CS01) | _BV(CS00); /* clk/64 */
+    OCR0A = 249;                    /* 16 MHz / 64 / 250 = 1 kHz */
+    TIMSK0 = _BV(OCIE0A);
+}
+
+ISR(TIMER0_COMPA_vect)
+{
+    tick_t now = port_now();
+    safety_poll(&g_fw, now);
+    port_outputs_changed();
+}

@@ -1,0 +1,38 @@
+#include "timer.h"
+
+#include <avr/interrupt.h>
+#include <avr/io.h>
+
+#include "fw.h"
+#include "port.h"
+#include "timebase.h"
+
+extern fw_t g_fw;
+
+static volatile uint16_t ovf_count; /* Timer1 wraps counted: the high half of the time */
+
+void timer_init(void)
+{
+    /* Normal mode (WGM 0), clk/8. The noise canceller rejects spikes under 4 CPU cycles on
+     * the opto-isolated sync line at the price of a constant 4-cycle (1/2 tick) lag. */
+    TCNT1 = 0;
+    TCCR1B = _BV(ICNC1) | _BV(ICES1) | _BV(CS11);
+    TIMSK1 = _BV(ICIE1) | _BV(TOIE1) | _BV(OCIE1A) | _BV(OCIE1B);
+}
+
+static tick_t extend(uint16_t lo)
+{
+    return tick_extend(ovf_count, lo, (TIFR1 & _BV(TOV1)) != 0);
+}
+
+tick_t port_now(void) { return extend(TCNT1); }
+
+ISR(TIMER1_OVF_vect) { ovf_count++; }
+
+/* The sync edge is latched into ICR1 by the hardware: interrupt latency does not move it. */
+ISR(TIMER1_CAPT_vect)
+{
+    tick_t edge = extend(ICR1);
+    sched_on_frame(&g_fw.sched, edge, port_now());
+    port_outputs_changed();
+}

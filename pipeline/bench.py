@@ -5,7 +5,9 @@ second spent in ``PinballGame.advance``; the factor with the scripted player's o
 included is reported beside it) on the full default table, in one process and in two at
 once, and decision steps per second of the Gymnasium environment with feature and pixel
 observations (random actions drawn beforehand). Writes
-``reports/bench/sim.json`` and prints a table with the goals and whether they are met.
+``reports/bench/sim.json`` and prints a table with the goals and whether they are met; then
+the other hot paths (``SUITES``): ``vision.json`` (tracker, render), ``mpc.json`` (one MPC
+decision, predictors) and ``rig.json`` (rig loop latency, firmware fire times, emulated loop).
 
 Speed is measured here and only here, never asserted in a test: these machines are shared.
 """
@@ -285,13 +287,76 @@ def run_rl_bench(quick: bool = False) -> dict:
     return {"quick": quick, "machine": machine(), "dqn": rows}
 
 
+# The other hot paths, one JSON report each: (file, [(key, "module:function", full kwargs,
+# --quick kwargs)]). Each function returns its figures beside their goals; imported lazily so
+# that the simulator bench runs even where a part (e.g. the AVR toolchain) is missing.
+SUITES: list[tuple[str, list[tuple[str, str, dict, dict]]]] = [
+    ("vision.json", [
+        ("tracker", "pipeline.vision.bench:bench", {}, {"frames": 10, "background_frames": 20}),
+        ("render", "pipeline.camera.synthetic:bench", {"frames": 200}, {"frames": 20}),
+    ]),
+    ("mpc.json", [
+        ("decision", "pipeline.control.bench:bench", {}, {"samples": 300}),
+        ("predictors", "pipeline.models.bench:bench", {}, {"repeats": 200}),
+    ]),
+    ("rig.json", [
+        ("loop", "rig.bench:bench", {}, {"seconds": 5.0, "frames": 16, "passes": 2}),
+        ("firmware", "rig.actuators.bench:bench", {}, {}),
+        ("emulated", "rig.actuators.emulated_bench:bench", {}, {}),
+    ]),
+]  # fmt: skip
+
+
+def run_suites(out_dir: Path, quick: bool = False, only: set[str] | None = None) -> dict[str, Path]:
+    """Run the suites of ``SUITES`` (those named in ``only``, e.g. ``{"mpc.json"}``, or all);
+    a part that fails is reported with its error, not lost."""
+    import importlib
+    import traceback
+
+    written = {}
+    for name, parts in SUITES:
+        if only is not None and name not in only:
+            continue
+        result: dict = {"quick": quick, "machine": machine()}
+        for key, target, full, short in parts:
+            module, func = target.split(":")
+            try:
+                result[key] = getattr(importlib.import_module(module), func)(
+                    **(short if quick else full)
+                )
+            except Exception as e:  # noqa: BLE001 - one broken part must not hide the others
+                result[key] = {"error": f"{type(e).__name__}: {e}"}
+                traceback.print_exc()
+            print(f"{name}: {key} done")
+        write_json(out_dir / name, result)
+        written[name] = out_dir / name
+    return written
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command line: ``python -m pipeline.bench [--quick] [--out FILE] [--playfield NAME]``."""
     ap = argparse.ArgumentParser(prog="pipeline.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a fraction of a second per measurement")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--playfield", default="default")
+    ap.add_argument(
+        "--suites",
+        default="all",
+        help="comma-separated reports besides sim/rl: "
+        + ",".join(n for n, _ in SUITES)
+        + " (default all; 'none' for the simulator only)",
+    )
     args = ap.parse_args(argv)
+    names = {n for n, _ in SUITES}
+    only = (
+        names
+        if args.suites == "all"
+        else set()
+        if args.suites == "none"
+        else set(args.suites.split(","))
+    )
+    if only - names:
+        ap.error(f"--suites: unknown {sorted(only - names)}; choose from {sorted(names)}")
     result = run_bench(args.quick, args.playfield)
     write_json(args.out, result)
     print(table(result))
@@ -306,6 +371,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['samples_per_s']:8,.0f}"
         )
     print(f"written: {out}")
+    for path in run_suites(args.out.parent, args.quick, only).values():
+        print(f"written: {path}")
     return 0
 
 

@@ -17,8 +17,11 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import pyarrow.parquet as pq
 
+from pipeline.report.evaluation import evaluation_section
 from pipeline.report.html import Section, write_report
 from pipeline.report.rl import rl_section
+from pipeline.report.shots import pca_section
+from pipeline.report.tracking import tracking_section
 from stages import calibrate, simulate
 
 REPORT_PATH = Path("reports/index.html")
@@ -81,9 +84,22 @@ def calibration_section(root: Path) -> Section | None:
     return s
 
 
+def tracking_report(root: Path) -> Section | None:
+    """The tracking evaluation (stage ``tracking``): ours and the peers on the same frames."""
+    summary_path = root / "reports/tracking.json"
+    frames_path = root / "datasets/tracking/frames.parquet"
+    if not summary_path.is_file() or not frames_path.is_file():
+        return None
+    frames = pq.read_table(frames_path).to_pandas()
+    return tracking_section(json.loads(summary_path.read_text()), frames)
+
+
 SECTIONS: list[Callable[[Path], Section | None]] = [
-    simulator_section,
+    evaluation_section,
+    pca_section,
+    tracking_report,
     calibration_section,
+    simulator_section,
     rl_section,
 ]
 

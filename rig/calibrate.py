@@ -4,9 +4,14 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
+
+import cv2
 
 from pipeline.camera.calibrate import CalibrationError, calibrate, load_images
 from pipeline.camera.charuco import BoardSpec
+
+IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff"}
 
 
 def parse_squares(text: str) -> tuple[int, int]:
@@ -16,6 +21,70 @@ def parse_squares(text: str) -> tuple[int, int]:
     except ValueError:
         raise ValueError(f"--squares must look like 5x7, got {text!r}") from None
     return x, y
+
+
+def capture_views(camera, spec: BoardSpec, folder: Path, views: int, every: int, min_corners: int):
+    """Write ``views`` frames of ``camera`` that show the board (>= ``min_corners`` corners),
+    at least ``every`` frames apart, into ``folder`` as PNGs; returns how many were written.
+
+    Spacing the views keeps near-duplicates of one pose out: calibration needs varied poses.
+    """
+    from pipeline.camera.charuco import detect
+
+    folder.mkdir(parents=True, exist_ok=True)
+    if any(p.suffix.lower() in IMAGE_SUFFIXES for p in folder.iterdir()):
+        raise ValueError(f"--images {folder} already holds images: capture into a new folder")
+    board = spec.build()
+    written, last = 0, None
+    for k, frame in enumerate(camera.frames()):
+        if written >= views:
+            break
+        if last is not None and k - last < every:
+            continue
+        if frame.image.size == 0:
+            raise ValueError("this camera delivers no pixels: capture the board with a real one")
+        corners, _ = detect(frame.image, board)
+        if len(corners) < min_corners:
+            continue
+        cv2.imwrite(str(folder / f"view_{written:03d}.png"), frame.image)
+        written, last = written + 1, k
+        print(f"  captured frame {frame.counter}: {len(corners)} corners")
+    return written
+
+
+class _Views:
+    """Board views of the synthetic overhead camera as a camera's frames."""
+
+    def __init__(self, images):
+        self._images = list(images)
+
+    def frames(self):
+        from pipeline.camera.frame import Frame
+
+        for k, image in enumerate(self._images):
+            bgr = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image
+            yield Frame(bgr, k, k)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+
+def _board_camera(args: argparse.Namespace, spec: BoardSpec):
+    """The camera to capture the board from: ``--camera``; for ``sim`` the synthetic
+    overhead camera (``--render`` size) looking at the board at random poses."""
+    if args.camera != "sim":
+        from rig.cameras import open_camera
+
+        return open_camera(args.camera, rate_hz=args.fps)
+    from pipeline.camera.synthetic import SyntheticCamera, SyntheticCameraParams
+
+    w, h = args.render or (2048, 1140)
+    camera = SyntheticCamera(args.playfield, SyntheticCameraParams(width=w, height=h))
+    views = camera.charuco_views(spec, args.views * args.every, args.seed)
+    return _Views(image for _, image in views)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -30,6 +99,19 @@ def run(args: argparse.Namespace) -> int:
             dictionary=args.dictionary,
             legacy=args.legacy,
         )
+        if args.capture:
+            from rig.cameras import CameraError
+
+            try:
+                with _board_camera(args, spec) as camera:
+                    n = capture_views(
+                        camera, spec, Path(args.images), args.views, args.every, args.min_corners
+                    )
+            except CameraError as e:
+                raise ValueError(str(e)) from e
+            print(f"captured {n} views into {args.images}")
+            if n < 3:
+                raise CalibrationError(f"only {n} views showed the board; calibration needs >= 3")
         views = load_images(args.images)
         model, errors, report = calibrate(views, spec, second_pass=not args.no_second_pass)
     except (ValueError, CalibrationError) as exc:

@@ -7,6 +7,8 @@ import math
 import sys
 from collections.abc import Sequence
 
+from rig.commands import common
+
 
 def _positive_float(text: str) -> float:
     value = float(text)
@@ -76,8 +78,148 @@ def build_parser() -> argparse.ArgumentParser:
         help="skip the second detection through the first estimate's distortion",
     )
     calibrate.add_argument("--out", required=True, help="camera model YAML to write")
+    calibrate.add_argument(
+        "--capture",
+        action="store_true",
+        help="first capture views of the board from --camera into --images (a new folder)",
+    )
+    common.add_camera(calibrate, default="opencv:0")
+    common.add_render(calibrate)
+    common.add_world(calibrate)
+    calibrate.add_argument(
+        "--views", type=common.positive_int, default=20, help="views to capture (default: 20)"
+    )
+    calibrate.add_argument(
+        "--every",
+        type=common.positive_int,
+        default=15,
+        help="frames between captured views, for varied poses (default: 15)",
+    )
+    calibrate.add_argument(
+        "--min-corners",
+        type=common.positive_int,
+        default=6,
+        help="corners a captured view must show (default: 6)",
+    )
     calibrate.set_defaults(handler=_calibrate)
+
+    background = commands.add_parser(
+        "background", help="capture empty-table frames and fit the background model"
+    )
+    common.add_camera(background)
+    common.add_render(background)
+    common.add_world(background)
+    background.add_argument(
+        "--frames", type=common.positive_int, default=100, help="frames to fit (default: 100)"
+    )
+    background.add_argument(
+        "--skip", type=int, default=0, help="frames skipped between captured ones (default: 0)"
+    )
+    background.add_argument("--kind", choices=("gmm", "averaging"), default="gmm")
+    background.add_argument(
+        "--k-sigma", type=_positive_float, default=2.5, help="gmm: background within k sigma"
+    )
+    background.add_argument(
+        "--threshold", type=_positive_float, default=25.0, help="averaging: grey-level threshold"
+    )
+    background.add_argument("--out", required=True, help="background model file (.npz)")
+    background.set_defaults(handler=_command("background"))
+
+    collect = commands.add_parser("collect", help="sample collection mode: swept shots, recorded")
+    _session_options(collect, controller="sweep")
+    collect.add_argument(
+        "--sweep",
+        nargs=2,
+        type=float,
+        default=(0.0, 0.07),
+        metavar=("LO", "HI"),
+        help="flip positions along the bat, m (default: 0 0.07)",
+    )
+    collect.set_defaults(handler=_command("collect"))
+
+    control = commands.add_parser("control", help="real-time control mode: aim shots at a target")
+    _session_options(control, controller="mpc")
+    control.set_defaults(handler=_command("control"))
+
+    infer = commands.add_parser(
+        "infer", help="dry run of a controller on a recording or live stream: never actuates"
+    )
+    common.add_camera(infer)
+    common.add_render(infer)
+    common.add_world(infer)
+    common.add_perception(infer)
+    common.add_controller(infer, default="mpc")
+    common.add_record(infer)
+    infer.add_argument("--frames", type=common.positive_int, default=None, help="stop after N")
+    infer.add_argument(
+        "--shots", type=common.positive_int, default=4, help="--camera sim: shots (default: 4)"
+    )
+    infer.add_argument("--starts", default=None, help="--camera sim: comma-separated starts")
+    infer.set_defaults(handler=_command("infer"))
+
+    replay = commands.add_parser("replay", help="a recording through the tracker -> tracks parquet")
+    replay.add_argument("recording", help="recording folder or .mcap file (or video, images)")
+    replay.add_argument("--fps", type=_positive_float, default=None, help="stamp rate of a video")
+    common.add_world(replay)
+    common.add_perception(replay)
+    replay.add_argument("--frames", type=common.positive_int, default=None, help="stop after N")
+    replay.add_argument("--out", required=True, help="tracks table to write (.parquet)")
+    replay.set_defaults(handler=_command("replay"))
+
+    status = commands.add_parser(
+        "status", help="actuator status: firmware version, limits, counters"
+    )
+    common.add_actuator(status)
+    common.add_world(status)
+    status.add_argument("--json", action="store_true", help="print the status as JSON")
+    status.set_defaults(handler=_command("status"))
     return parser
+
+
+def _session_options(p: argparse.ArgumentParser, controller: str) -> None:
+    common.add_camera(p)
+    common.add_render(p)
+    common.add_actuator(p)
+    common.add_world(p)
+    common.add_perception(p)
+    common.add_controller(p, default=controller)
+    common.add_record(p)
+    p.add_argument(
+        "--shots", type=common.positive_int, default=10, help="shots to make (default: 10)"
+    )
+    p.add_argument(
+        "--starts", default=None, help="sim: comma-separated shot starts (default: all four)"
+    )
+    p.add_argument(
+        "--seconds", type=_positive_float, default=None, help="hardware: stop after this long"
+    )
+
+
+def _command(name: str):
+    """The handler of ``rig NAME``: rig.commands.NAME.run, imported when used."""
+
+    def handler(args: argparse.Namespace) -> int | None:
+        import importlib
+
+        from rig.actuators.base import ActuatorError
+        from rig.cameras.base import CameraError
+        from rig.protocol import ProtocolError
+        from rig.recorder import RecorderError
+
+        module = importlib.import_module(f"rig.commands.{name}")
+        try:
+            return module.run(args)
+        except (common.CommandError, CameraError, ActuatorError, RecorderError) as e:
+            print(f"rig {name}: {e}", file=sys.stderr)
+            return 1
+        except ProtocolError as e:
+            print(
+                f"rig {name}: the firmware and this host disagree on the protocol: {e}",
+                file=sys.stderr,
+            )
+            return 1
+
+    return handler
 
 
 def _play(args: argparse.Namespace) -> int | None:

@@ -1,0 +1,949 @@
+"""The data buffer and recorder of thesis section 4.3: the real-time loop hands every frame's
+facts to a bounded in-memory buffer and goes on; a background thread writes them to disk.
+
+A recording is a folder::
+
+    recording.mcap        camera frames (foxglove.CompressedImage), ball overlay, ball, flippers,
+                          simulator truth, decisions, actuator commands and acks (rig/schemas.py)
+    tracks/part-*.parquet one row per frame (rig.schemas.TRACKS), one part file per chunk
+    summary.json          written by close(): counts written and dropped; absent after a crash
+
+Crash safety: the writer ends an MCAP chunk every ``chunk_frames`` frames (or ``chunk_bytes``,
+or ``chunk_seconds`` of wall time), hands it to the operating system and writes the chunk's
+track rows as their own Parquet part (atomically). A SIGKILL therefore loses only the chunk in
+progress and what still waited in the buffer; :func:`read_recording` reads an MCAP file that
+has no summary section (mcap's ``make_reader`` refuses one, its ``StreamReader`` does not) and
+stops cleanly at a cut-off last record.
+
+The buffer never blocks the loop: when it is full, the new item is dropped and counted by kind,
+and the counts land in ``summary.json`` and the ``/rig/stats`` message.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import signal
+import struct
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from mcap.exceptions import McapError
+from mcap.records import Channel as McapChannel
+from mcap.records import Message, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, StreamReader
+from mcap.writer import CompressionType, Writer
+from pydantic import BaseModel, ConfigDict, Field
+
+from pipeline.camera.frame import Frame, FrameTruth
+from pipeline.io import atomic_write, write_json
+from rig import schemas
+from rig.protocol import FIRE as _FIRE_CMD
+
+MCAP_NAME = "recording.mcap"
+TRACKS_DIR = "tracks"
+SUMMARY_NAME = "summary.json"
+
+
+class RecorderError(RuntimeError):
+    """The recorder could not write (disk full, folder not writable, ...); says which file."""
+
+
+class RecorderParams(BaseModel):
+    """How a session is recorded (``params.yaml`` section ``recorder`` where a stage uses one)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    chunk_frames: int = Field(118, ge=1, description="frames per chunk (118: 1 s at 118 fps)")
+    chunk_bytes: int = Field(4 << 20, ge=1024, description="end a chunk past this many bytes")
+    chunk_seconds: float = Field(1.0, gt=0, description="end a chunk this old (wall clock)")
+    image_every: int = Field(1, ge=0, description="store every k-th frame's image (0: none)")
+    image_format: Literal["jpeg", "png"] = "jpeg"
+    jpeg_quality: int = Field(90, ge=1, le=100)
+    buffer_frames: int = Field(256, ge=1, description="frames the data buffer holds")
+    skip_images_backlog: float = Field(
+        0.5,
+        gt=0,
+        le=1,
+        description="while the buffer is fuller than this fraction, store frames without "
+        "their image (counted): the ball data keeps up when JPEG encoding cannot",
+    )
+    buffer_events: int = Field(1024, ge=1, description="commands/acks/decisions it holds")
+    history_frames: int = Field(600, ge=0, description="recent ball rows kept for readers")
+    compression: Literal["zstd", "lz4", "none"] = "zstd"
+    fsync: bool = Field(False, description="fsync each chunk (power loss; not needed for kill)")
+    block_when_full: bool = Field(
+        False,
+        description="wait for room instead of dropping: only for runs that keep no real time "
+        "(the lockstep simulator); a real-time loop must never block",
+    )
+
+
+@dataclass(frozen=True)
+class FrameEntry:
+    """What the loop knows about one frame. The recorder keeps a reference to ``frame.image``:
+    a camera must hand out a new array per frame (every backend in rig/cameras does)."""
+
+    frame: Frame
+    uv: tuple[float, float] | None = None  # detection, distorted px
+    xy: tuple[float, float] | None = None  # measured position, playfield m
+    state: np.ndarray | None = None  # Kalman [x, xdot, xddot, y, ydot, yddot]
+    flippers_up: dict[str, bool] | None = None
+    flipper_angles: dict[str, float] | None = None
+    shot: int = -1
+    loop: dict | None = None  # the rig loop's facts (rig.schemas.LOOP): latency split, gap
+    log_ns: int | None = None  # MCAP log time when it is not the camera's t_ns
+
+
+class DataBuffer:
+    """Bounded FIFO between the real-time loop and the writer; :meth:`put` never blocks.
+
+    Frames (large: they hold images) and events (small, and the ones a shot's analysis cannot
+    do without) have separate capacities, so a burst of frames never pushes out an ack.
+    """
+
+    def __init__(self, frames: int, events: int, history: int = 0):
+        self._capacity = {"frame": frames, "event": events}
+        self._count = {"frame": 0, "event": 0}
+        self._items: deque = deque()
+        self._cond = threading.Condition()
+        self.dropped: Counter[str] = Counter()  # by topic ("frame" for whole frames)
+        self.history: deque = deque(maxlen=history)  # recent ball rows (thesis: for replays)
+        self._aborted = False
+
+    def abort(self) -> None:
+        """The consumer is gone: refuse (and count) everything from now on, wake waiters."""
+        with self._cond:
+            self._aborted = True
+            self._cond.notify_all()
+
+    def put(self, kind: Literal["frame", "event"], item, name: str, block: bool = False) -> bool:
+        """Queue ``item``; False (and counted under ``name``) when that kind is full, or with
+        ``block`` wait for room (only where no clock is to be kept: the lockstep simulator)."""
+        with self._cond:
+            while block and not self._aborted and self._count[kind] >= self._capacity[kind]:
+                self._cond.wait()
+            if self._aborted or self._count[kind] >= self._capacity[kind]:
+                self.dropped[name] += 1
+                return False
+            self._count[kind] += 1
+            self._items.append((kind, item))
+            self._cond.notify()
+        return True
+
+    def put_control(self, item) -> None:
+        """Queue a control item (stop) past every capacity."""
+        with self._cond:
+            self._items.append(("control", item))
+            self._cond.notify()
+
+    def get(self, timeout: float):
+        """The oldest item as (kind, item), or None after ``timeout`` seconds of nothing."""
+        with self._cond:
+            if not self._items and not self._cond.wait(timeout):
+                return None
+            if not self._items:
+                return None
+            kind, item = self._items.popleft()
+            if kind in self._count:
+                self._count[kind] -= 1
+                self._cond.notify_all()  # a producer waiting for room (block=True)
+            return kind, item
+
+    def __len__(self) -> int:
+        with self._cond:
+            return len(self._items)
+
+    @property
+    def frames_queued(self) -> int:
+        """Frames waiting for the writer."""
+        return self._count["frame"]
+
+
+def _time(t_ns: int) -> dict:
+    return {"sec": int(t_ns) // 1_000_000_000, "nsec": int(t_ns) % 1_000_000_000}
+
+
+def _floats(values) -> list[float] | None:
+    return None if values is None else [float(v) for v in values]
+
+
+def _truth_dict(counter: int, truth: FrameTruth) -> dict:
+    return {
+        "counter": counter,
+        "ball_visible": bool(truth.ball_visible),
+        "ball_xy": _floats(truth.ball_xy),
+        "ball_uv": _floats(truth.ball_uv),
+        "ball_velocity": _floats(truth.ball_velocity),
+        "flippers_up": {k: bool(v) for k, v in truth.flippers_up.items()},
+        "flipper_angles": {k: float(v) for k, v in truth.flipper_angles.items()},
+    }
+
+
+def _track_row(rec: FrameEntry) -> dict:
+    f = rec.frame
+    uv, xy = rec.uv, rec.xy
+    state = [None] * 6 if rec.state is None else [float(s) for s in np.asarray(rec.state)[:6]]
+    flippers = rec.flippers_up or {}
+    return {
+        "counter": int(f.counter),
+        "t_ns": int(f.t_ns),
+        "shot": int(rec.shot),
+        "detected": uv is not None or xy is not None,
+        "u": None if uv is None else float(uv[0]),
+        "v": None if uv is None else float(uv[1]),
+        "x": None if xy is None else float(xy[0]),
+        "y": None if xy is None else float(xy[1]),
+        "kx": state[0],
+        "kxdot": state[1],
+        "kxddot": state[2],
+        "ky": state[3],
+        "kydot": state[4],
+        "kyddot": state[5],
+        "left_up": flippers.get("left"),
+        "right_up": flippers.get("right"),
+    }
+
+
+class Recorder:
+    """Records one session into the folder ``path`` (created; must not hold a recording).
+
+    Call :meth:`record_frame` once per frame and :meth:`record_event` (or the helpers
+    :meth:`record_decision`, :meth:`record_command`, :meth:`record_ack`) from the loop; both
+    return at once. :meth:`close` (also on ``with`` exit) drains the buffer and finishes the file.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        params: RecorderParams | None = None,
+        info: dict[str, str] | None = None,
+    ):
+        self.path = Path(path)
+        self.params = params or RecorderParams()
+        if (self.path / MCAP_NAME).exists():
+            raise RecorderError(
+                f"{self.path} already holds a recording: choose a new folder or delete it"
+            )
+        try:
+            (self.path / TRACKS_DIR).mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path / MCAP_NAME, "wb")
+        except OSError as e:
+            raise RecorderError(f"cannot create a recording in {self.path}: {e}") from e
+        p = self.params
+        compression = {
+            "zstd": CompressionType.ZSTD,
+            "lz4": CompressionType.LZ4,
+            "none": CompressionType.NONE,
+        }[p.compression]
+        # The library's own size trigger is disabled: chunks end only where this class ends
+        # them, because each end is also a flush to the OS and a Parquet part.
+        self._writer = Writer(self._file, chunk_size=1 << 62, compression=compression)
+        self._writer.start(profile="", library="pinball-lab rig recorder")
+        self._channels: dict[str, int] = {}
+        for topic, schema in schemas.TOPICS.items():
+            sid = self._writer.register_schema(
+                schema["title"], "jsonschema", schemas.schema_bytes(schema)
+            )
+            self._channels[topic] = self._writer.register_channel(topic, "json", sid)
+        meta = {
+            "created_unix_ns": str(time.time_ns()),
+            **{k: str(v) for k, v in (info or {}).items()},
+        }
+        self._writer.add_metadata("recording", meta)
+        self.buffer = DataBuffer(p.buffer_frames, p.buffer_events, p.history_frames)
+        self.written: Counter[str] = Counter()
+        self.chunks = 0
+        self.flushed_frames = 0  # frames in finished chunks: what a crash can no longer lose
+        self.images_skipped = 0  # frames stored without their image to keep up
+        self._rows: list[dict] = []
+        self._chunk_bytes = 0
+        self._chunk_started = time.monotonic()
+        self._frames_seen = 0
+        self._error: BaseException | None = None
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="rig-recorder", daemon=True)
+        self._thread.start()
+
+    # -- producer side (the real-time loop) ------------------------------------------------
+
+    def record_frame(self, record: FrameEntry | Frame) -> bool:
+        """Queue one frame's facts; False when the buffer was full (dropped and counted)."""
+        if isinstance(record, Frame):
+            record = FrameEntry(record)
+        if self._error is not None or self._closed:
+            self.buffer.dropped["frame"] += 1
+            return False
+        return self.buffer.put("frame", record, "frame", self.params.block_when_full)
+
+    def record_event(self, topic: str, t_ns: int, payload: dict) -> bool:
+        """Queue a JSON message on ``topic`` (one of rig.schemas.TOPICS) at camera time t_ns."""
+        if topic not in self._channels:
+            raise ValueError(f"unknown topic {topic!r}; known: {', '.join(self._channels)}")
+        if self._error is not None or self._closed:
+            self.buffer.dropped[topic] += 1
+            return False
+        return self.buffer.put(
+            "event", (topic, int(t_ns), payload), topic, self.params.block_when_full
+        )
+
+    def record_decision(self, t_ns: int, counter: int, decision) -> bool:
+        """Log a pipeline.control.base.Decision taken at frame ``counter``."""
+        return self.record_event(
+            "/control/decision",
+            t_ns,
+            {
+                "counter": int(counter),
+                "fire": bool(decision.fire),
+                "output": str(decision.output),
+                "delay_s": float(decision.delay_s),
+                "hold_s": float(decision.hold_s),
+                "latency_us": float(decision.latency_us),
+                "reason": str(decision.reason),
+            },
+        )
+
+    def record_command(
+        self,
+        t_ns: int,
+        kind: str,
+        output: str | None = None,
+        frame: int | None = None,
+        delay_s: float | None = None,
+        hold_s: float | None = None,
+        seq: int | None = None,
+    ) -> bool:
+        """Log a command sent to the actuator (kind: fire, press, release, cancel, ...)."""
+        return self.record_event(
+            "/actuator/command",
+            t_ns,
+            {
+                "kind": kind,
+                "output": output,
+                "frame": frame,
+                "delay_s": delay_s,
+                "hold_s": hold_s,
+                "seq": seq,
+            },
+        )
+
+    def record_ack(
+        self,
+        t_ns: int,
+        ok: bool,
+        seq: int | None = None,
+        mcu_time: float | None = None,
+        frame: int | None = None,
+        error: str = "",
+    ) -> bool:
+        """Log the actuator's answer to a command."""
+        return self.record_event(
+            "/actuator/ack",
+            t_ns,
+            {"seq": seq, "ok": bool(ok), "mcu_time": mcu_time, "frame": frame, "error": error},
+        )
+
+    def recent(self, n: int | None = None) -> list[dict]:
+        """The last ``n`` (all kept when None) written ball rows, oldest first."""
+        rows = list(self.buffer.history)
+        return rows if n is None else rows[-n:]
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        """Items the full buffer refused, by topic ("frame" for whole frames)."""
+        return dict(self.buffer.dropped)
+
+    # -- writer thread ---------------------------------------------------------------------
+
+    def _add(self, topic: str, t_ns: int, payload: dict, sequence: int = 0) -> None:
+        data = json.dumps(payload, separators=(",", ":")).encode()
+        self._writer.add_message(self._channels[topic], t_ns, data, t_ns, sequence)
+        self._chunk_bytes += len(data)
+        self.written[topic] += 1
+
+    def _write_frame(self, rec: FrameEntry) -> None:
+        f = rec.frame
+        n = int(f.counter)
+        # MCAP log time: the camera's, or the caller's where the camera clock restarts
+        # (one simulated game per shot) and a player needs time to run on.
+        t = int(f.t_ns) if rec.log_ns is None else int(rec.log_ns)
+        if f.truth is not None:
+            self._add("/sim/truth", t, _truth_dict(n, f.truth), n)
+        if rec.flippers_up is not None or rec.flipper_angles is not None:
+            up, ang = rec.flippers_up or {}, rec.flipper_angles or {}
+            self._add(
+                "/flippers",
+                t,
+                {
+                    "counter": n,
+                    "left_up": up.get("left"),
+                    "right_up": up.get("right"),
+                    "left_angle": ang.get("left"),
+                    "right_angle": ang.get("right"),
+                },
+                n,
+            )
+        if rec.loop is not None:
+            self._add("/rig/loop", t, {"counter": n, **rec.loop}, n)
+        every = self.params.image_every
+        if every and self._frames_seen % every == 0 and f.image.size:
+            p = self.params
+            backlog = self.buffer.frames_queued / p.buffer_frames
+            # A lockstep run waits for the writer instead: it keeps every image.
+            keep_up = not p.block_when_full and p.skip_images_backlog < 1
+            if keep_up and backlog > p.skip_images_backlog:
+                self.images_skipped += 1
+            else:
+                self._write_image(t, n, f.image, rec.uv)
+        # /ball closes the frame: a reader has the frame's truth and image by then.
+        row = _track_row(rec)
+        self._add(
+            "/ball",
+            t,
+            {
+                "counter": n,
+                "t_ns": int(f.t_ns),
+                "shot": row["shot"],
+                "detected": row["detected"],
+                "u": row["u"],
+                "v": row["v"],
+                "x": row["x"],
+                "y": row["y"],
+                "state": None if rec.state is None else _floats(np.asarray(rec.state)[:6]),
+            },
+            n,
+        )
+        self._frames_seen += 1
+        self._rows.append(row)
+        self.buffer.history.append(row)
+
+    def _write_image(self, t: int, n: int, image: np.ndarray, uv) -> None:
+        p = self.params
+        if p.image_format == "jpeg":
+            ok, enc = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, p.jpeg_quality])
+        else:
+            ok, enc = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        if not ok:
+            raise RecorderError(f"OpenCV could not encode frame {n} as {p.image_format}")
+        if uv is not None:
+            circle = {
+                "timestamp": _time(t),
+                "position": {"x": float(uv[0]), "y": float(uv[1])},
+                "diameter": 30.0,
+                "thickness": 2.0,
+                "fill_color": {"r": 0, "g": 0, "b": 0, "a": 0},
+                "outline_color": {"r": 1, "g": 0.2, "b": 0.2, "a": 1},
+            }
+            self._add("/camera/annotations", t, {"circles": [circle], "points": [], "texts": []}, n)
+        payload = {
+            "timestamp": _time(t),
+            "frame_id": "camera",
+            "data": base64.b64encode(enc.tobytes()).decode("ascii"),
+            "format": p.image_format,
+        }
+        self._add("/camera/image", t, payload, n)
+
+    def _end_chunk(self) -> None:
+        rows, self._rows = self._rows, []
+        if rows or self._chunk_bytes:
+            self._writer.flush()  # ends the chunk and hands it to the OS: a kill keeps it
+            if self.params.fsync:
+                os.fsync(self._file.fileno())
+            self.chunks += 1
+        if rows:
+            part = self.path / TRACKS_DIR / f"part-{self.chunks:06d}.parquet"
+            table = pa.Table.from_pylist(rows, schema=schemas.TRACKS)
+            atomic_write(part, lambda tmp: pq.write_table(table, tmp))
+            self.flushed_frames += len(rows)
+        self._chunk_bytes = 0
+        self._chunk_started = time.monotonic()
+
+    def _chunk_due(self) -> bool:
+        p = self.params
+        return (
+            len(self._rows) >= p.chunk_frames
+            or self._chunk_bytes >= p.chunk_bytes
+            or (time.monotonic() - self._chunk_started >= p.chunk_seconds and self._chunk_bytes)
+        )
+
+    def _run(self) -> None:
+        try:
+            while True:
+                got = self.buffer.get(timeout=min(0.05, self.params.chunk_seconds))
+                if got is not None:
+                    kind, item = got
+                    if kind == "control":
+                        break
+                    if kind == "frame":
+                        self._write_frame(item)
+                    else:
+                        self._add(*item)
+                if self._chunk_due():
+                    self._end_chunk()
+            self._end_chunk()
+        except BaseException as e:  # noqa: BLE001 - reported by close(); the loop goes on
+            self._error = e
+            self.buffer.abort()  # a producer waiting for room must not wait forever
+
+    # -- shutdown --------------------------------------------------------------------------
+
+    def close(self) -> dict:
+        """Drain the buffer, finish the MCAP file, write summary.json; returns the summary.
+        Safe to call twice. Raises RecorderError if the writer failed."""
+        if self._closed:
+            return self._summary()
+        self._closed = True
+        self.buffer.put_control("stop")
+        self._thread.join()
+        try:
+            if self._error is None:
+                stats = {
+                    "written": dict(self.written),
+                    "dropped": self.dropped,
+                    "images_skipped": self.images_skipped,
+                }
+                stats["chunks"] = self.chunks + 1
+                data = json.dumps(stats).encode()
+                t = max((r["t_ns"] for r in self.buffer.history), default=0)
+                self._writer.add_message(self._channels["/rig/stats"], t, data, t)
+                self._writer.finish()
+                self.chunks += 1
+        except OSError as e:
+            self._error = e
+        finally:
+            self._file.close()
+        summary = self._summary()
+        write_json(self.path / SUMMARY_NAME, summary)
+        if self._error is not None:
+            raise RecorderError(f"recording {self.path} failed: {self._error}") from self._error
+        return summary
+
+    def _summary(self) -> dict:
+        return {
+            "written": dict(self.written),
+            "frames": self.flushed_frames,
+            "dropped": self.dropped,
+            "images_skipped": self.images_skipped,
+            "chunks": self.chunks,
+            "error": None if self._error is None else repr(self._error),
+        }
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+_LOOP_FIELDS = ("dropped", "capture_us", "track_us", "estimate_us", "decide_us", "send_us")
+
+
+def _finite(v: float) -> float | None:
+    return None if v is None or not np.isfinite(v) else float(v)
+
+
+class _Seen:
+    """A camera or perception whose frames the tap sees on their way into the loop."""
+
+    def __init__(self, inner, tap: RecordingTap, method: str):
+        self._inner, self._tap, self._method = inner, tap, method
+
+    def __getattr__(self, name: str):
+        return getattr(self._inner, name)
+
+
+class _SeenCamera(_Seen):
+    def grab(self):
+        frame = self._inner.grab()
+        if frame is not None:
+            self._tap.saw(frame)
+        return frame
+
+    def close(self) -> None:
+        self._inner.close()
+
+
+class _SeenPerception(_Seen):
+    def measure(self, frame):
+        self._tap.saw(frame)
+        return self._inner.measure(frame)
+
+    def reset(self) -> None:
+        reset = getattr(self._inner, "reset", None)
+        if reset is not None:
+            reset()
+
+
+class _SeenActuator(_Seen):
+    def fire(self, output: str, frame: int, delay_s: float, hold_s: float) -> None:
+        try:
+            self._inner.fire(output, frame, delay_s, hold_s)
+        except Exception:
+            self._tap.answered(frame, getattr(self._inner, "last_ack", None))
+            raise
+        self._tap.answered(frame, getattr(self._inner, "last_ack", None))
+
+
+class RecordingTap:
+    """Connects a :class:`Recorder` to :mod:`rig.loop`. The tap is the loop's ``sink``; it
+    sees each frame through :meth:`camera` (wrap the loop's camera) or :meth:`perception`
+    (wrap its perception, where the camera is built inside, as in ``run_sim_shot``) and
+    keeps it until the loop's record of it arrives. Every processed frame is then recorded
+    with its image, ball, flippers, the loop's latency split, and any fire decision with
+    its command and the actuator's answer.
+
+    ``shot`` (settable) tags the rows of the shot in progress. Hand the loop
+    :meth:`actuator` (the wrapped actuator) to record the firmware's acknowledgement of each
+    fire (a rig.protocol.Ack: sequence number, MCU time, frame counter) with it.
+    """
+
+    def __init__(self, recorder: Recorder, keep: int = 64):
+        self.recorder = recorder
+        self._acks: dict[int, object] = {}  # fire frame -> the firmware's answer
+        self.shot = -1
+        self._frames: dict[int, Frame] = {}
+        self._order: deque[int] = deque()
+        self._keep = keep
+        self._lock = threading.Lock()
+        self._offset_ns = 0  # added to camera time so the log time never runs back
+        self._last: tuple[int, int] | None = None  # (counter, log time) of the last record
+
+    def camera(self, camera):
+        """``camera`` with each grabbed frame shown to the tap."""
+        return _SeenCamera(camera, self, "grab")
+
+    def perception(self, perception):
+        """``perception`` with each measured frame shown to the tap."""
+        return _SeenPerception(perception, self, "measure")
+
+    def actuator(self, actuator):
+        """``actuator`` with the answer to each fire kept for the record."""
+        return _SeenActuator(actuator, self, "fire")
+
+    def answered(self, frame: int, ack) -> None:
+        """The actuator's acknowledgement of the fire for ``frame`` (only a FIRE's counts:
+        a heartbeat from another thread may have answered last)."""
+        if ack is not None and getattr(ack, "cmd", None) == _FIRE_CMD:
+            with self._lock:
+                self._acks[int(frame)] = ack
+
+    def saw(self, frame: Frame) -> None:
+        """Keep ``frame`` until the loop's record of it arrives."""
+        with self._lock:
+            self._frames[frame.counter] = frame
+            self._order.append(frame.counter)
+            while len(self._order) > self._keep:  # frames the loop never took (dropped)
+                self._frames.pop(self._order.popleft(), None)
+
+    def __call__(self, rec) -> None:
+        """The loop's sink: record ``rec`` (a rig.loop.FrameRecord) with its frame."""
+        with self._lock:
+            frame = self._frames.pop(rec.counter, None)
+        if frame is None:
+            return
+        if self._last is not None and rec.counter <= self._last[0]:
+            # A new stream (the simulator's next shot starts a new game at t = 0).
+            self._offset_ns = self._last[1] + 1_000_000 - rec.t_ns
+        t_log = rec.t_ns + self._offset_ns
+        self._last = (rec.counter, t_log)
+        truth = frame.truth
+        uv = (rec.u, rec.v) if np.isfinite(rec.u) and np.isfinite(rec.v) else None
+        xy = (rec.x, rec.y) if rec.found and np.isfinite(rec.x) else None
+        loop = {k: getattr(rec, k) for k in _LOOP_FIELDS}
+        loop.update(total_us=rec.total_us, stale=rec.stale)
+        r = self.recorder
+        r.record_frame(
+            FrameEntry(
+                frame,
+                uv=uv,
+                xy=xy,
+                state=None if rec.state is None else np.asarray(rec.state),
+                flippers_up=None if truth is None else dict(truth.flippers_up),
+                flipper_angles=None if truth is None else dict(truth.flipper_angles),
+                shot=self.shot,
+                loop=loop,
+                log_ns=t_log,
+            )
+        )
+        if rec.fire or rec.reason:
+            r.record_event(
+                "/control/decision",
+                t_log,
+                {
+                    "counter": rec.counter,
+                    "fire": bool(rec.fire),
+                    "output": rec.output,
+                    "delay_s": _finite(rec.delay_s) or 0.0,
+                    "hold_s": _finite(rec.hold_s) or 0.0,
+                    "latency_us": float(rec.decide_us),
+                    "reason": rec.reason,
+                },
+            )
+        if rec.fired or rec.stale.startswith("refused: ") and "outside" not in rec.stale:
+            # The command reached the actuator: it either took it or refused it.
+            with self._lock:
+                ack = self._acks.pop(rec.fire_frame, None)
+            r.record_command(
+                t_log,
+                "fire",
+                rec.output,
+                rec.fire_frame,
+                _finite(rec.delay_s),
+                _finite(rec.hold_s),
+                seq=None if ack is None else int(ack.seq),
+            )
+            if ack is not None:
+                r.record_ack(
+                    t_log,
+                    bool(ack.ok),
+                    seq=int(ack.seq),
+                    mcu_time=float(ack.mcu_time_s),
+                    frame=int(ack.frame),
+                    error="" if ack.ok else ack.error_text(),
+                )
+            else:
+                r.record_ack(t_log, bool(rec.fired), frame=rec.fire_frame, error=rec.stale)
+
+
+class Interrupt:
+    """What :func:`shutdown_guard` yields: whether a stop signal came. Call :meth:`check`
+    between steps: a KeyboardInterrupt raised inside a C callback (the physics engine's
+    collision handlers) is swallowed there, the flag is not."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    @property
+    def requested(self) -> bool:
+        return self.signal is not None
+
+    def check(self) -> None:
+        """Raise KeyboardInterrupt if a stop signal came."""
+        if self.signal is not None:
+            raise KeyboardInterrupt(f"signal {self.signal}")
+
+
+@contextmanager
+def shutdown_guard(actuator=None, recorder: Recorder | None = None):
+    """Run a session so that Ctrl-C (SIGINT) or SIGTERM first releases every actuator output,
+    then flushes the recording. KeyboardInterrupt still propagates (exit status 130).
+
+    Yields an :class:`Interrupt`. SIGTERM is turned into KeyboardInterrupt while the block
+    runs (SIGINT too, unless the process was started with it ignored); a second Ctrl-C
+    during the cleanup is ignored, so that it cannot cut the release or the flush short.
+    """
+    main = threading.current_thread() is threading.main_thread()
+    state = Interrupt()
+
+    def _interrupt(signum, _frame):
+        state.signal = signum
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous: dict[int, object] = {}
+    if main:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(sig) != signal.SIG_IGN:
+                previous[sig] = signal.signal(sig, _interrupt)
+    try:
+        yield state
+    finally:
+        old_int = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            if actuator is not None:
+                try:
+                    actuator.release()
+                finally:
+                    actuator.close()
+        finally:
+            try:
+                if recorder is not None:
+                    recorder.close()
+            finally:
+                if main:
+                    signal.signal(signal.SIGINT, old_int)
+                    for sig, handler in previous.items():
+                        signal.signal(sig, handler)
+
+
+# -- reading -------------------------------------------------------------------------------
+
+
+def _truth_of(d: dict) -> FrameTruth:
+    def pair(v):
+        return None if v is None else tuple(v)
+
+    return FrameTruth(
+        ball_visible=d["ball_visible"],
+        ball_xy=pair(d["ball_xy"]),
+        ball_uv=pair(d["ball_uv"]),
+        ball_velocity=pair(d["ball_velocity"]),
+        flippers_up=d["flippers_up"],
+        flipper_angles=d["flipper_angles"],
+    )
+
+
+@dataclass(frozen=True)
+class RecordedMessage:
+    """One message of a recording, its JSON payload decoded (images stay base64)."""
+
+    topic: str
+    t_ns: int
+    sequence: int
+    data: dict
+
+
+@dataclass
+class Recording:
+    """A recording folder (or a bare .mcap file) read back, tolerant of a killed writer."""
+
+    path: Path
+    mcap_path: Path
+    info: dict[str, str] = field(default_factory=dict)
+    truncated: bool = False  # set once a read met a cut-off end (the writer was killed)
+
+    @property
+    def summary(self) -> dict | None:
+        """summary.json, or None when the recording was not closed (a crash)."""
+        p = self.path / SUMMARY_NAME
+        return json.loads(p.read_text()) if p.exists() else None
+
+    def messages(self, topics: set[str] | None = None) -> Iterator[RecordedMessage]:
+        """Every message in file order, optionally only ``topics``."""
+        channels: dict[int, McapChannel] = {}
+        with open(self.mcap_path, "rb") as f:
+            reader = StreamReader(f, validate_crcs=True)
+            records = reader.records
+            while True:
+                try:
+                    rec = next(records)
+                except StopIteration:
+                    return
+                except (McapError, CRCValidationError, struct.error, EOFError, ValueError):
+                    # A writer killed mid-record leaves a cut-off chunk; what came before is whole.
+                    self.truncated = True
+                    return
+                if isinstance(rec, McapChannel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Metadata) and rec.name == "recording":
+                    self.info = dict(rec.metadata)
+                elif isinstance(rec, Message):
+                    channel = channels.get(rec.channel_id)
+                    if channel is None or (topics is not None and channel.topic not in topics):
+                        continue
+                    yield RecordedMessage(
+                        channel.topic, rec.log_time, rec.sequence, json.loads(rec.data)
+                    )
+                elif isinstance(rec, Schema):
+                    continue
+
+    def frames(self) -> Iterator[Frame]:
+        """The recorded camera frames (BGR) with the simulator's truth where it was recorded.
+
+        A frame is handed out when its image was stored, or, without an image, when it has
+        truth (a truth-only simulated camera): then its image is empty, (0, 0, 3).
+        """
+        truth: FrameTruth | None = None
+        image: np.ndarray | None = None
+        for m in self.messages({"/camera/image", "/sim/truth", "/ball"}):
+            if m.topic == "/sim/truth":
+                truth = _truth_of(m.data)
+            elif m.topic == "/camera/image":
+                raw = np.frombuffer(base64.b64decode(m.data["data"]), np.uint8)
+                image = cv2.imdecode(raw, cv2.IMREAD_COLOR)
+                if image is None:
+                    raise RecorderError(f"{self.mcap_path}: frame {m.sequence} does not decode")
+            else:  # /ball closes a frame
+                if image is not None or truth is not None:
+                    pixels = image if image is not None else np.zeros((0, 0, 3), np.uint8)
+                    yield Frame(pixels, int(m.data["t_ns"]), m.sequence, truth)
+                truth = image = None
+
+    def tracks(self) -> pa.Table:
+        """The Parquet track rows of every finished chunk, in frame order."""
+        parts = sorted((self.path / TRACKS_DIR).glob("part-*.parquet"))
+        if not parts:
+            return schemas.TRACKS.empty_table()
+        table = pa.concat_tables([pq.read_table(p, schema=schemas.TRACKS) for p in parts])
+        return table.sort_by("counter")
+
+
+def read_recording(path: str | Path) -> Recording:
+    """Open a recording folder written by :class:`Recorder`, or any .mcap file."""
+    path = Path(path)
+    if path.is_dir():
+        mcap_path = path / MCAP_NAME
+    elif path.suffix == ".mcap":
+        mcap_path, path = path, path.parent
+    else:
+        raise FileNotFoundError(f"{path}: not a recording folder or .mcap file")
+    if not mcap_path.exists():
+        raise FileNotFoundError(f"{mcap_path}: no recording here (expected {MCAP_NAME})")
+    rec = Recording(path, mcap_path)
+    with open(mcap_path, "rb") as f:
+        if f.read(8) != b"\x89MCAP0\r\n":
+            raise RecorderError(f"{mcap_path}: not an MCAP file")
+    return rec
+
+
+def bench(frames: int = 120, width: int = 2048, height: int = 1140, seed: int = 0) -> dict:
+    """Cost of recording at the thesis' resolution: what ``record_frame`` costs the loop
+    (p50/p99 us), and how many frames per second the writer thread stores with every image
+    (JPEG q90) and with none. Wall-clock numbers: for ``make bench``, never for a test."""
+    import tempfile
+
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:height, 0:width]
+    base = np.stack([(x // 8) % 256, (y // 6) % 256, ((x + y) // 10) % 256], -1)
+    image = (base + rng.integers(0, 8, base.shape)).astype(np.uint8)  # texture + sensor noise
+    out: dict = {"width": width, "height": height, "frames": frames}
+    for label, every in (("images", 1), ("no_images", 0)):
+        with tempfile.TemporaryDirectory() as tmp:
+            params = RecorderParams(
+                image_every=every, buffer_frames=frames + 1, skip_images_backlog=1.0
+            )
+            rec = Recorder(Path(tmp) / "rec", params)
+            submit = []
+            t0 = time.perf_counter()
+            for k in range(frames):
+                f = Frame(image, k * 8_474_576, k)
+                s = time.perf_counter_ns()
+                rec.record_frame(FrameEntry(f, uv=(100.0, 200.0), xy=(0.1, 0.2)))
+                submit.append((time.perf_counter_ns() - s) / 1e3)
+            rec.close()
+            wall = time.perf_counter() - t0
+            size = (Path(tmp) / "rec" / MCAP_NAME).stat().st_size
+        p50, p99 = np.percentile(submit, [50, 99])
+        out[label] = {
+            "submit_us_p50": float(p50),
+            "submit_us_p99": float(p99),
+            "writer_fps": frames / wall,
+            "bytes_per_frame": size / frames,
+        }
+    # A live camera: 118 fps for 2 s with the default buffer; what is kept.
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = Recorder(Path(tmp) / "rec")
+        n = 236
+        start = time.perf_counter()
+        for k in range(n):
+            while time.perf_counter() < start + k / 118.0:
+                time.sleep(0.0005)
+            rec.record_frame(Frame(image, k * 8_474_576, k))
+        summary = rec.close()
+    out["live_118fps"] = {
+        "frames": n,
+        "dropped": summary["dropped"].get("frame", 0),
+        "images_stored": summary["written"].get("/camera/image", 0),
+        "images_skipped": summary["images_skipped"],
+    }
+    return out

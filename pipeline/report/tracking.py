@@ -1,0 +1,79 @@
+"""Report section of the tracking evaluation (issue 3 item 7, thesis section 4.2.2)."""
+
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from pipeline.report.html import Section
+
+_ROWS = [
+    # (summary key, label, goal text, format)
+    ("detection_rate", "Detection rate (within 3 px)", ">= 99.5%", "{:.2%}"),
+    ("centroid_rms_px", "Centroid RMS error, px", "<= 1.0 px", "{:.3f}"),
+    ("centroid_rms_in", "Centroid RMS error, in", "", "{:.4f}"),
+    ("false_detection_pct", "False detections, % of frames", "<= 0.1%", "{:.3f}%"),
+    ("flipper_accuracy", "Flipper-state accuracy", ">= 99.9%", "{:.3%}"),
+    ("kalman_velocity_rms_mps", "Kalman velocity RMS error, m/s", "", "{:.3f}"),
+    ("visible_frames", "Frames with the ball visible", "", "{}"),
+]
+
+
+def _cell(summary: dict, key: str, fmt: str) -> str:
+    v = summary.get(key)
+    if v is None:
+        return "n/a"
+    text = fmt.format(v)
+    goal = summary.get("goals", {}).get(key)
+    if goal is not None:
+        text += " (met)" if goal["met"] else " (missed)"
+    return text
+
+
+def tracking_section(summary: dict, frames: pd.DataFrame) -> Section:
+    """The tracking evaluation: every method's figures beside the goals, the centroid error
+    histogram of each method, and what the figures mean.
+
+    ``summary`` is ``reports/tracking.json`` (method -> figures, see
+    :func:`pipeline.vision.evaluate.summarise`), ``frames`` the per-frame table.
+    """
+    methods = [m for m in summary if isinstance(summary[m], dict) and "goals" in summary[m]]
+    sec = Section("Ball and flipper tracking")
+    sec.text(
+        "The synthetic overhead camera renders scripted play (blinking lamps, camera shake, "
+        "a chrome ball and its shadow, motion blur, sensor noise) with exact truth; each frame "
+        "is tracked by the pipeline of thesis Figure 4.9 on our per-pixel GMM background "
+        "(eq 4.3), on the averaging background (eq 4.2) and on OpenCV's MOG2, and each "
+        "method's positions are filtered by the Kalman filter of section 4.2.3."
+    )
+    header = ["Figure", "Goal", *methods]
+    rows = [
+        [label, goal, *(_cell(summary[m], key, fmt) for m in methods)]
+        for key, label, goal, fmt in _ROWS
+    ]
+    sec.table(header, rows, caption="Tracking on the synthetic sequence, per method")
+    sec.text(
+        "Detection rate: ball-visible frames with a detection within 3 px of the true centre. "
+        "Centroid RMS: over detections on the ball (within one ball radius), inches at the "
+        "thesis' 0.019 in/px. False detections: detections with no ball visible or more than "
+        "a ball radius off.",
+        note=True,
+    )
+    if not frames.empty and methods:
+        fig, ax = plt.subplots(figsize=(7, 3.6))
+        err = frames["error_px"].to_numpy()
+        top = float(np.nanpercentile(err, 99.5)) if np.isfinite(err).any() else 3.0
+        bins = np.linspace(0.0, max(3.0, min(top, 10.0)), 50)
+        for m in methods:
+            e = frames.loc[frames["method"] == m, "error_px"].dropna().to_numpy()
+            if e.size:
+                # Errors past the last bin are counted in it: the tail stays visible.
+                e = np.clip(e, 0.0, bins[-1])
+                ax.hist(e, bins=bins, histtype="step", linewidth=1.5, label=m, density=True)
+        ax.axvline(3.0, color="k", linestyle="--", linewidth=1, label="3 px")
+        ax.set_xlabel("centroid error, px")
+        ax.set_ylabel("density")
+        ax.legend()
+        sec.figure(fig, "Centroid error against the truth, per method (detections only)")
+    return sec

@@ -1,0 +1,143 @@
+"""Benchmark of the vision hot paths (issue 3 item 8): ``python -m pipeline.vision.bench``.
+
+At the camera's 2048x1140, on one OpenCV thread (the thesis ran its tracker on the CPU):
+the tracked frame (search square and flipper zones), the full-frame acquisition (ball lost),
+a Kalman step, the GMM build from 100 empty frames (GI normalisation and EM), and our
+full-frame foreground step (the GMM's interval test) against OpenCV MOG2's ``apply`` on the
+same frames. Render time is the camera's own bench
+(``pipeline.camera.synthetic.bench``). Writes ``reports/bench/vision.json``.
+
+Speed is measured here and only here, never asserted in a test: these machines are shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from pipeline.io import write_json
+
+OUT = Path("reports/bench/vision.json")
+GOALS = {
+    "tracked_frame_ms": 0.3,
+    "acquisition_ms": 3.0,
+    "kalman_step_us": 20.0,
+    "gmm_build_s": 60.0,
+    "mog2_over_ours": 10.0,  # at least
+}
+
+
+def _goal(value: float, key: str) -> dict:
+    goal = GOALS[key]
+    met = value >= goal if key == "mog2_over_ours" else value <= goal
+    return {"value": float(value), "goal": goal, "met": bool(met)}
+
+
+def _kalman_step_us(steps: int = 2000) -> float:
+    from pipeline.estimation.kalman import BallKalman
+
+    kf = BallKalman()
+    rng = np.random.default_rng(0)
+    t = np.arange(steps) * 20_000_000
+    xy = np.column_stack([0.3 + 0.5 * np.sin(t * 1e-9), 0.4 + 0.3 * np.cos(t * 1e-9)])
+    xy += rng.normal(0.0, 0.001, xy.shape)
+    start = time.perf_counter()
+    for k in range(steps):
+        kf.update(int(t[k]) + 1, xy[k])
+    return 1e6 * (time.perf_counter() - start) / steps
+
+
+def bench(frames: int = 60, background_frames: int = 100, seed: int = 0) -> dict:
+    """Measure the vision hot paths on ``frames`` frames of synthetic play; returns the
+    figures, each beside its goal with whether it is met."""
+    from pipeline.camera.synthetic import SyntheticCamera
+    from pipeline.vision.background import GMMBackground
+    from pipeline.vision.evaluate import play_frames, tracker_for
+    from pipeline.vision.illumination import GainCompensated, normalise_frames
+    from pipeline.vision.peers import MOG2Background
+
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        camera = SyntheticCamera("default", seed=seed)
+        empty = np.stack([f.image for f in camera.empty_frames(background_frames)])
+        start = time.perf_counter()
+        gmm = GMMBackground.fit(normalise_frames(empty, seed=seed))
+        build_s = time.perf_counter() - start
+        model = GainCompensated(gmm)
+        mog2 = MOG2Background(empty.shape[1:]).prime(empty[:20])
+        del empty
+        tracked = tracker_for(camera, model)
+        lost = tracker_for(camera, GainCompensated(gmm))
+        t_track, t_acq, t_fg, t_comp, t_mog2 = [], [], [], [], []
+        found = 0
+        for frame in play_frames(camera, "default", seed, frames, camera.params.fps):
+            img = frame.image
+            searching = tracked.last_uv is not None
+            start = time.perf_counter()
+            det = tracked.track(img)
+            dt = time.perf_counter() - start
+            if searching and det.found and det.region is not None:
+                t_track.append(dt)
+            lost.reset()
+            start = time.perf_counter()
+            found += lost.track(img).found
+            t_acq.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            gmm.foreground(img)
+            t_fg.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            model.begin_frame(img)
+            model.foreground(img)
+            t_comp.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            mog2.begin_frame(img)
+            t_mog2.append(time.perf_counter() - start)
+    finally:
+        cv2.setNumThreads(threads)
+    med = lambda xs: float(np.median(xs)) if xs else float("nan")  # noqa: E731
+    fg_ms, mog2_ms = 1e3 * med(t_fg), 1e3 * med(t_mog2)
+    return {
+        "image": [camera.params.width, camera.params.height],
+        "frames": frames,
+        "opencv_threads": 1,
+        "tracked_frame_ms": _goal(1e3 * med(t_track), "tracked_frame_ms"),
+        "tracked_frames": len(t_track),
+        "acquisition_ms": _goal(1e3 * med(t_acq), "acquisition_ms"),
+        "acquisition_found_fraction": found / max(1, frames),
+        "kalman_step_us": _goal(_kalman_step_us(), "kalman_step_us"),
+        "gmm_build_s": _goal(build_s, "gmm_build_s"),
+        "gmm_build_frames": background_frames,
+        "foreground_full_frame_ms": fg_ms,
+        # With the GI gain, shake and shadow labelling (the tracker only runs it on crops).
+        "foreground_compensated_full_frame_ms": 1e3 * med(t_comp),
+        "mog2_apply_ms": mog2_ms,
+        "mog2_over_ours": _goal(mog2_ms / fg_ms, "mog2_over_ours"),
+        "machine": platform.machine(),
+        "python": platform.python_version(),
+        "opencv": cv2.__version__,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="pipeline.vision.bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--out", type=Path, default=OUT)
+    args = ap.parse_args(argv)
+    result = bench(frames=args.frames)
+    write_json(args.out, result)
+    for key, v in result.items():
+        if isinstance(v, dict):
+            met = "met" if v["met"] else "MISSED"
+            print(f"{key:26s} {v['value']:10.3f}  goal {v['goal']:<6}  {met}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

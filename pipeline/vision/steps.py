@@ -1,0 +1,364 @@
+"""The pure image steps of the ball and flipper tracker (thesis section 4.2.2, Figure 4.9).
+
+Each step is a function of arrays: no state, no I/O, so each is tested alone. They work on
+*crops*: a step takes the rectangle ``region`` = (x, y, width, height) it is applied to,
+in OpenCV's Rect convention, and returns an image of that rectangle's size. The stateful
+parts (the dynamic mask of step 4, the last ball position of step 9) live in
+:mod:`pipeline.vision.tracker`.
+
+Masks are uint8, 255 = foreground / allowed, 0 = background / masked, as OpenCV's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+Region = tuple[int, int, int, int]  # (x, y, width, height), OpenCV's Rect convention
+
+
+# --------------------------------------------------------------------------------------------
+# Regions
+
+
+def clip_region(region: Region | None, shape: tuple[int, ...]) -> Region:
+    """``region`` clipped to an image of ``shape`` (H, W, ...); None is the whole image."""
+    h, w = shape[:2]
+    if region is None:
+        return 0, 0, w, h
+    x, y, rw, rh = (int(v) for v in region)
+    x0, y0 = min(max(x, 0), w), min(max(y, 0), h)
+    x1, y1 = min(max(x + rw, x0), w), min(max(y + rh, y0), h)
+    return x0, y0, x1 - x0, y1 - y0
+
+
+def crop(image: np.ndarray, region: Region) -> np.ndarray:
+    """The view of ``image`` inside the (already clipped) ``region``."""
+    x, y, w, h = region
+    return image[y : y + h, x : x + w]
+
+
+# --------------------------------------------------------------------------------------------
+# Steps 1-5: foreground, threshold, fixed mask, dynamic mask, dilation then erosion
+
+
+def subtract_background(model, image: np.ndarray, region: Region | None = None) -> np.ndarray:
+    """Step 1: the model's foreground of ``image`` inside ``region`` (uint8 mask of its size).
+
+    ``model`` is any background model with ``foreground(image, region)``: our GMM and
+    averaging models, or the MOG2 peer wrapper.
+    """
+    return model.foreground(image, region)
+
+
+def threshold(foreground: np.ndarray, level: int = 200, vote: int = 0) -> np.ndarray:
+    """Step 2: black and white, white where ``foreground`` exceeds ``level`` and, with
+    ``vote`` > 0, where at least ``vote`` of the 3x3 pixels around do too.
+
+    Our models answer 0/255 and MOG2 marks shadows 127, which a level above 127 turns into
+    background (a ball's shadow is not the ball). A 2.5-sigma test per channel calls ~4% of
+    an empty table foreground, as isolated pixels; the neighbourhood vote removes them (the
+    thesis tuned its threshold "to reduce noisy pixels") while a solid blob keeps its
+    outline, so the dilation of step 5 does not glue noise onto the ball.
+    """
+    _, out = cv2.threshold(foreground, int(level), 255, cv2.THRESH_BINARY)
+    if vote == 5:
+        # The 3x3 majority of a 0/255 image is its 3x3 median, OpenCV's fastest filter.
+        return cv2.medianBlur(out, 3)
+    if vote > 0:
+        # A 3x3 box mean of 0/255 is 255 * count / 9: keep pixels with count >= vote.
+        mean = cv2.blur(out, (3, 3), borderType=cv2.BORDER_CONSTANT)
+        _, out = cv2.threshold(mean, int(255 * (vote - 0.5) / 9), 255, cv2.THRESH_BINARY)
+    return out
+
+
+def apply_mask(binary: np.ndarray, allowed: np.ndarray, region: Region) -> np.ndarray:
+    """Steps 3, 4 and 8: keep ``binary`` (a ``region`` crop) only where the full-frame mask
+    ``allowed`` is 255. Works in place on ``binary`` and returns it."""
+    return cv2.bitwise_and(binary, crop(allowed, region), dst=binary)
+
+
+def fixed_mask(
+    shape: tuple[int, int],
+    playfield_polygon: np.ndarray,
+    exclude: list[np.ndarray] = (),
+) -> np.ndarray:
+    """Step 3's mask: 255 inside the playfield outline (pixels, (N, 2)), 0 outside it and
+    inside each ``exclude`` polygon (glare spots, the plunger lane's apron, ...)."""
+    mask = np.zeros(shape[:2], np.uint8)
+    cv2.fillPoly(mask, [np.round(playfield_polygon).astype(np.int32)], 255)
+    for poly in exclude:
+        cv2.fillPoly(mask, [np.round(poly).astype(np.int32)], 0)
+    return mask
+
+
+def close_gaps(binary: np.ndarray, kernel: int) -> np.ndarray:
+    """Step 5: dilation then erosion with the same ``kernel`` x ``kernel`` square.
+
+    Joins the pieces of a ball that reflects the playfield (some of its pixels match the
+    background) into one blob and fills its holes, without growing it.
+    """
+    if kernel <= 1:
+        return binary
+    k = cv2.getStructuringElement(cv2.MORPH_RECT, (kernel, kernel))
+    # BORDER_CONSTANT 0 for both: a blob cut by the crop edge is not grown into the border.
+    out = cv2.dilate(binary, k, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return cv2.erode(out, k, dst=out, borderType=cv2.BORDER_CONSTANT, borderValue=255)
+
+
+# --------------------------------------------------------------------------------------------
+# Step 6: contours
+
+
+@dataclass(frozen=True)
+class Blob:
+    """One outer contour: area (px^2), bounding box and centroid, in full-frame pixels.
+
+    ``size`` is the (width, height) of the box of the blob's equivalent ellipse (4 sigma of
+    its second moments: 2r for a disc): unlike the bounding box, one stray noise pixel that
+    the dilation joined to the outline hardly changes it.
+    """
+
+    area: float
+    box: Region
+    centroid: tuple[float, float]
+    contour: np.ndarray  # (N, 1, 2) int32, full-frame pixels
+    size: tuple[float, float] = (0.0, 0.0)
+
+
+def find_blobs(binary: np.ndarray, region: Region, min_area: float = 0.0) -> list[Blob]:
+    """Step 6: the outer contours of ``binary`` (a ``region`` crop), by Suzuki's method
+    (``cv2.findContours``), as full-frame blobs of at least ``min_area`` px^2."""
+    contours, _ = cv2.findContours(
+        binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(region[0], region[1])
+    )
+    blobs = []
+    for c in contours:
+        m = cv2.moments(c)
+        area = m["m00"]
+        if area < max(min_area, 1e-9):
+            continue
+        size = (4.0 * math.sqrt(max(m["mu20"], 0.0) / area),
+                4.0 * math.sqrt(max(m["mu02"], 0.0) / area))  # fmt: skip
+        centroid = (m["m10"] / area, m["m01"] / area)
+        blobs.append(Blob(area, tuple(cv2.boundingRect(c)), centroid, c, size))
+    return blobs
+
+
+# --------------------------------------------------------------------------------------------
+# Steps 7-8: flippers
+
+
+@dataclass(frozen=True)
+class FlipperShape:
+    """What a raising bat looks like from the camera, for one flipper (pixels).
+
+    The background is taken with the bats down, so a bat that leaves its rest uncovers the
+    playfield beneath: ``zone`` (a mask of ``region``'s size) is the part of the resting
+    bat that the bat has uncovered once it has turned ``trigger`` of its swing (the rest
+    polygon less the bat at that angle). A blob there with about the zone's ``area`` and
+    ``box`` (width, height) means the flipper is up; a ball rolling across the zone covers
+    too little of it. Watching the uncovered rest rather than the raised bat makes "up" mean
+    what the simulator's truth means (past ``trigger`` of the swing), so a bat half-way up is
+    not called down. ``up_polygon`` and ``rest_polygon`` are masked while it is up.
+    """
+
+    side: str
+    region: Region
+    zone: np.ndarray  # uint8 (h, w) of region, 255 where the moving bat uncovers playfield
+    area: float
+    box: tuple[int, int]
+    up_polygon: np.ndarray  # (N, 2) pixels
+    rest_polygon: np.ndarray  # (N, 2) pixels
+
+
+def flipper_shape(
+    side: str,
+    rest_polygon: np.ndarray,
+    up_polygon: np.ndarray,
+    trigger_polygon: np.ndarray,
+    shape: tuple[int, int],
+) -> FlipperShape:
+    """The :class:`FlipperShape` of a bat drawn as ``rest_polygon``, ``up_polygon`` and
+    ``trigger_polygon`` (at the angle from which it counts as up), pixels (N, 2), in an
+    image of ``shape`` (H, W)."""
+    rest = np.asarray(rest_polygon, np.float64).reshape(-1, 2)
+    up = np.asarray(up_polygon, np.float64).reshape(-1, 2)
+    trigger = np.asarray(trigger_polygon, np.float64).reshape(-1, 2)
+    pts = np.vstack([rest, up])
+    x0, y0 = np.floor(pts.min(axis=0)).astype(int) - 2
+    x1, y1 = np.ceil(pts.max(axis=0)).astype(int) + 3
+    region = clip_region((x0, y0, x1 - x0, y1 - y0), shape)
+    if region[2] == 0 or region[3] == 0:
+        raise ValueError(f"{side} flipper lies outside the {shape[1]}x{shape[0]} image")
+    off = np.array(region[:2], np.float64)
+    zone = np.zeros((region[3], region[2]), np.uint8)
+    cv2.fillPoly(zone, [np.round(rest - off).astype(np.int32)], 255)
+    cv2.fillPoly(zone, [np.round(trigger - off).astype(np.int32)], 0)
+    area = float(cv2.countNonZero(zone))
+    if area == 0:
+        raise ValueError(
+            f"{side} flipper: the bat at its trigger angle covers all of its rest place "
+            "(trigger too small for this image size)"
+        )
+    _, _, bw, bh = cv2.boundingRect(zone)
+    return FlipperShape(side, region, zone, area, (bw, bh), up, rest)
+
+
+def flipper_is_up(
+    blobs: list[Blob],
+    shape: FlipperShape,
+    area_range: tuple[float, float] = (0.5, 1.4),
+    box_range: tuple[float, float] = (0.7, 1.3),
+) -> bool:
+    """Step 7: whether a blob found in the flipper's zone shows its bat raised.
+
+    It does when its area lies within ``area_range`` times the zone's area and its box's
+    long side within ``box_range`` times the zone's: the zone is a thin wedge along the bat,
+    so a ball rolling over it covers a short piece, and a bat only starting to move uncovers
+    too little. (The short side is a few pixels, which anti-aliasing alone changes.)
+    """
+    lo_a, hi_a = area_range[0] * shape.area, area_range[1] * shape.area
+    long_side = max(shape.box)
+    for b in blobs:
+        if lo_a <= b.area <= hi_a:
+            if (
+                box_range[0] * long_side - 2
+                <= max(b.box[2], b.box[3])
+                <= box_range[1] * long_side + 2
+            ):
+                return True
+    return False
+
+
+def flipper_mask(
+    shape: tuple[int, int], shapes: list[FlipperShape], up: dict[str, bool], grow: int = 2
+) -> np.ndarray | None:
+    """Step 8: the full-frame mask (255 allowed) that covers every raised bat, its rest
+    place (uncovered playfield, foreground too) and ``grow`` px around them for blur;
+    None when no flipper is up."""
+    raised = [s for s in shapes if up.get(s.side)]
+    if not raised:
+        return None
+    mask = np.full(shape[:2], 255, np.uint8)
+    for s in raised:
+        for poly in (s.up_polygon, s.rest_polygon):
+            pts = np.round(poly).astype(np.int32)
+            cv2.fillPoly(mask, [pts], 0)
+            if grow > 0:
+                cv2.polylines(mask, [pts], True, 0, thickness=2 * grow + 1)
+    return mask
+
+
+# --------------------------------------------------------------------------------------------
+# Steps 9-10: search region, ball blob, centroid
+
+
+def search_region(
+    last_uv: tuple[float, float] | None,
+    side: int,
+    shape: tuple[int, ...],
+    velocity_uv: tuple[float, float] | None = None,
+) -> Region | None:
+    """Step 9: a ``side`` x ``side`` square centred on where the ball should be now, clipped
+    to the image (9a), or None, the whole image, when its position is unknown (9b).
+
+    The centre is the last position, moved on by one frame of ``velocity_uv`` (px per frame)
+    when that is known: a fast ball moves ~200 px a frame at 50 Hz, more than a square of a
+    few ball diameters centred on the old position would hold.
+    """
+    if last_uv is None:
+        return None
+    u, v = last_uv
+    if velocity_uv is not None:
+        u, v = u + velocity_uv[0], v + velocity_uv[1]
+    half = side // 2
+    region = clip_region((int(round(u)) - half, int(round(v)) - half, side, side), shape)
+    return region if region[2] > 0 and region[3] > 0 else None
+
+
+def is_ball(
+    blob: Blob,
+    radius_px: float,
+    area_range: tuple[float, float] = (0.4, 1.8),
+    box_range: tuple[float, float] = (0.6, 1.6),
+) -> bool:
+    """Step 10's test: a blob of about a ball's area (``area_range`` times pi r^2) whose
+    box is about a ball's diameter on both sides (``box_range`` times 2r).
+
+    The box is the blob's moment box (:class:`Blob` ``size``), which a noise pixel stuck to
+    the outline does not stretch as it does the bounding rectangle."""
+    expected = math.pi * radius_px * radius_px
+    if not area_range[0] * expected <= blob.area <= area_range[1] * expected:
+        return False
+    d = 2.0 * radius_px
+    lo, hi = box_range[0] * d - 1, box_range[1] * d + 1
+    return lo <= blob.size[0] <= hi and lo <= blob.size[1] <= hi
+
+
+def pick_ball(
+    blobs: list[Blob],
+    radius_px: float,
+    near: tuple[float, float] | None = None,
+    area_range: tuple[float, float] = (0.4, 1.8),
+    box_range: tuple[float, float] = (0.6, 1.6),
+) -> Blob | None:
+    """Step 10: the blob that is the ball: of those that pass :func:`is_ball`, the nearest
+    to ``near`` (where the ball should be), else the one closest to a ball's area."""
+    matches = [b for b in blobs if is_ball(b, radius_px, area_range, box_range)]
+    if not matches:
+        return None
+    if near is not None:
+        return min(matches, key=lambda b: math.dist(b.centroid, near))
+    expected = math.pi * radius_px * radius_px
+    return min(matches, key=lambda b: abs(b.area - expected))
+
+
+def refine_centroid(
+    binary: np.ndarray,
+    region: Region,
+    centre: tuple[float, float],
+    radius: float,
+    iterations: int = 4,
+) -> tuple[float, float]:
+    """Step 10's centroid made robust: the centroid of the foreground inside a disc of the
+    ball's ``radius`` around the blob's centroid, re-centred ``iterations`` times (a mean
+    shift). A shadow edge or a neighbouring object glued to the ball by step 5 pulls a
+    plain blob centroid off by pixels; past one radius from the ball it no longer counts.
+    ``binary`` is the ``region`` crop; coordinates are full-frame pixels."""
+    x0, y0 = region[0], region[1]
+    cu, cv = centre[0] - x0, centre[1] - y0
+    reach = int(math.ceil(radius * 1.5)) + 1
+    r0, c0 = max(int(cv) - reach, 0), max(int(cu) - reach, 0)
+    window = binary[r0 : int(cv) + reach + 1, c0 : int(cu) + reach + 1]
+    ys, xs = np.nonzero(window)
+    if xs.size == 0:
+        return centre
+    xs = xs.astype(np.float64) + c0
+    ys = ys.astype(np.float64) + r0
+    r2 = (radius * 1.05) ** 2
+    for _ in range(iterations):
+        inside = (xs - cu) ** 2 + (ys - cv) ** 2 <= r2
+        if not inside.any():
+            break
+        nu, nv = xs[inside].mean(), ys[inside].mean()
+        done = abs(nu - cu) + abs(nv - cv) < 0.01
+        cu, cv = nu, nv
+        if done:
+            break
+    return cu + x0, cv + y0
+
+
+def centroid_to_playfield(uv: tuple[float, float], mapping) -> tuple[float, float] | None:
+    """Step 10's last part: the centroid (distorted pixels) undistorted and mapped to the
+    playfield frame (m) by ``mapping.to_playfield``; None without a mapping.
+
+    Only this one point is undistorted, never the frame (thesis section 4.2).
+    """
+    if mapping is None:
+        return None
+    xy = np.asarray(mapping.to_playfield(np.asarray([uv], np.float64)), np.float64).reshape(-1)
+    return float(xy[0]), float(xy[1])

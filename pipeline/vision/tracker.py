@@ -1,0 +1,542 @@
+"""Ball and flipper tracker: the ten steps of thesis Figure 4.9 on crops of each frame.
+
+Per frame (steps in :mod:`pipeline.vision.steps`):
+
+1-6 in each flipper's zone: background subtraction, threshold, fixed mask, dilation then
+    erosion, contours; 7: a blob of the raised bat's area and box means that flipper is up;
+8   the raised bats (and the playfield they uncovered) are masked;
+9   the ball is searched for in a square around where it should be (9a) or, when it is lost,
+    in the whole frame (9b): a coarse pass over every ``acquire_stride``-th pixel finds the
+    candidates, each is then confirmed at full resolution in a square around it;
+1-6, 4 and 10 in the search square: the same steps with the dynamic mask too, then the ball
+    blob by area and box, its centroid undistorted and mapped to the playfield.
+
+The dynamic mask (step 4) follows the thesis' rules: (a) blobs found beside the ball (not
+the ball, not a flipper) are masked from the next frame on; (b) when the ball is not found
+and a masked blob looks like the ball, that mask entry is removed (and the ball taken). An
+entry also expires after ``mask_ttl_frames``, so that a mask made by a passing disturbance
+(a bumper's skirt, a blink the model missed) does not stay for the whole game.
+
+Only crops are touched on a tracked frame (the flipper zones and one square), so a frame
+costs a fraction of a millisecond at 2048x1140; a bad frame yields ``found=False`` with the
+reason, never an exception.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from pipeline.camera.frame import Frame
+from pipeline.vision import steps
+from pipeline.vision.background import FrameError, _check_frame, _IntervalBackground
+from pipeline.vision.steps import Blob, FlipperShape, Region
+
+Range = tuple[float, float]
+# A bat counts as up past this fraction of its swing: the simulator's truth
+# (``FlipperBat.is_up``), so that detected and true states mean the same.
+UP_FRACTION = 0.1
+
+
+class TrackerParams(BaseModel):
+    """Tuning of the tracker (the thesis tuned these by experiment; params.yaml ``tracker:``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    threshold: int = Field(200, ge=0, le=254)  # step 2: above this is foreground
+    vote: int = Field(5, ge=0, le=9)  # step 2: and this many of its 3x3 pixels too
+    kernel: int = Field(5, ge=1, le=51)  # step 5: dilation/erosion square side, px
+    min_blob_area: float = Field(12.0, ge=0)  # step 6: smaller blobs are noise, px^2
+    flipper_area: Range = (0.5, 1.4)  # step 7: x the area the raised bat uncovers
+    flipper_box: Range = (0.7, 1.3)  # step 7: x its box's long side
+    flipper_grow: int = Field(3, ge=0)  # step 8: px masked around each bat for blur
+    search_diameters: float = Field(3.5, gt=1)  # step 9a: square side in ball diameters
+    search_speed_gain: float = Field(2.0, ge=0)  # and + this x the px moved per frame
+    acquire_stride: int = Field(4, ge=1, le=16)  # step 9b: coarse pass over every n-th px
+    acquire_candidates: int = Field(4, ge=1)  # step 9b: candidates confirmed at full res
+    reacquire_same_frame: bool = True  # a miss in the square searches the frame at once
+    ball_area: Range = (0.4, 1.8)  # step 10: x pi r^2
+    ball_box: Range = (0.6, 1.6)  # step 10: x 2r, width and height
+    mask_min_area: float = Field(40.0, ge=0)  # rule 4(a): blobs this big are masked, px^2
+    mask_grow: int = Field(4, ge=0)  # rule 4(a): px added around a masked blob's box
+    mask_clearance: float = Field(1.5, ge=0)  # rule 4(a): not within this x r of the ball
+    mask_ttl_frames: int = Field(250, ge=1)  # a dynamic-mask entry lasts this many frames
+    mask_max_balls: float = Field(4.0, gt=0)  # rule 4(a): blobs over this x a ball's area
+    mask_max_per_frame: int = Field(3, ge=0)  # rule 4(a): more blobs than this: a shake
+    max_coast_frames: int = Field(3, ge=0)  # frames the last position is kept when missed
+    max_jump_diameters: float = Field(12.0, gt=0)  # while coasting: no farther candidates
+    refine: bool = True  # step 10: centroid of the foreground within a ball radius
+
+
+@dataclass
+class Detection:
+    """What the tracker found in one frame."""
+
+    found: bool
+    reason: str  # "ball" when found, else why not
+    uv: tuple[float, float] | None = None  # centroid, distorted pixels
+    xy: tuple[float, float] | None = None  # playfield frame, m (None without a mapping)
+    flippers_up: dict[str, bool] = field(default_factory=dict)
+    area: float = 0.0  # ball blob area, px^2
+    region: Region | None = None  # the square searched last (None: the whole frame)
+
+
+@dataclass
+class TrackerGeometry:
+    """Where things are in the image: what the tracker needs from the camera and table.
+
+    ``fixed_mask`` (H, W) is 255 where the ball may be; ``flippers`` the raised-bat shapes;
+    ``ball_radius_px`` the ball's radius in pixels.
+    """
+
+    shape: tuple[int, int]  # (H, W)
+    ball_radius_px: float
+    fixed_mask: np.ndarray
+    flippers: list[FlipperShape]
+
+    def __post_init__(self):
+        self.shape = (int(self.shape[0]), int(self.shape[1]))
+        if self.fixed_mask.shape != self.shape:
+            raise ValueError(f"fixed_mask is {self.fixed_mask.shape}, expected {self.shape}")
+        if not self.ball_radius_px > 1:
+            raise ValueError(f"ball_radius_px = {self.ball_radius_px}: the ball must be > 2 px")
+
+
+def flipper_polygon(spec, angle: float) -> np.ndarray:
+    """The bat of ``spec`` (a playfield ``Flipper``) at ``angle`` rad, playfield frame (N, 2)."""
+    from pipeline.sim.flipper import bat_polygon
+
+    pts = np.asarray(bat_polygon(spec), np.float64)
+    c, s = math.cos(angle), math.sin(angle)
+    rot = pts @ np.array([[c, s], [-s, c]])
+    return rot + np.asarray(spec.pivot, np.float64)
+
+
+def geometry_from_playfield(
+    playfield,
+    mapping,
+    shape: tuple[int, int],
+    exclude: list[np.ndarray] = (),
+    up_fraction: float = UP_FRACTION,
+) -> TrackerGeometry:
+    """The geometry of ``playfield`` seen through ``mapping`` (``to_pixels``/``to_playfield``)
+    in an image of ``shape`` (H, W): the fixed mask (pixels on the table, less the
+    ``exclude`` pixel polygons), both bats at rest, raised and at ``up_fraction`` of their
+    swing (from where they count as up), and the ball's radius in pixels."""
+
+    def px(xy) -> np.ndarray:
+        return np.asarray(mapping.to_pixels(np.asarray(xy, np.float64)), np.float64).reshape(-1, 2)
+
+    t = playfield.table
+    mask = table_mask(mapping, shape, (t.x_min, t.x_max, t.y_min, t.y_max))
+    for poly in exclude:
+        cv2.fillPoly(mask, [np.round(poly).astype(np.int32)], 0)
+    flippers = []
+    for side, spec in playfield.flippers.items():
+        rest_a, up_a = math.radians(spec.rest_deg), math.radians(spec.up_deg)
+        rest = px(flipper_polygon(spec, rest_a))
+        up = px(flipper_polygon(spec, up_a))
+        trigger = px(flipper_polygon(spec, rest_a + up_fraction * (up_a - rest_a)))
+        flippers.append(steps.flipper_shape(side, rest, up, trigger, shape))
+    # The radius where the ball usually is: the middle of the table (wide-angle lenses
+    # shrink it towards the corners; step 10's ranges absorb that).
+    cx, cy = 0.5 * (t.x_min + t.x_max), 0.5 * (t.y_min + t.y_max)
+    r = playfield.ball.radius
+    ring = px([(cx + r, cy), (cx - r, cy), (cx, cy + r), (cx, cy - r)])
+    radius = 0.25 * (np.linalg.norm(ring[0] - ring[1]) + np.linalg.norm(ring[2] - ring[3]))
+    return TrackerGeometry(shape, float(radius), mask, flippers)
+
+
+def table_mask(
+    mapping, shape: tuple[int, int], bounds: tuple[float, float, float, float], stride: int = 8
+) -> np.ndarray:
+    """Step 3's fixed mask from the table: 255 at the pixels whose playfield point lies inside
+    ``bounds`` (x_min, x_max, y_min, y_max), m.
+
+    Pixels are mapped to the playfield (not the outline to pixels): a wide-angle lens's
+    distortion polynomial folds back outside the image, where projected outline points would
+    land anywhere. Mapped on a ``stride`` grid and scaled up, which is exact to a few px.
+    """
+    h, w = shape
+    us, vs = np.arange(0, w + stride, stride, float), np.arange(0, h + stride, stride, float)
+    grid = np.stack(np.meshgrid(us, vs), axis=-1).reshape(-1, 2)
+    xy = np.asarray(mapping.to_playfield(grid), np.float64).reshape(len(vs), len(us), 2)
+    x0, x1, y0, y1 = bounds
+    inside = (xy[..., 0] > x0) & (xy[..., 0] < x1) & (xy[..., 1] > y0) & (xy[..., 1] < y1)
+    inside &= np.isfinite(xy).all(axis=-1)
+    coarse = np.where(inside, np.uint8(255), np.uint8(0))
+    full = cv2.resize(coarse, (len(us) * stride, len(vs) * stride), interpolation=cv2.INTER_NEAREST)
+    # Grid point k sits at pixel k*stride: shift by half a cell so each pixel takes its nearest.
+    half = stride // 2
+    full = np.pad(full, ((half, 0), (half, 0)), mode="edge")
+    return np.ascontiguousarray(full[:h, :w])
+
+
+class DynamicMask:
+    """Step 4's mask: boxes of blobs seen beside the ball (rule 4(a)), removed when the ball
+    turns up in one (rule 4(b)) or after ``ttl`` frames. ``allowed`` is 255 outside them."""
+
+    def __init__(self, shape: tuple[int, int], ttl: int):
+        self.shape = shape
+        self.ttl = int(ttl)
+        self.allowed = np.full(shape, 255, np.uint8)
+        self.entries: list[tuple[Region, int]] = []  # (box, frame it was added)
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def _redraw(self) -> None:
+        self.allowed.fill(255)
+        for (x, y, w, h), _ in self.entries:
+            self.allowed[y : y + h, x : x + w] = 0
+
+    def add(self, box: Region, frame: int) -> None:
+        """Rule 4(a): mask ``box`` (clipped to the image) from now on."""
+        box = steps.clip_region(box, self.shape)
+        if box[2] and box[3]:
+            self.entries.append((box, frame))
+            x, y, w, h = box
+            self.allowed[y : y + h, x : x + w] = 0
+
+    def remove_at(self, point: tuple[float, float]) -> int:
+        """Rule 4(b): unmask every entry that holds ``point``; returns how many."""
+        u, v = point
+        keep = [
+            e for e in self.entries if not (e[0][0] <= u < e[0][0] + e[0][2] and
+                                            e[0][1] <= v < e[0][1] + e[0][3])
+        ]  # fmt: skip
+        removed = len(self.entries) - len(keep)
+        if removed:
+            self.entries = keep
+            self._redraw()
+        return removed
+
+    def remove_overlapping(self, box: Region) -> int:
+        """Rule 4(b) at the ball's edge: unmask every entry overlapping ``box``."""
+        keep = [e for e in self.entries if not _overlaps(e[0], box)]
+        removed = len(self.entries) - len(keep)
+        if removed:
+            self.entries = keep
+            self._redraw()
+        return removed
+
+    def expire(self, frame: int) -> None:
+        """Drop the entries older than ``ttl`` frames."""
+        keep = [e for e in self.entries if frame - e[1] < self.ttl]
+        if len(keep) != len(self.entries):
+            self.entries = keep
+            self._redraw()
+
+    def covers(self, region: Region) -> bool:
+        """Whether any entry overlaps ``region``."""
+        x, y, w, h = region
+        return any(
+            bx < x + w and x < bx + bw and by < y + h and y < by + bh
+            for (bx, by, bw, bh), _ in self.entries
+        )
+
+    def clear(self) -> None:
+        self.entries = []
+        self.allowed.fill(255)
+
+
+class _Coarse:
+    """A background model tested on every ``stride``-th pixel, for step 9b's coarse pass."""
+
+    def __init__(self, model, stride: int):
+        self.stride = stride
+        if isinstance(model, _IntervalBackground):
+            s = np.s_[::stride, ::stride]
+            gap = model.gap_lower is not None
+            self.model = _IntervalBackground(
+                model.lower[s],
+                model.upper[s],
+                model.gap_lower[s] if gap else None,
+                model.gap_upper[s] if gap else None,
+            )
+        elif hasattr(model, "coarse"):
+            self.model = model.coarse(stride)
+        else:
+            raise TypeError(
+                f"{type(model).__name__} has no interval bounds and no coarse(stride): "
+                "use GMMBackground, AveragingBackground or a peer wrapper"
+            )
+
+    def foreground(self, image: np.ndarray) -> np.ndarray:
+        s = self.stride
+        return self.model.foreground(np.ascontiguousarray(image[::s, ::s]))
+
+
+class BallTracker:
+    """The tracker of Figure 4.9 for one camera: ``track(frame) -> Detection``.
+
+    ``model`` is the background (GMM, averaging, or the MOG2 peer), ``geometry`` where the
+    table, bats and ball are in the image, ``mapping`` (optional) maps pixels to the
+    playfield frame. With ``debug_dir`` every frame is also written there annotated (the
+    thesis' GUI mode), with its search-region mask.
+    """
+
+    def __init__(
+        self,
+        model,
+        geometry: TrackerGeometry,
+        params: TrackerParams | None = None,
+        mapping=None,
+        debug_dir: str | Path | None = None,
+    ):
+        self.model = model
+        self.geo = geometry
+        self.p = params or TrackerParams()
+        self.mapping = mapping
+        self.shape = geometry.shape
+        model_shape = getattr(model, "shape", None)
+        if model_shape is not None and tuple(model_shape[:2]) != self.shape:
+            raise ValueError(
+                f"background model is {model_shape[1]}x{model_shape[0]} but the geometry is "
+                f"{self.shape[1]}x{self.shape[0]}: build both for the same camera"
+            )
+        self.channels = int(model_shape[2]) if model_shape is not None else 3
+        self.dynamic = DynamicMask(self.shape, self.p.mask_ttl_frames)
+        self._coarse = _Coarse(model, self.p.acquire_stride)
+        s = self.p.acquire_stride
+        self._fixed_coarse = np.ascontiguousarray(geometry.fixed_mask[::s, ::s])
+        self._flipper_masks: dict[tuple[str, ...], np.ndarray | None] = {}
+        self.debug_dir = Path(debug_dir) if debug_dir is not None else None
+        if self.debug_dir is not None:
+            self.debug_dir.mkdir(parents=True, exist_ok=True)
+        self.reset()
+
+    # --- state -------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the ball and the dynamic mask (a new game)."""
+        self.frame_index = 0
+        self.last_uv: tuple[float, float] | None = None
+        self.velocity_uv: tuple[float, float] | None = None
+        self.missed = 0
+        self.dynamic.clear()
+
+    @property
+    def radius(self) -> float:
+        return self.geo.ball_radius_px
+
+    def _flipper_mask(self, up: dict[str, bool]) -> np.ndarray | None:
+        key = tuple(sorted(side for side, u in up.items() if u))
+        if key not in self._flipper_masks:  # at most four: cached
+            self._flipper_masks[key] = steps.flipper_mask(
+                self.shape, self.geo.flippers, up, self.p.flipper_grow
+            )
+        return self._flipper_masks[key]
+
+    # --- the pipeline --------------------------------------------------------------------
+    def _binary(self, image: np.ndarray, region: Region) -> np.ndarray:
+        """Steps 1-3 on ``region``: foreground, black and white, fixed mask."""
+        fg = steps.subtract_background(self.model, image, region)
+        out = steps.threshold(fg, self.p.threshold, self.p.vote)
+        return steps.apply_mask(out, self.geo.fixed_mask, region)
+
+    def flippers(self, image: np.ndarray) -> dict[str, bool]:
+        """Steps 1-7 in each flipper's zone: which flippers are up."""
+        up = {}
+        for shape in self.geo.flippers:
+            region = shape.region
+            binary = self._binary(image, region)
+            cv2.bitwise_and(binary, shape.zone, dst=binary)
+            binary = steps.close_gaps(binary, self.p.kernel)
+            blobs = steps.find_blobs(binary, region, self.p.min_blob_area)
+            up[shape.side] = steps.flipper_is_up(
+                blobs, shape, self.p.flipper_area, self.p.flipper_box
+            )
+        return up
+
+    def _search(
+        self, image: np.ndarray, region: Region, fmask, near
+    ) -> tuple[Blob | None, list[Blob], Region]:
+        """Steps 1-6, 4, 8 and 10 in ``region``; rule 4(b) when the ball is not there.
+
+        Returns (ball, the other blobs, region)."""
+        p = self.p
+        binary = self._binary(image, region)
+        if fmask is not None:
+            steps.apply_mask(binary, fmask, region)
+        masked = self.dynamic.covers(region)
+        before = binary.copy() if masked else None
+        if masked:
+            steps.apply_mask(binary, self.dynamic.allowed, region)
+        binary = steps.close_gaps(binary, p.kernel)
+        blobs = steps.find_blobs(binary, region, p.min_blob_area)
+        ball = steps.pick_ball(blobs, self.radius, near, p.ball_area, p.ball_box)
+        ball_from_hidden = False
+        hidden = None
+        if ball is None and before is not None:
+            # Rule 4(b): look for the ball among what the dynamic mask hid.
+            hidden = steps.close_gaps(before, p.kernel)
+            candidates = steps.find_blobs(hidden, region, p.min_blob_area)
+            ball = steps.pick_ball(candidates, self.radius, near, p.ball_area, p.ball_box)
+            if ball is not None:
+                self.dynamic.remove_at(ball.centroid)
+                blobs = candidates
+                ball_from_hidden = True
+        if ball is not None and before is not None and not ball_from_hidden:
+            # Rule 4(b) for a ball found at the edge of a masked box: the box is stale (the
+            # ball is there now) and hides part of it, which would pull its centroid.
+            x, y, w, h = ball.box
+            g = int(math.ceil(0.5 * self.radius))
+            if self.dynamic.remove_overlapping((x - g, y - g, w + 2 * g, h + 2 * g)):
+                binary = steps.apply_mask(before, self.dynamic.allowed, region)
+                binary = steps.close_gaps(binary, p.kernel)
+                blobs = steps.find_blobs(binary, region, p.min_blob_area)
+                ball = steps.pick_ball(blobs, self.radius, near, p.ball_area, p.ball_box)
+        others = [b for b in blobs if b is not ball]
+        if ball is not None and p.refine:
+            grid = hidden if ball_from_hidden else binary
+            uv = steps.refine_centroid(grid, region, ball.centroid, self.radius)
+            ball = dataclasses.replace(ball, centroid=uv)
+        return ball, others, region
+
+    def _square(self, speed: float = 0.0) -> int:
+        """Step 9a's square side, px: a few ball diameters plus the distance it travels."""
+        d = 2.0 * self.radius
+        return int(math.ceil(self.p.search_diameters * d + self.p.search_speed_gain * speed))
+
+    def _acquire(
+        self, image: np.ndarray, fmask, near=None
+    ) -> tuple[Blob | None, list[Blob], Region | None]:
+        """Step 9b: the whole frame, coarse first, each candidate confirmed at full res.
+
+        Candidates are tried nearest first to ``near`` (where a ball just lost should be),
+        else closest to a ball's area first: a lamp or a bumper cap of about a ball's size
+        elsewhere on the table must not win over the ball that left the search square."""
+        p, s = self.p, self.p.acquire_stride
+        fg = self._coarse.foreground(image)
+        binary = steps.threshold(fg, p.threshold, p.vote)
+        cv2.bitwise_and(binary, self._fixed_coarse, dst=binary)
+        if fmask is not None:
+            cv2.bitwise_and(binary, np.ascontiguousarray(fmask[::s, ::s]), dst=binary)
+        # The dynamic mask is not applied here: every ball-like blob is confirmed below, where
+        # rules 4(a)/(b) apply; a coarse pass that skipped masked blobs would lose rule 4(b).
+        binary = steps.close_gaps(binary, max(1, round(p.kernel / s)))
+        whole = (0, 0, binary.shape[1], binary.shape[0])
+        blobs = steps.find_blobs(binary, whole, p.min_blob_area / (s * s))
+        r = self.radius / s
+        # Coarse areas and boxes are quantised to the stride: widen the ranges by a pixel.
+        area = (p.ball_area[0] * (1 - 1.5 / r), p.ball_area[1] * (1 + 1.5 / r))
+        box = (p.ball_box[0] - 1.0 / r, p.ball_box[1] + 1.0 / r)
+        cands = [b for b in blobs if steps.is_ball(b, r, area, box)]
+        expected = math.pi * r * r
+        if near is not None:
+            reach = p.max_jump_diameters * 2.0 * self.radius
+            dist = lambda b: math.dist((b.centroid[0] * s, b.centroid[1] * s), near)  # noqa: E731
+            cands = sorted((b for b in cands if dist(b) <= reach), key=dist)
+        else:
+            cands.sort(key=lambda b: abs(b.area - expected))
+        side = self._square()
+        last = None
+        for b in cands[: p.acquire_candidates]:
+            centre = (b.centroid[0] * s + 0.5 * (s - 1), b.centroid[1] * s + 0.5 * (s - 1))
+            region = steps.search_region(centre, side, self.shape)
+            ball, others, region = self._search(image, region, fmask, centre)
+            last = region
+            if ball is not None:
+                return ball, others, region
+        return None, [], last
+
+    def _mask_others(self, others: list[Blob], ball: Blob | None) -> None:
+        """Rule 4(a): blobs beside the ball (not near it, not on a flipper) are masked."""
+        if ball is None:
+            return
+        p = self.p
+        clear = p.mask_clearance * self.radius
+        bu, bv = ball.centroid
+        big = p.mask_max_balls * math.pi * self.radius**2
+        candidates = [b for b in others if p.mask_min_area <= b.area <= big]
+        if len(candidates) > p.mask_max_per_frame:
+            # Many blobs at once is the camera shaking (every edge of the print moves), not
+            # objects: masking them would blind the tracker for mask_ttl_frames.
+            return
+        for b in candidates:
+            x, y, w, h = b.box
+            # Distance from the ball's centre to the blob's box: its shadow and pieces of it
+            # move with it and must not be masked.
+            du = max(x - bu, 0.0, bu - (x + w))
+            dv = max(y - bv, 0.0, bv - (y + h))
+            if math.hypot(du, dv) < self.radius + clear:
+                continue
+            if any(_overlaps(b.box, f.region) for f in self.geo.flippers):
+                continue
+            g = p.mask_grow
+            self.dynamic.add((x - g, y - g, w + 2 * g, h + 2 * g), self.frame_index)
+
+    def track(self, frame) -> Detection:
+        """Find the ball and the flipper states in ``frame`` (a :class:`Frame` or an image).
+
+        Never raises on a bad image: ``found`` is False and ``reason`` says what was wrong.
+        """
+        image = frame.image if isinstance(frame, Frame) else frame
+        try:
+            image = _check_frame(image, (*self.shape, self.channels))
+        except FrameError as e:
+            self.frame_index += 1
+            self._lose()
+            return Detection(False, f"bad frame: {e}")
+        begin = getattr(self.model, "begin_frame", None)
+        if begin is not None:
+            begin(image)
+        self.dynamic.expire(self.frame_index)
+        up = self.flippers(image)
+        fmask = self._flipper_mask(up)
+        ball = None
+        others: list[Blob] = []
+        region = None
+        near = None
+        if self.last_uv is not None:
+            vel = self.velocity_uv or (0.0, 0.0)
+            near = (self.last_uv[0] + vel[0], self.last_uv[1] + vel[1])
+            side = self._square(math.hypot(*vel))
+            region = steps.search_region(self.last_uv, side, self.shape, vel)
+            if region is not None:
+                ball, others, region = self._search(image, region, fmask, near)
+        if ball is None and (self.last_uv is None or self.p.reacquire_same_frame):
+            ball, others, acq_region = self._acquire(image, fmask, near)
+            region = acq_region if ball is not None else None
+        self._mask_others(others, ball)
+        det = self._result(ball, up, region)
+        if self.debug_dir is not None:
+            from pipeline.vision.debug import write_debug_frame
+
+            write_debug_frame(self.debug_dir, self.frame_index, image, self, det, others)
+        self.frame_index += 1
+        return det
+
+    def _lose(self) -> None:
+        self.missed += 1
+        if self.missed > self.p.max_coast_frames:
+            self.last_uv = self.velocity_uv = None
+
+    def _result(self, ball: Blob | None, up: dict[str, bool], region) -> Detection:
+        if ball is None:
+            self._lose()
+            why = "no ball-like blob in the search region or the frame"
+            return Detection(False, why, flippers_up=up, region=region)
+        uv = ball.centroid  # in the background's pixels (the shake taken out)
+        if self.last_uv is not None:
+            n = self.missed + 1  # frames since the last detection
+            self.velocity_uv = ((uv[0] - self.last_uv[0]) / n, (uv[1] - self.last_uv[1]) / n)
+        else:
+            self.velocity_uv = None
+        self.last_uv = uv
+        self.missed = 0
+        # The playfield point from the still image's pixel; the reported pixel is where the
+        # ball is in this (possibly shaken) frame.
+        xy = steps.centroid_to_playfield(uv, self.mapping)
+        dx, dy = getattr(self.model, "shift", (0, 0))
+        return Detection(True, "ball", (uv[0] + dx, uv[1] + dy), xy, up, ball.area, region)
+
+
+def _overlaps(a: Region, b: Region) -> bool:
+    return a[0] < b[0] + b[2] and b[0] < a[0] + a[2] and a[1] < b[1] + b[3] and b[1] < a[1] + a[3]

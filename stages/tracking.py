@@ -1,0 +1,212 @@
+"""dvc stage ``tracking``: the tracker measured on synthetic play against exact truth.
+
+Scripted play on the table of ``background.playfield`` (the ball kept in play), rendered
+once per frame by the same synthetic camera the background was built from (blinking lamps,
+GI drift, shake, blur, noise), is tracked by our tracker on the GMM background (the stage
+``background``'s model), by the same tracker on the averaging background, and on OpenCV's
+MOG2; a Kalman filter per method filters the positions. Reads params ``tracking``,
+``tracker``, ``background`` (the table and camera seed) and ``camera``; writes
+``datasets/tracking/frames.parquet`` (a row per frame and method) and ``reports/tracking.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import pyarrow as pa
+import pyarrow.parquet as pq
+from pydantic import BaseModel, ConfigDict, Field
+
+from pipeline.camera.synthetic import SyntheticCamera, SyntheticCameraParams
+from pipeline.estimation.kalman import KalmanParams
+from pipeline.io import atomic_write, write_json
+from pipeline.params import load_section
+from pipeline.vision.background import load_background
+from pipeline.vision.evaluate import (
+    FRAMES_SCHEMA,
+    IN_PER_PX,
+    MethodRun,
+    evaluate,
+    play_frames,
+    summarise,
+    tracker_for,
+)
+from pipeline.vision.illumination import GainCompensated
+from pipeline.vision.peers import MOG2Background
+from pipeline.vision.tracker import TrackerParams
+from stages.background import AVERAGING_PATH, MODEL_PATH, BackgroundParams
+
+FRAMES_PATH = Path("datasets/tracking/frames.parquet")
+SUMMARY_PATH = Path("reports/tracking.json")
+Method = Literal["gmm", "averaging", "mog2"]
+
+
+class MOG2Params(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    history: int = Field(500, ge=1)  # OpenCV's default
+    var_threshold: float = Field(6.25, gt=0)  # squared Mahalanobis: the thesis' 2.5 sigma
+    learning_rate: float = -1.0  # -1: OpenCV's automatic 1/history; 0: frozen
+    prime_frames: int = Field(100, ge=1)  # empty-table frames it learns first
+    every: int = Field(1, ge=1)  # MOG2 tracks every n-th frame (it costs ~75 ms a frame)
+    threads: int = Field(2, ge=1)  # OpenCV threads while MOG2 runs
+
+
+class KalmanSection(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    sigma_a: float = Field(0.5, gt=0)
+    sigma_b: float = Field(0.0015, gt=0)
+    gate: float = Field(5.0, gt=0)
+
+
+class TrackingParams(BaseModel):
+    """params.yaml ``tracking:``."""
+
+    model_config = ConfigDict(extra="forbid")
+    seed: int = 23  # the game and the scripted player
+    duration_s: float = Field(120.0, gt=0)
+    methods: list[Method] = Field(default=["gmm", "averaging", "mog2"], min_length=1)
+    detect_px: float = Field(3.0, gt=0)  # a detection this close to the truth counts
+    in_per_px: float = Field(IN_PER_PX, gt=0)  # inches per pixel for the RMS in inches
+    gi_compensation: bool = True  # our GMM and averaging models: GI gain and shadows
+    mog2: MOG2Params = MOG2Params()
+    kalman: KalmanSection = KalmanSection()
+    progress: bool = True  # tqdm bar on stderr
+
+
+def load_params(path: Path):
+    """The ``tracking``, ``tracker``, ``background`` and ``camera`` sections of ``path``."""
+    return (
+        load_section(path, "tracking", TrackingParams),
+        load_section(path, "tracker", TrackerParams),
+        load_section(path, "background", BackgroundParams),
+        load_section(path, "camera", SyntheticCameraParams),
+    )
+
+
+def run(
+    p: TrackingParams,
+    tp: TrackerParams,
+    bg: BackgroundParams,
+    cam: SyntheticCameraParams,
+    root: Path,
+) -> dict:
+    """Render, track, write the outputs under ``root``; returns the summary."""
+    cv2.setNumThreads(1)  # the thesis' one CPU thread for our tracker
+    # The camera the background was built from (its seed: the machine's lamp patterns).
+    camera = SyntheticCamera(bg.playfield, cam, seed=bg.seed)
+    fps = camera.params.fps
+    n = int(round(p.duration_s * fps))
+    kalman = KalmanParams(sigma_a=p.kalman.sigma_a, sigma_b=p.kalman.sigma_b, gate=p.kalman.gate)
+    runs: list[MethodRun] = []
+    for name in p.methods:
+        if name == "mog2":
+            model = MOG2Background(
+                (camera.params.height, camera.params.width, 3),
+                p.mog2.history,
+                p.mog2.var_threshold,
+                learning_rate=p.mog2.learning_rate,
+            )
+            model.prime(f.image for f in camera.empty_frames(p.mog2.prime_frames, seed=p.seed))
+        else:
+            path = root / (MODEL_PATH if name == "gmm" else AVERAGING_PATH)
+            if not path.exists():
+                raise ValueError(f"{path} is missing: run the background stage first")
+            model = load_background(path)
+            if p.gi_compensation:
+                model = GainCompensated(model)
+        runs.append(MethodRun.of(name, tracker_for(camera, model, tp), kalman))
+    if "mog2" in p.methods:
+        _threads_for_mog2(runs, p.mog2.threads)
+    timing = {r.name: 0.0 for r in runs}
+    _time_steps(runs, timing)
+    t0 = time.perf_counter()
+    frames = evaluate(
+        play_frames(camera, bg.playfield, p.seed, n, fps),
+        runs,
+        n,
+        progress=p.progress,
+        skip={"mog2": p.mog2.every},
+    )
+    wall = time.perf_counter() - t0
+    radius = runs[0].tracker.radius
+    summary = summarise(frames, radius, p.detect_px, p.in_per_px)
+    for r in runs:
+        count = max(1, int((frames["method"] == r.name).sum()))
+        summary[r.name]["ms_per_frame"] = 1000.0 * timing[r.name] / count
+    summary["sequence"] = {
+        "frames": n,
+        "fps": fps,
+        "duration_s": n / fps,
+        "width": camera.params.width,
+        "height": camera.params.height,
+        "ball_radius_px": radius,
+        "wall_s": wall,
+        "mog2_every": p.mog2.every,
+    }
+    table = pa.Table.from_pandas(frames, schema=FRAMES_SCHEMA, preserve_index=False)
+    atomic_write(root / FRAMES_PATH, lambda tmp: pq.write_table(table, tmp))
+    write_json(root / SUMMARY_PATH, summary)
+    return summary
+
+
+def _time_steps(runs: list[MethodRun], timing: dict[str, float]) -> None:
+    """Wrap each run's step to add its wall time (tracking and Kalman) to ``timing``."""
+    for r in runs:
+        step = r.step
+
+        def timed(i, frame, _step=step, _name=r.name):
+            t = time.perf_counter()
+            try:
+                return _step(i, frame)
+            finally:
+                timing[_name] += time.perf_counter() - t
+
+        r.step = timed
+
+
+def _threads_for_mog2(runs: list[MethodRun], threads: int) -> None:
+    """MOG2 alone gets ``threads`` OpenCV threads (ours are measured on one)."""
+    for r in runs:
+        if r.name != "mog2":
+            continue
+        step = r.step
+
+        def threaded(i, frame, _step=step):
+            cv2.setNumThreads(threads)
+            try:
+                return _step(i, frame)
+            finally:
+                cv2.setNumThreads(1)
+
+        r.step = threaded
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="stages.tracking", description=__doc__.splitlines()[0])
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--root", type=Path, default=Path("."))
+    args = ap.parse_args(argv)
+    try:
+        summary = run(*load_params(args.params), args.root)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for name, m in summary.items():
+        if name == "sequence":
+            continue
+        print(
+            f"tracking {name}: detection {m['detection_rate']:.2%}, RMS "
+            f"{m['centroid_rms_px'] or float('nan'):.2f} px, false {m['false_detection_pct']:.2f}%,"
+            f" flippers {m['flipper_accuracy']:.2%}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

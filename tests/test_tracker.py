@@ -1,0 +1,492 @@
+"""Ball and flipper tracker (thesis Figure 4.9): each step alone, rules 4(a)/4(b), bad
+frames, flipper-up detection, and the whole tracker on drawn and on synthetic-camera frames."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline.vision import steps
+from pipeline.vision.background import AveragingBackground, GMMBackground
+from pipeline.vision.tracker import BallTracker, DynamicMask, TrackerGeometry, TrackerParams
+
+H, W = 240, 400
+RADIUS = 9.0
+BAT_COLOUR = (225, 225, 225)
+LAMP = (slice(20, 40), slice(300, 330))
+
+
+def _bat(pivot, angle_deg, length=70.0, base=11.0, tip=5.0) -> np.ndarray:
+    """A bat polygon in pixels: the hull of a base and a tip circle."""
+    a = math.radians(angle_deg)
+    tipc = (pivot[0] + length * math.cos(a), pivot[1] + length * math.sin(a))
+    pts = [
+        (c[0] + r * math.cos(t), c[1] + r * math.sin(t))
+        for c, r in ((pivot, base), (tipc, tip))
+        for t in np.linspace(0, 2 * math.pi, 24, endpoint=False)
+    ]
+    return cv2.convexHull(np.array(pts, np.float32)).reshape(-1, 2).astype(np.float64)
+
+
+# Left bat: pivot at the bottom-left, rests pointing down-right, raised pointing up-right.
+LEFT_PIVOT, RIGHT_PIVOT = (60.0, 150.0), (60.0, 60.0)
+# Image rows grow downwards: the left bat rests pointing down-right (+25 deg) and rises to
+# point up-right; the right bat mirrors it. (rest polygon, raised polygon) per side.
+BATS = {
+    "left": (_bat(LEFT_PIVOT, 25.0), _bat(LEFT_PIVOT, -20.0)),
+    "right": (_bat(RIGHT_PIVOT, -25.0), _bat(RIGHT_PIVOT, 20.0)),
+}
+# The angles past which each bat counts as up: 10% of the swing, the simulator's rule.
+TRIGGER = {"left": _bat(LEFT_PIVOT, 25.0 - 4.5), "right": _bat(RIGHT_PIVOT, -25.0 + 4.5)}
+
+
+def _playfield(rng: np.random.Generator) -> np.ndarray:
+    """A fixed 'art' texture: a gradient with coloured shapes (the same for every frame)."""
+    yy, xx = np.mgrid[0:H, 0:W]
+    img = np.stack([50 + 0.2 * xx, 70 + 0.3 * yy, 100 + 0.1 * (xx + yy)], axis=-1)
+    art = np.random.default_rng(3)
+    for _ in range(25):
+        c = (int(art.integers(0, W)), int(art.integers(0, H)))
+        colour = art.integers(30, 200, 3).astype(float)
+        cv2.circle(img, c, int(art.integers(5, 25)), colour.tolist(), -1)
+    return img
+
+
+BASE = _playfield(np.random.default_rng(0))
+
+
+def scene(
+    rng: np.random.Generator,
+    ball=None,
+    up=(),
+    lamp_on=False,
+    extra=None,
+    noise=2.0,
+    bats=None,
+) -> np.ndarray:
+    """A frame: the playfield, bats (raised for sides in ``up``), a blinking lamp, sensor
+    noise, a chrome-like ball at ``ball`` = (u, v) and an ``extra`` blob (u, v, r)."""
+    img = BASE.copy()
+    if lamp_on:
+        img[LAMP] = (60, 200, 240)
+    for side, (rest, raised) in BATS.items():
+        poly = raised if side in up else rest
+        if bats and side in bats:
+            poly = bats[side]
+        cv2.fillPoly(img, [np.round(poly).astype(np.int32)], BAT_COLOUR, cv2.LINE_AA)
+    if extra is not None:
+        cv2.circle(img, (int(extra[0]), int(extra[1])), int(extra[2]), (250, 30, 250), -1)
+    if ball is not None:
+        # Sub-pixel disc with a bright highlight: a centroid exactly at ``ball`` by symmetry.
+        yy, xx = np.mgrid[0:H, 0:W]
+        d = np.hypot(xx - ball[0], yy - ball[1])
+        cover = np.clip(RADIUS + 0.5 - d, 0.0, 1.0)[..., None]
+        shade = 235 - 60 * np.clip(d / RADIUS, 0, 1)[..., None] ** 2
+        img = img * (1 - cover) + shade * cover
+    img = img + rng.normal(0.0, noise, img.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def empty_frames() -> np.ndarray:
+    rng = np.random.default_rng(1)
+    return np.stack([scene(rng, lamp_on=rng.random() < 0.4) for _ in range(100)])
+
+
+@pytest.fixture(scope="module")
+def gmm(empty_frames) -> GMMBackground:
+    return GMMBackground.fit(empty_frames)
+
+
+def geometry() -> TrackerGeometry:
+    outline = np.array([[5, 5], [W - 5, 5], [W - 5, H - 5], [5, H - 5]], float)
+    exclude = [np.array([[W - 40, H - 40], [W - 5, H - 40], [W - 5, H - 5], [W - 40, H - 5]])]
+    mask = steps.fixed_mask((H, W), outline, exclude)
+    flippers = [
+        steps.flipper_shape(s, rest, up, TRIGGER[s], (H, W)) for s, (rest, up) in BATS.items()
+    ]
+    return TrackerGeometry((H, W), RADIUS, mask, flippers)
+
+
+@pytest.fixture
+def tracker(gmm) -> BallTracker:
+    return BallTracker(gmm, geometry(), TrackerParams(kernel=3, acquire_stride=2))
+
+
+# --- single steps --------------------------------------------------------------------------
+
+
+def test_clip_region_and_crop():
+    assert steps.clip_region(None, (10, 20)) == (0, 0, 20, 10)
+    assert steps.clip_region((-5, 3, 10, 100), (10, 20)) == (0, 3, 5, 7)
+    assert steps.clip_region((30, 3, 10, 10), (10, 20))[2] == 0
+    img = np.arange(200).reshape(10, 20)
+    assert steps.crop(img, (2, 3, 4, 5)).shape == (5, 4)
+    assert steps.crop(img, (2, 3, 4, 5))[0, 0] == img[3, 2]
+
+
+def test_background_subtraction_and_threshold(gmm):
+    rng = np.random.default_rng(2)
+    frame = scene(rng, ball=(200.0, 120.0))
+    region = (150, 80, 100, 80)
+    fg = steps.subtract_background(gmm, frame, region)
+    assert fg.shape == (80, 100)
+    binary = steps.threshold(fg, 200)
+    assert set(np.unique(binary)) <= {0, 255}
+    # The ball is foreground, the playfield around it is not.
+    assert binary[40, 50] == 255
+    assert binary[5, 5] == 0
+    # A MOG2-style shadow label (127) is dropped, full foreground kept.
+    labels = np.array([[0, 127, 255]], np.uint8)
+    assert steps.threshold(labels, 200).tolist() == [[0, 0, 255]]
+
+
+def test_fixed_mask_keeps_the_playfield_only():
+    mask = geometry().fixed_mask
+    assert mask[H // 2, W // 2] == 255
+    assert mask[1, 1] == 0  # outside the outline
+    assert mask[H - 10, W - 10] == 0  # an excluded glare spot
+    binary = np.full((20, 20), 255, np.uint8)
+    steps.apply_mask(binary, mask, (0, 0, 20, 20))
+    assert binary[0, 0] == 0 and binary[10, 10] == 255
+
+
+def test_dilation_then_erosion_joins_a_split_ball_without_growing_it():
+    binary = np.zeros((40, 40), np.uint8)
+    cv2.circle(binary, (20, 20), 8, 255, -1)
+    binary[:, 19:21] = 0  # a reflection splits the ball in two halves
+    assert len(steps.find_blobs(binary, (0, 0, 40, 40))) == 2
+    closed = steps.close_gaps(binary, 5)
+    blobs = steps.find_blobs(closed, (0, 0, 40, 40))
+    assert len(blobs) == 1
+    assert abs(blobs[0].area - math.pi * 64) < 0.15 * math.pi * 64
+    assert steps.close_gaps(binary, 1) is binary
+
+
+def test_blobs_are_in_full_frame_pixels():
+    binary = np.zeros((30, 30), np.uint8)
+    cv2.rectangle(binary, (10, 5), (19, 14), 255, -1)
+    (blob,) = steps.find_blobs(binary, (100, 200, 30, 30))
+    assert blob.box == (110, 205, 10, 10)
+    # A 10 px square's contour runs through its edge pixels' centres: 9 px across.
+    assert blob.size == pytest.approx((9 * 4 / math.sqrt(12), 9 * 4 / math.sqrt(12)), rel=0.01)
+    assert blob.centroid == pytest.approx((114.5, 209.5), abs=0.6)
+    assert steps.find_blobs(binary, (0, 0, 30, 30), min_area=200) == []
+
+
+def test_ball_test_by_area_and_box():
+    none = np.zeros((1, 1, 2), np.int32)
+    ball = steps.Blob(math.pi * 81, (0, 0, 18, 18), (9, 9), none, (18.0, 18.0))
+    bar = steps.Blob(math.pi * 81, (0, 0, 60, 5), (30, 2), none, (60.0, 5.0))
+    speck = steps.Blob(10.0, (0, 0, 3, 3), (1, 1), none, (3.0, 3.0))
+    assert steps.is_ball(ball, 9.0)
+    assert not steps.is_ball(bar, 9.0)
+    assert not steps.is_ball(speck, 9.0)
+    far = steps.Blob(ball.area, (50, 50, 18, 18), (59, 59), none, ball.size)
+    assert steps.pick_ball([ball, bar, far], 9.0, near=(60, 60)) is far
+    assert steps.pick_ball([bar, speck], 9.0) is None
+
+
+def test_search_region_follows_the_ball_and_clips():
+    assert steps.search_region(None, 50, (H, W)) is None  # lost: the whole frame
+    assert steps.search_region((100, 100), 50, (H, W)) == (75, 75, 50, 50)
+    assert steps.search_region((100, 100), 50, (H, W), velocity_uv=(20, -10)) == (95, 65, 50, 50)
+    assert steps.search_region((5, 5), 50, (H, W)) == (0, 0, 30, 30)
+
+
+def test_flipper_shape_and_mask():
+    rest, up = BATS["left"]
+    shape = steps.flipper_shape("left", rest, up, TRIGGER["left"], (H, W))
+    assert shape.zone.shape == (shape.region[3], shape.region[2])
+    assert 0 < shape.area < 0.5 * cv2.contourArea(rest.astype(np.float32))
+    mask = steps.flipper_mask((H, W), [shape], {"left": True})
+    pivot_tip = np.round(up.mean(axis=0)).astype(int)
+    assert mask[pivot_tip[1], pivot_tip[0]] == 0
+    assert mask[H // 2, W - 50] == 255
+    assert steps.flipper_mask((H, W), [shape], {"left": False}) is None
+    with pytest.raises(ValueError, match="outside"):
+        steps.flipper_shape("left", rest + 5000, up + 5000, TRIGGER["left"] + 5000, (H, W))
+    with pytest.raises(ValueError, match="trigger"):
+        steps.flipper_shape("left", rest, up, rest, (H, W))
+
+
+def test_centroid_to_playfield_uses_the_mapping():
+    class Scale:
+        def to_playfield(self, uv):
+            return np.asarray(uv) * 0.001
+
+    assert steps.centroid_to_playfield((100.0, 50.0), Scale()) == pytest.approx((0.1, 0.05))
+    assert steps.centroid_to_playfield((100.0, 50.0), None) is None
+
+
+# --- flipper-up detection ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("up", [(), ("left",), ("right",), ("left", "right")])
+def test_flipper_up_detection(tracker, up):
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        got = tracker.flippers(scene(rng, up=up, lamp_on=rng.random() < 0.5))
+        assert got == {"left": "left" in up, "right": "right" in up}
+
+
+@pytest.mark.parametrize("fraction, up", [(0.0, False), (0.03, False), (0.2, True), (0.6, True)])
+def test_a_bat_counts_as_up_past_a_tenth_of_its_swing(tracker, fraction, up):
+    rng = np.random.default_rng(15)
+    bat = _bat(LEFT_PIVOT, 25.0 - fraction * 45.0)
+    assert tracker.flippers(scene(rng, bats={"left": bat}))["left"] is up
+
+
+def test_a_ball_in_a_flipper_zone_is_not_a_raised_bat(tracker):
+    rng = np.random.default_rng(5)
+    shape = tracker.geo.flippers[0]
+    ys, xs = np.nonzero(shape.zone)
+    u, v = xs.mean() + shape.region[0], ys.mean() + shape.region[1]
+    assert tracker.flippers(scene(rng, ball=(u, v))) == {"left": False, "right": False}
+
+
+# --- the dynamic mask ----------------------------------------------------------------------
+
+
+def test_dynamic_mask_entries_expire_and_are_removed():
+    dyn = DynamicMask((50, 80), ttl=3)
+    dyn.add((10, 10, 10, 10), frame=0)
+    dyn.add((-5, 40, 10, 30), frame=1)  # clipped to the image
+    assert len(dyn) == 2 and dyn.allowed[15, 15] == 0 and dyn.allowed[45, 2] == 0
+    assert dyn.covers((0, 0, 12, 12)) and not dyn.covers((40, 0, 5, 5))
+    assert dyn.remove_at((15, 15)) == 1
+    assert dyn.allowed[15, 15] == 255 and dyn.allowed[45, 2] == 0
+    dyn.expire(frame=3)
+    assert len(dyn) == 1
+    dyn.expire(frame=4)
+    assert len(dyn) == 0 and dyn.allowed.min() == 255
+
+
+def test_rule_4a_masks_other_blobs_and_rule_4b_unmasks_the_ball(gmm):
+    # A search square wide enough to hold the other object beside the ball.
+    params = TrackerParams(kernel=3, acquire_stride=2, search_diameters=5.0)
+    tracker = BallTracker(gmm, geometry(), params)
+    rng = np.random.default_rng(6)
+    extra = (240.0, 120.0, 8)
+    det = tracker.track(scene(rng, ball=(200.0, 120.0), extra=extra))
+    assert det.found and det.uv == pytest.approx((200.0, 120.0), abs=1.0)
+    # Rule 4(a): the other object beside the ball is now masked.
+    assert len(tracker.dynamic) == 1
+    assert tracker.dynamic.allowed[120, 240] == 0
+    det = tracker.track(scene(rng, ball=(202.0, 120.0), extra=extra))
+    assert det.found and det.uv == pytest.approx((202.0, 120.0), abs=1.0)
+    # Rule 4(b): the ball rolls into the masked box; it is found there and the box unmasked.
+    det = tracker.track(scene(rng, ball=(241.0, 121.0)))
+    assert det.found and det.uv == pytest.approx((241.0, 121.0), abs=1.0)
+    assert len(tracker.dynamic) == 0
+
+
+def test_a_ball_sized_object_beside_the_ball_stays_masked_while_the_ball_is_tracked(tracker):
+    rng = np.random.default_rng(7)
+    assert tracker.track(scene(rng, ball=(150.0, 100.0))).uv == pytest.approx((150, 100), abs=1)
+    decoy = (190.0, 100.0, RADIUS)  # appears inside the search square, a ball's twin
+    for k in range(1, 4):
+        det = tracker.track(scene(rng, ball=(150.0 + 2 * k, 100.0), extra=decoy))
+        assert det.found and det.uv == pytest.approx((150.0 + 2 * k, 100.0), abs=1.0)
+    assert len(tracker.dynamic) == 1 and tracker.dynamic.allowed[100, 190] == 0
+
+
+# --- bad frames ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "bad, words",
+    [
+        (None, "missing"),
+        (np.zeros((0, 0, 3), np.uint8), "empty"),
+        (np.zeros((H, W + 1, 3), np.uint8), "shape"),
+        (np.zeros((H, W), np.uint8), "shape"),
+        (np.zeros((H, W, 3), np.float32), "dtype"),
+        ("not an image", "str"),
+    ],
+)
+def test_bad_frames_give_no_ball_and_a_reason(tracker, bad, words):
+    det = tracker.track(bad)
+    assert not det.found and "bad frame" in det.reason and words in det.reason
+    # The tracker goes on working afterwards.
+    det = tracker.track(scene(np.random.default_rng(8), ball=(200.0, 100.0)))
+    assert det.found
+
+
+def test_truncated_frame_buffer_gives_no_ball(tracker):
+    frame = scene(np.random.default_rng(9), ball=(200.0, 100.0))
+    torn = frame.reshape(-1)[: frame.size // 2].reshape(H // 2, W, 3)
+    assert not tracker.track(torn).found
+
+
+def test_geometry_and_model_sizes_must_agree(gmm):
+    geo = geometry()
+    small = TrackerGeometry((H // 2, W // 2), RADIUS, geo.fixed_mask[: H // 2, : W // 2], [])
+    with pytest.raises(ValueError, match="build both for the same camera"):
+        BallTracker(gmm, small)
+
+
+# --- the whole tracker on drawn frames -----------------------------------------------------
+
+
+def test_tracks_a_moving_ball_past_raised_flippers_and_blinking_lamps(tracker, tmp_path):
+    rng = np.random.default_rng(10)
+    errors, found = [], 0
+    path = [(120 + 3.5 * i, 120 + 70 * math.sin(i / 9)) for i in range(60)]
+    for i, (u, v) in enumerate(path):
+        up = ("left",) if (i // 10) % 2 else ()
+        det = tracker.track(scene(rng, ball=(u, v), up=up, lamp_on=i % 3 == 0))
+        assert det.flippers_up == {"left": bool(up), "right": False}
+        if det.found:
+            found += 1
+            errors.append(math.dist(det.uv, (u, v)))
+    assert found == len(path)
+    # Edge pixels of the shaded ball that match the art under it move the centroid a little.
+    assert np.sqrt(np.mean(np.square(errors))) < 0.5 and max(errors) < 1.5
+    # Tracked frames search a square, not the frame.
+    assert det.region is not None and det.region[2] < W
+
+
+def test_lost_ball_is_found_again_in_the_whole_frame(tracker):
+    rng = np.random.default_rng(11)
+    assert tracker.track(scene(rng, ball=(120.0, 100.0))).found
+    for _ in range(tracker.p.max_coast_frames + 1):  # gone long enough to be lost
+        det = tracker.track(scene(rng))
+        assert not det.found and "no ball" in det.reason
+    assert tracker.last_uv is None
+    det = tracker.track(scene(rng, ball=(330.0, 180.0)))  # far outside the old square
+    assert det.found and det.uv == pytest.approx((330.0, 180.0), abs=1.0)
+
+
+def test_ball_beside_a_raised_flipper_is_found(tracker):
+    rng = np.random.default_rng(12)
+    rest, up = BATS["left"]
+    tip = up[np.argmax(up[:, 0])]
+    ball = (tip[0] - 25.0, tip[1] - RADIUS - 6.0)
+    det = tracker.track(scene(rng, ball=ball, up=("left",)))
+    assert det.flippers_up["left"]
+    assert det.found and math.dist(det.uv, ball) < 1.5
+
+
+def test_averaging_model_works_in_the_same_tracker(empty_frames):
+    avg = AveragingBackground.fit(empty_frames, threshold=30.0)
+    tr = BallTracker(avg, geometry(), TrackerParams(kernel=3, acquire_stride=2))
+    det = tr.track(scene(np.random.default_rng(13), ball=(250.0, 90.0)))
+    assert det.found and det.uv == pytest.approx((250.0, 90.0), abs=1.0)
+
+
+def test_debug_mode_writes_annotated_frames(gmm, tmp_path):
+    tr = BallTracker(gmm, geometry(), TrackerParams(kernel=3, acquire_stride=2), debug_dir=tmp_path)
+    rng = np.random.default_rng(14)
+    tr.track(scene(rng, ball=(200.0, 100.0)))
+    tr.track(scene(rng, ball=(205.0, 100.0), up=("right",)))
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["000000_frame.png", "000001_frame.png", "000001_mask.png"] or set(names) >= {
+        "000000_frame.png",
+        "000001_frame.png",
+        "000001_mask.png",
+    }
+    img = cv2.imread(str(tmp_path / "000001_frame.png"))
+    assert img.shape == (H, W, 3)
+
+
+# --- end to end on the synthetic camera ----------------------------------------------------
+
+
+@pytest.mark.slow
+def test_end_to_end_on_the_synthetic_camera():
+    """Scripted play through the synthetic camera (lamps, GI, shake, blur, noise) at half the
+    thesis' resolution: visible frames found within 3 px, no false ones, flippers right."""
+    from pipeline.camera.synthetic import SyntheticCamera, SyntheticCameraParams
+    from pipeline.vision.evaluate import MethodRun, evaluate, play_frames, summarise, tracker_for
+    from pipeline.vision.illumination import GainCompensated, normalise_frames
+
+    camera = SyntheticCamera("default", SyntheticCameraParams(width=1024, height=570), seed=3)
+    empty = np.stack([f.image for f in camera.empty_frames(40)])
+    model = GainCompensated(GMMBackground.fit(normalise_frames(empty)))
+    run = MethodRun.of("gmm", tracker_for(camera, model))
+    n = 150
+    frames = evaluate(play_frames(camera, "default", 5, n, 50.0), [run], n, progress=False)
+    m = summarise(frames, run.tracker.radius)["gmm"]
+    assert m["visible_frames"] > 0.9 * n
+    assert m["detection_rate"] >= 0.97
+    assert m["false_detection_pct"] <= 1.0
+    assert m["flipper_accuracy"] >= 0.99
+    assert m["centroid_rms_px"] <= 1.2
+
+
+# --- illumination, shadows and shake; the MOG2 peer ----------------------------------------
+
+
+def _gi(frame: np.ndarray, gain) -> np.ndarray:
+    return np.clip(np.rint(frame * np.asarray(gain, float)), 0, 255).astype(np.uint8)
+
+
+def test_gi_compensation_keeps_a_recoloured_table_background(gmm):
+    from pipeline.vision.illumination import GainCompensated
+
+    frame = _gi(scene(np.random.default_rng(20)), (0.85, 1.0, 1.1))
+    raw = np.mean(gmm.foreground(frame) == 255)
+    model = GainCompensated(gmm)
+    model.begin_frame(frame)
+    assert model.gain == pytest.approx((0.85, 1.0, 1.1), abs=0.02)
+    assert model.shift == (0, 0)
+    fixed = np.mean(model.foreground(frame) == 255)
+    assert raw > 0.3 and fixed < 0.08
+
+
+def test_normalise_frames_divides_out_each_frames_gain():
+    from pipeline.vision.illumination import normalise_frames
+
+    rng = np.random.default_rng(21)
+    base = np.stack([scene(rng) for _ in range(6)])
+    gains = [(1.0, 1.0, 1.0), (0.9, 1.05, 1.0), (1.1, 0.9, 0.95)] * 2
+    lit = np.stack([_gi(f, g) for f, g in zip(base, gains, strict=True)])
+    out = normalise_frames(lit).astype(float)
+    spread_before = lit.astype(float).std(axis=0).mean()
+    assert out.std(axis=0).mean() < 0.5 * spread_before
+
+
+def test_a_shadow_is_labelled_not_foreground():
+    from pipeline.vision.illumination import label_shadows
+
+    mean = np.full((20, 20, 3), (80.0, 120.0, 160.0), np.float32)
+    image = mean.astype(np.uint8).copy()
+    image[2:8, 2:8] = (mean[0, 0] * 0.6).astype(np.uint8)  # darkened table: a shadow
+    image[12:18, 12:18] = (230, 230, 240)  # the ball
+    fg = np.zeros((20, 20), np.uint8)
+    fg[2:8, 2:8] = fg[12:18, 12:18] = 255
+    label_shadows(fg, image, mean)
+    assert (fg[2:8, 2:8] == 127).all() and (fg[12:18, 12:18] == 255).all()
+
+
+def test_camera_shake_is_measured_and_taken_out(gmm):
+    from pipeline.vision.illumination import GainCompensated
+
+    model = GainCompensated(gmm)
+    tr = BallTracker(model, geometry(), TrackerParams(kernel=3, acquire_stride=2))
+    rng = np.random.default_rng(22)
+    still = scene(rng, ball=(200.0, 120.0))
+    # The camera moved: the whole picture is 2 px right and 1 px down.
+    shaken = np.roll(still, (1, 2), axis=(0, 1))
+    det = tr.track(shaken)
+    assert model.shift == (2, 1)
+    assert det.found and det.uv == pytest.approx((202.0, 121.0), abs=1.0)
+    # Step 7 is not fooled by the moved edges either.
+    assert det.flippers_up == {"left": False, "right": False}
+
+
+def test_the_mog2_peer_runs_in_the_same_tracker(empty_frames):
+    from pipeline.vision.peers import MOG2Background
+
+    mog2 = MOG2Background((H, W, 3), history=100).prime(empty_frames[:30])
+    fg = mog2.foreground(empty_frames[0], (10, 20, 30, 40))
+    assert fg.shape == (40, 30)
+    tr = BallTracker(mog2, geometry(), TrackerParams(kernel=3, acquire_stride=2))
+    rng = np.random.default_rng(23)
+    for k in range(3):
+        det = tr.track(scene(rng, ball=(150.0 + 4 * k, 110.0)))
+        assert det.found and det.uv == pytest.approx((150.0 + 4 * k, 110.0), abs=1.0)

@@ -314,6 +314,13 @@ class RigLoop:
             s = act.status()
             if s.get("frame") == frame.counter and s.get("edge_s") is not None:
                 self.clock.observe(frame.counter, frame.t_ns, s["frame"], s["edge_s"])
+            elif s.get("mcu_frame") is not None and hasattr(act, "frame_offset"):
+                # Firmware on a real link counts the sync pulses itself. The camera pulses at
+                # exposure start and the frame reaches us after readout, well inside one period,
+                # so the newest edge the firmware has latched now is this frame's: that pairs
+                # the two counters, and fires name the firmware's frame through the offset.
+                self.clock.observe(frame.counter, frame.t_ns, s["mcu_frame"], s["mcu_time_s"])
+                act.frame_offset = self.clock.offset
 
     def _account(self, rec: FrameRecord) -> None:
         self.frames += 1

@@ -98,6 +98,197 @@ stages:
       - datasets/rl/features
       - datasets/rl/modular
       - datasets/rl/peer
+      - datasets/tracking/frames.parquet
+      - reports/tracking.json
+      - reports/metrics/label.json
+      - reports/metrics/pca.json
+      - datasets/pca/points.parquet
+      - reports/metrics/tune.json
+      - reports/metrics/train.json
+      - datasets/models/polynomial.pkl
+      - datasets/models/svr.pkl
+      - datasets/models/mlp.pkl
+      - datasets/models/curves.json
+      - datasets/evaluation/shots.parquet
+      - reports/metrics/evaluate.json
     outs:
       - reports/index.html:
+          cache: false
+    plots:
+      - reports/plots/errors.csv:
+          cache: false
+          template: scatter
+          x: shot
+          y: error_in
+      - reports/plots/hit_rate_vs_train_size.csv:
+          cache: false
+          x: train_shots
+          y: hit_rate
+  collect:
+    cmd: python -m stages.collect
+    deps:
+      - stages/collect.py
+      - pipeline/shots/scenario.py
+      - pipeline/shots/schema.py
+      - pipeline/sim
+      - pipeline/playfield.py
+      - pipeline/estimation
+      - pipeline/control/base.py
+      - rig/loop.py
+      - rig/perception.py
+      - rig/actuators/base.py
+      - rig/actuators/sim.py
+      - rig/cameras/sim.py
+      - playfields
+    params:
+      - collect
+    outs:
+      - datasets/shots/shots.parquet
+      - datasets/shots/tracks.parquet
+    metrics:
+      - reports/metrics/collect.json:
+          cache: false
+  label:
+    cmd: python -m stages.label
+    deps:
+      - stages/label.py
+      - pipeline/shots/labels.py
+      - pipeline/shots/launch.py
+      - pipeline/shots/deming.py
+      - pipeline/shots/schema.py
+      - pipeline/estimation/kalman.py
+      - pipeline/playfield.py
+      - playfields
+      - datasets/shots/shots.parquet
+      - datasets/shots/tracks.parquet
+    params:
+      - label
+    outs:
+      - datasets/labels/shots.parquet
+      - datasets/labels/tracks.parquet
+    metrics:
+      - reports/metrics/label.json:
+          cache: false
+  pca:
+    cmd: python -m stages.pca
+    deps:
+      - stages/pca.py
+      - pipeline/models/pca.py
+      - pipeline/shots/labels.py
+      - datasets/labels/shots.parquet
+    params:
+      - pca
+    outs:
+      - datasets/pca/points.parquet
+    metrics:
+      - reports/metrics/pca.json:
+          cache: false
+  tune:
+    cmd: python -m stages.tune
+    deps:
+      - stages/tune.py
+      - pipeline/models
+      - datasets/labels/shots.parquet
+    params:
+      - tune
+    outs:
+      - datasets/tune/best.json
+      - datasets/tune/studies.json
+      # the optuna journal: kept between runs so that a stopped study resumes
+      - datasets/tune/journal.log:
+          persist: true
+    metrics:
+      - reports/metrics/tune.json:
+          cache: false
+  train:
+    cmd: python -m stages.train
+    deps:
+      - stages/train.py
+      - pipeline/models
+      - datasets/labels/shots.parquet
+      - datasets/tune/best.json
+    params:
+      - train
+    outs:
+      - datasets/models/polynomial.pkl
+      - datasets/models/svr.pkl
+      - datasets/models/mlp.pkl
+      - datasets/models/curves.json
+    metrics:
+      - reports/metrics/train.json:
+          cache: false
+  evaluate:
+    cmd: python -m stages.evaluate
+    deps:
+      - stages/evaluate.py
+      - stages/collect.py
+      - stages/train.py
+      - pipeline/control
+      - pipeline/shots
+      - pipeline/sim
+      - pipeline/estimation
+      - pipeline/models
+      - pipeline/playfield.py
+      - pipeline/camera/frame.py
+      - rig/loop.py
+      - rig/perception.py
+      - rig/actuators
+      - rig/cameras/sim.py
+      - playfields
+      - datasets/models/polynomial.pkl
+      - datasets/models/svr.pkl
+      - datasets/models/mlp.pkl
+      - datasets/labels/shots.parquet
+      - datasets/tune/best.json
+    params:
+      - evaluate
+      - collect
+      - label
+      - train
+    outs:
+      - datasets/evaluation/shots.parquet
+    metrics:
+      - reports/metrics/evaluate.json:
+          cache: false
+  background:
+    cmd: python -m stages.background
+    deps:
+      - stages/background.py
+      - pipeline/vision/background.py
+      - pipeline/vision/illumination.py
+      - pipeline/vision/steps.py
+      - pipeline/camera
+      - pipeline/playfield.py
+      - playfields
+    params:
+      - background
+      - camera
+    outs:
+      - datasets/background/model.npz
+      - datasets/background/averaging.npz
+    metrics:
+      - reports/metrics/background.json:
+          cache: false
+  tracking:
+    cmd: python -m stages.tracking
+    deps:
+      - stages/tracking.py
+      - stages/background.py
+      - pipeline/vision
+      - pipeline/estimation
+      - pipeline/camera
+      - pipeline/sim
+      - pipeline/playfield.py
+      - playfields
+      - datasets/background/model.npz
+      - datasets/background/averaging.npz
+    params:
+      - tracking
+      - tracker
+      - background
+      - camera
+    outs:
+      - datasets/tracking/frames.parquet
+    metrics:
+      - reports/tracking.json:
           cache: false

@@ -104,6 +104,35 @@ SECTIONS: list[Callable[[Path], Section | None]] = [
 ]
 
 
+PLOTS_DIR = Path("reports/plots")
+
+
+def write_plots(root: Path) -> list[Path]:
+    """The data behind the report's main figures as CSV, for ``dvc plots show`` / ``diff``:
+    every evaluated shot's error and the hit rate versus training-set size."""
+    import pandas as pd
+
+    from pipeline.io import atomic_write
+    from pipeline.report.evaluation import METRICS, SHOTS
+
+    written = []
+    if (root / SHOTS).is_file():
+        cols = ["trial", "model", "controller", "target", "start", "error_in", "hit"]
+        df = pd.read_parquet(root / SHOTS, columns=cols)
+        df.insert(0, "shot", range(len(df)))
+        path = root / PLOTS_DIR / "errors.csv"
+        atomic_write(path, lambda tmp: df.to_csv(tmp, index=False))
+        written.append(path)
+    if (root / METRICS).is_file():
+        sizes = json.loads((root / METRICS).read_text()).get("train_size", {})
+        rows = [{"train_shots": int(n), "hit_rate": v["hit_rate"]} for n, v in sizes.items()]
+        df = pd.DataFrame(rows, columns=["train_shots", "hit_rate"])
+        path = root / PLOTS_DIR / "hit_rate_vs_train_size.csv"
+        atomic_write(path, lambda tmp: df.to_csv(tmp, index=False))
+        written.append(path)
+    return written
+
+
 def build(root: Path) -> list[Section]:
     """Every section whose experiment has outputs under ``root``."""
     return [s for s in (make(root) for make in SECTIONS) if s is not None]
@@ -115,6 +144,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     sections = build(args.root)
     write_report(args.root / REPORT_PATH, TITLE, sections)
+    for path in write_plots(args.root):
+        print(f"plot data -> {path}")
     print(f"report: {len(sections)} section(s) -> {args.root / REPORT_PATH}")
     return 0
 

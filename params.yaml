@@ -35,3 +35,162 @@ calibrate:
           dictionary: DICT_6X6_250, legacy: false}
   synthetic_camera: {width: 2048, height: 1140, fx: 1150.0, fy: 1150.0, cx: 1024.0, cy: 570.0,
                      distortion: [-0.30, 0.10, 0.0, 0.0, -0.015]}
+
+# Rolling-shot collection through the rig loop with simulated camera and actuator (stage
+# collect, thesis 5.1.2). perception: truth_noise (simulator truth + noise_sigma_m per axis)
+# or tracker (rendered frames through the ball tracker; slower). The flip is aimed at a
+# distance along the left bat from its pivot, swept evenly over sweep_m (m) per start and
+# split; it fires at a frame edge plus a delay (Figure 5.6), with +-actuator_jitter_s timing
+# error (one 0.5 us firmware tick). A shot that never fires is retried (max_attempts).
+# camera_hz 50: the thesis ran its whole loop at 50 Hz (a 20 ms frame period, section 5.2.3);
+# keep the period a whole number of 1 ms physics steps, or rendered frames show the game up to
+# 1 ms before their sync edge (118 Hz works, with that caveat).
+collect:
+  seed: 20261214
+  playfield: default
+  perception: truth_noise
+  noise_sigma_m: 0.0015
+  camera_hz: 50
+  actuator_jitter_s: 5.0e-7
+  train_shots: 120
+  validation_shots: 80
+  starts: [ramp_upper, ramp_middle, ramp_lower, cradled]
+  sweep_m: [0.0, 0.07]
+  hold_s: 0.3
+  after_flip_s: 0.4
+  timeout_s: 4.0
+  max_attempts: 3
+  processes: 2
+
+# Synthetic overhead camera (pipeline/camera/synthetic.py, SyntheticCameraParams; every key
+# is optional). overhead: the thesis' wide-angle camera above the lower playfield, ~0.019
+# in/px at the image centre (pipeline/camera/overhead.py). fps 118 works too (exposure_s
+# must fit in 1/fps).
+camera:
+  width: 2048
+  height: 1140
+  fps: 50
+  exposure_s: 0.001
+  clock_offset_s: 1000.0
+  overhead: {in_per_px: 0.019, distance_m: 0.9, distortion: [-0.22, 0.06, 0.0, 0.0, -0.008],
+             roll_deg: 0.0, tilt_deg: [0.0, 0.0]}
+  noise_sigma: 2.0
+  shake_px: 1.5
+  shake_impact_mps: 1.2
+  gi_amplitude: 0.12
+  lamp_period_s: [0.3, 1.6]
+  lamp_duty: [0.3, 0.7]
+  shadow_strength: 0.55
+  glare_strength: 70.0
+  motion_blur: true
+  art_seed: 0
+
+# Labels of the collected shots (stage label, thesis 5.1.2): z_F from the Kalman filter
+# (sigma_a, sigma_b as eqs 4.12-4.13) at the flip; the launch phase starts swing_s after the
+# flip once the ball is clearance (m) clear of the raised bat, and ends at the first frame
+# more than max_offset (m) off the launch line or slower than min_speed (m/s); its Deming
+# fit (delta = var(x errors) / var(y errors)) gives beta1, beta0 (eq 5.5). Shots with fewer
+# than min_points launch frames are flagged and kept. sigma_a 0.02 (not the filter's generic
+# 0.5): a ball rolling on the bat barely changes its acceleration, and the stiffer filter's
+# z_F brings the SVR's validation miss at y = 0.42 m from 1.9 cm to 1.1 cm with 1.5 mm noise
+# (1.1 cm with noise-free positions). The MPC's filter must use the same sigma_a, sigma_b.
+label:
+  playfield: default
+  flipper: left
+  delta: 1.0
+  swing_s: 0.03
+  clearance: 0.004
+  min_speed: 0.5
+  max_offset: 0.006
+  min_points: 3
+  sigma_a: 0.02
+  sigma_b: 0.0015
+
+# Principal components of the standardised z_F (stage pca, thesis 5.3.1: > 90% in two).
+pca:
+  components: 2
+  standardise: true
+  threshold: 0.9
+
+# Hyper-parameter tuning (stage tune, thesis 5.3.1): seeded TPE over finite spaces
+# (pipeline/models/tuning.py SPACES), n_jobs parallel trials, resumable journal storage.
+# Small by default (about a minute here). Preset thesis: trials {mlp: 200, svr: 200,
+# polynomial: 5}, mlp_epochs: 1500.
+tune:
+  seed: 5
+  n_jobs: 2
+  storage: datasets/tune/journal.log
+  trials: {mlp: 20, svr: 60, polynomial: 5}
+  mlp_epochs: 500
+
+# Final predictors (stage train) with the tuned params on the train split; n_train: null
+# uses every usable training shot; mlp_epochs: null keeps the tuned epochs.
+train:
+  seed: 3
+  n_train: null
+  mlp_epochs: null
+
+# Closed-loop evaluation (stage evaluate, thesis 5.5) through the rig loop, with the rig of
+# the collect section (perception, noise, camera rate, jitter) and the launch judging of
+# label. shots: per target per start of each trial (0 skips it): sac_vs_asac (MLP, SAC vs
+# A-SAC, Fig 5.16), models (polynomial / SVR / MLP with A-SAC, Figs 5.17-5.19), oracle (the
+# floor: true state, exact timing), train_size (the MLP refitted on train_sizes shots).
+# solver: sampling (samples N in one batched call) or secant. oracle_step_m: ball travel
+# between the oracle's coarse forks.
+evaluate:
+  seed: 20261215
+  targets: [A, B, C, D]
+  starts: [ramp_middle, cradled]
+  models: [polynomial, svr, mlp]
+  solver: sampling
+  samples: 20
+  shots: {sac_vs_asac: 20, models: 30, oracle: 10, train_size: 10}
+  train_sizes: [30, 60, 120]
+  oracle_step_m: 0.003
+  processes: 2
+
+# Background models (stage background, thesis 4.2.2): N empty-table frames from the
+# synthetic camera of section camera (its seed: the machine's lamp patterns), each frame's
+# GI gain divided out (gi_normalise), then the K = 2 GMM of eq 4.3 (foreground beyond k_sigma;
+# background_ratio 0 is the thesis' one-component rule) and the eq 4.2 average as a peer.
+background:
+  seed: 21
+  playfield: default
+  frames: 100
+  k_sigma: 2.5
+  background_ratio: 0.9
+  averaging_threshold: 25.0
+  gi_normalise: true
+
+# Ball and flipper tracker (pipeline/vision/tracker.py, TrackerParams; thesis Figure 4.9).
+# Areas are px^2, ranges are multiples of the expected ball (pi r^2, 2r) or bat zone.
+tracker:
+  threshold: 200
+  vote: 5
+  kernel: 5
+  min_blob_area: 12.0
+  flipper_area: [0.5, 1.4]
+  flipper_box: [0.7, 1.3]
+  flipper_grow: 3
+  search_diameters: 3.5
+  search_speed_gain: 2.0
+  acquire_stride: 4
+  ball_area: [0.4, 1.8]
+  ball_box: [0.6, 1.6]
+  mask_min_area: 40.0
+  mask_ttl_frames: 250
+
+# Tracking evaluation (stage tracking): duration_s of scripted play tracked by each method;
+# MOG2 (OpenCV's, ~75 ms a 2048x1140 frame) tracks every mog2.every-th frame to keep the
+# stage within minutes; learning_rate -1 is OpenCV's automatic rate.
+tracking:
+  seed: 23
+  duration_s: 120
+  methods: [gmm, averaging, mog2]
+  detect_px: 3.0
+  in_per_px: 0.019
+  gi_compensation: true
+  mog2: {history: 500, var_threshold: 6.25, learning_rate: -1.0, prime_frames: 100, every: 4,
+         threads: 2}
+  kalman: {sigma_a: 0.5, sigma_b: 0.0015, gate: 5.0}
+  progress: true

@@ -12,7 +12,7 @@ AVR_ONLY := timer outputs uart main
 
 AVR_CC := avr-gcc
 AVR_CFLAGS := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -flto -std=gnu11 -Wall -Wextra -Werror \
-	-ffunction-sections -fdata-sections -I$(SRC)
+	-ffunction-sections -fdata-sections -I$(SRC) $(EXTRA_CFLAGS)
 AVR_LDFLAGS := -mmcu=$(MCU) -Os -flto -Wl,--gc-sections
 HOST_CFLAGS := -O2 -std=gnu11 -Wall -Wextra -Werror -I$(SRC) -fsanitize=address,undefined \
 	-fno-sanitize-recover=all

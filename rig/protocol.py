@@ -12,6 +12,12 @@ import struct
 from dataclasses import dataclass, field
 
 TICKS_PER_S = 2_000_000
+PROTOCOL_VERSION = 2  # firmware/src/config.h PROTO_VERSION
+# The shortest delay after a sync edge that a fire keeps (firmware/src/config.h
+# MIN_DELAY_TICKS, reported by STATUS as ``min_delay_s``): a shorter one, 0 included, fires
+# at edge + MIN_DELAY_S. The one definition on the host side; SimActuator applies it too.
+MIN_DELAY_TICKS = 80
+MIN_DELAY_S = MIN_DELAY_TICKS / TICKS_PER_S
 MAGIC_CMD = 0xB1
 MAGIC_ACK = 0xB2
 OUT_ALL = 0xFF
@@ -41,6 +47,7 @@ ARG_FORMATS = {
 }
 
 ACK_DUPLICATE = 0x80
+ACK_DELAY_CLAMPED = 0x40  # a FIRE accepted with its delay raised to MIN_DELAY_TICKS
 STATUS_TEXT = {
     0: "ok",
     2: "bad output",
@@ -62,9 +69,11 @@ STATUS_COUNTERS = (
     "clamped",
     "hb_expiries",
     "rx_overruns",
+    "delay_clamped",
+    "asap_late",
 )
 _ACK_HEADER = struct.Struct("<BHBBII")
-_STATUS_BODY = struct.Struct("<BHBBBH3I9H")
+_STATUS_BODY = struct.Struct("<BHBBBH3II11H")
 
 
 class ProtocolError(ValueError):
@@ -164,6 +173,7 @@ class Ack:
     mcu_ticks: int
     frame: int
     body: bytes = b""
+    delay_clamped: bool = False  # a FIRE that fires at edge + MIN_DELAY_S, not its delay
 
     @property
     def ok(self) -> bool:
@@ -185,8 +195,9 @@ def decode_ack(payload: bytes) -> Ack:
     return Ack(
         seq=seq,
         cmd=kind & 0x7F,
-        status=status & 0x7F,
+        status=status & ~(ACK_DUPLICATE | ACK_DELAY_CLAMPED),
         duplicate=bool(status & ACK_DUPLICATE),
+        delay_clamped=bool(status & ACK_DELAY_CLAMPED),
         mcu_ticks=ticks,
         frame=frame,
         body=payload[_ACK_HEADER.size :],
@@ -196,10 +207,16 @@ def decode_ack(payload: bytes) -> Ack:
 def decode_status(body: bytes) -> dict:
     """The STATUS acknowledgement's body as a dict (firmware version, limits, counters)."""
     if len(body) != _STATUS_BODY.size:
-        raise ProtocolError(f"status body of {len(body)} bytes, expected {_STATUS_BODY.size}")
+        hint = (
+            ": a protocol 1 firmware (1.0, no minimum delay); flash the current one "
+            "(make -C firmware, firmware/build/firmware.hex)"
+            if len(body) == 38
+            else ""
+        )
+        raise ProtocolError(f"status body of {len(body)} bytes, expected {_STATUS_BODY.size}{hint}")
     v = _STATUS_BODY.unpack(body)
     proto, fw, reset, outputs, flags, hb_ms = v[:6]
-    holds, counters = v[6:9], v[9:]
+    holds, min_delay, counters = v[6:9], v[9], v[10:]
     return {
         "protocol": proto,
         "firmware": f"{fw >> 8}.{fw & 0xFF}",
@@ -208,6 +225,7 @@ def decode_status(body: bytes) -> dict:
         "host_lost": bool(flags & 1),
         "heartbeat_timeout_s": hb_ms / 1000,
         "max_hold_s": {name: holds[i] / TICKS_PER_S for name, i in OUTPUT_INDEX.items()},
+        "min_delay_s": min_delay / TICKS_PER_S,
         "counters": dict(zip(STATUS_COUNTERS, counters, strict=True)),
     }
 

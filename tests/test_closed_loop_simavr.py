@@ -7,7 +7,8 @@ flippers, under the same rig loop as the simulated actuator.
     actuator's; close releases and shuts the emulator down; the factory's specs;
 (b) the MPC, with a predictor fitted on a small collected and labelled dataset, aims at
     target A through the emulated firmware: same decisions and fire instants as through the
-    simulated actuator, same aim errors, hits reported;
+    simulated actuator (delay-0 decisions included: both fire those at the firmware's
+    minimum delay), same aim errors, hits reported;
 (c) ``rig control --camera sim --actuator simavr --target A`` runs and prints the hits.
 """
 
@@ -30,6 +31,7 @@ from rig.actuators.sim import TICK_S, SimActuator
 from rig.actuators.simavr import CPU_HZ, build_firmware
 from rig.cameras.sim import SimCamera
 from rig.loop import run_sim_shot
+from rig.protocol import MIN_DELAY_S
 
 PF = load_playfield("default")
 START = "ramp_middle"
@@ -181,26 +183,27 @@ def _aim(model, actuator: str, seed: int):
 def test_mpc_aims_through_the_emulated_firmware_as_through_the_simulated_actuator(predictor):
     model, _ = predictor
     half = PF.targets["A"].width / 2
-    compared = hits = 0
-    for seed in (50, 52, 55):
+    compared = hits = zero = 0
+    # Seeds 1, 5 and 12 decide "fire at the next edge" (delay 0): both backends fire those
+    # at edge + the firmware's minimum delay.
+    for seed in (50, 52, 55, 1, 5, 12):
         emu, d_emu, e_emu = _aim(model, "simavr", seed)
         sim, d_sim, e_sim = _aim(model, "sim", seed)
         assert d_emu == d_sim is not None  # the same decision on the same frames
         assert emu.summary["clock"]["slips"] == 0
         assert abs(emu.summary["clock"]["drift_ppm"]) < 1.0  # the emulator's crystal is exact
-        # The firmware cannot fire sooner after its edge than it arms its compare output;
-        # these seeds' decisions all lie well after it.
-        assert d_sim[1] > 2e-4
+        zero += d_sim[1] < MIN_DELAY_S
         f_emu, f_sim = emu.fire, sim.fire
         assert f_emu is not None and (f_emu.frame, f_emu.delay_s) == (f_sim.frame, f_sim.delay_s)
-        assert abs(f_emu.t_s - (f_emu.edge_s + f_emu.delay_s)) <= FIRE_TOLERANCE_S
+        want = f_emu.edge_s + max(f_emu.delay_s, MIN_DELAY_S)
+        assert abs(f_emu.t_s - want) <= FIRE_TOLERANCE_S
         assert abs(f_emu.t_s - f_sim.t_s) <= FIRE_TOLERANCE_S
         assert e_emu is not None and e_sim is not None
         assert abs(e_emu - e_sim) < 0.002  # m: a sub-microsecond fire shift moves no shot
         compared += 1
         hits += abs(e_emu) <= half
     print(f"target A through the emulated firmware: {hits} hits of {compared}")
-    assert compared == 3
+    assert compared == 6 and zero >= 1
 
 
 # --- (c) the command ---------------------------------------------------------------------------

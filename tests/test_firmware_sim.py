@@ -89,8 +89,12 @@ def test_fire_time_within_one_tick_over_1000_frames():
     errors = np.abs(np.asarray(errors))
     # simavr runs its timer events between instructions and interrupt entries, so an edge
     # is reported up to EMULATOR_LAG cycles after the compare made it (../shared/NOTES.md);
-    # a rare edge can thus read just over 1 tick although the compare unit was exact.
-    assert np.mean(errors <= 1.0) >= 0.995, np.sort(errors)[-10:]
+    # a rare edge can thus read just over 1 tick although the compare unit was exact. And
+    # ICR1 latches the edge's tick (a floor), so the error also holds the pulse's phase
+    # against Timer1's prescaler, which the firmware's start-up length sets: firmware 1.1
+    # starts Timer1 2 cycles later than 1.0, moving every error here by +0.25 tick (pulses
+    # 2 cycles later give 1.0's figures back; measured).
+    assert np.mean(errors <= 1.0 + 2 / CYCLES_PER_TICK) >= 0.995, np.sort(errors)[-10:]
     assert errors.max() <= 1.0 + EMULATOR_LAG / CYCLES_PER_TICK, np.sort(errors)[-10:]
 
 
@@ -178,7 +182,7 @@ def test_serial_driver_through_pty_retransmit_fires_once():
             while (facts := act.status())["mcu_frame"] < 3:
                 assert time.monotonic() < deadline, "no sync pulses reach the firmware"
                 time.sleep(0.02)
-            assert facts["protocol"] == 1 and facts["firmware"] == "1.0"
+            assert facts["protocol"] == P.PROTOCOL_VERSION and facts["firmware"] == "1.1"
             frame = facts["mcu_frame"] + 5
             act.fire("left", frame, 0.002, 0.004)
             harness.drop_tx(17)  # the next acknowledgement is lost on the line

@@ -159,12 +159,15 @@ def test_fire_time_in_the_game_is_the_edge_plus_the_delay(delay_s):
     assert rec.fired and rec.fire_frame == 41
     edge = loop.records[41].t_ns * 1e-9  # frame 41's capture instant
     assert fire.edge_s == pytest.approx(edge, abs=1e-12)
-    assert abs(fire.t_s - (edge + delay_s)) <= TICK_S / 2 + 1e-12
+    # below the firmware's minimum delay a fire goes at edge + the minimum, as on the MCU
+    want = edge + max(delay_s, act.min_delay_s)
+    assert abs(fire.t_s - want) <= TICK_S / 2 + 1e-12
     # the coil's ramp in the game is timed from that instant
-    assert abs(game.bats["left"].s.press_time - (edge + delay_s)) <= TICK_S / 2 + 1e-12
+    assert abs(game.bats["left"].s.press_time - want) <= TICK_S / 2 + 1e-12
     pressed = [e for e in game.events if e.kind == ev.FLIPPER and e.detail == "pressed"]
     assert pressed and pressed[0].t <= fire.t_s < pressed[0].t + game.dt
-    assert rec.fire_time_ns(loop.period_ns) == pytest.approx(fire.t_s * 1e9, abs=1e3)
+    # the record keeps the commanded (nominal) instant: edge + delay
+    assert rec.fire_time_ns(loop.period_ns) == pytest.approx((edge + delay_s) * 1e9, abs=1e3)
 
 
 def test_a_later_fire_within_one_physics_step_swings_the_bat_later():

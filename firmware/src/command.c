@@ -68,11 +68,13 @@ static uint8_t status_body(fw_t *fw, uint8_t *b)
     put16(b + 6, fw->hb_timeout_ms);
     for (uint8_t i = 0; i < N_OUT; i++)
         put32(b + 8 + 4 * i, s->out[i].max_hold);
-    const uint16_t c[9] = {fw->count.frames_ok, fw->count.malformed, fw->count.duplicates,
-                           fw->count.errors,    s->late_drops,       s->busy_drops,
-                           s->clamped,          fw->count.hb_expiries, fw->count.rx_overruns};
-    for (uint8_t i = 0; i < 9; i++)
-        put16(b + 20 + 2 * i, c[i]);
+    put32(b + 20, MIN_DELAY_TICKS);
+    const uint16_t c[11] = {fw->count.frames_ok,   fw->count.malformed,   fw->count.duplicates,
+                            fw->count.errors,      s->late_drops,         s->busy_drops,
+                            s->clamped,            fw->count.hb_expiries, fw->count.rx_overruns,
+                            s->delay_clamped,      s->asap_late};
+    for (uint8_t i = 0; i < 11; i++)
+        put16(b + 24 + 2 * i, c[i]);
     return STATUS_BODY;
 }
 
@@ -188,6 +190,8 @@ uint8_t cmd_handle_crc(fw_t *fw, const uint8_t *p, uint8_t len, uint16_t crc, ui
     }
     if (st != ST_OK)
         fw->count.errors++;
+    else if (cmd == CMD_FIRE && get32(p + 9) < MIN_DELAY_TICKS)
+        st = ACK_DELAY_CLAMPED; /* ok, at edge + MIN_DELAY_TICKS: the host learns it here */
     if (!idempotent && want >= 0) {
         ack_cache_t *r = &fw->recent[fw->recent_next];
         fw->recent_next = (uint8_t)((fw->recent_next + 1) % DEDUP_WINDOW);

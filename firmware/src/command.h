@@ -9,6 +9,7 @@
 #define MAGIC_CMD 0xB1u
 #define MAGIC_ACK 0xB2u
 #define ACK_DUPLICATE 0x80u /* status bit: a retransmission, answered from the cache */
+#define ACK_DELAY_CLAMPED 0x40u /* status bit: a FIRE's delay was raised to MIN_DELAY_TICKS */
 #define ACK_HEADER 13u
 
 enum {
@@ -22,7 +23,7 @@ enum {
     CMD_HOLD = 0x08,
 };
 
-#define STATUS_BODY 38u
+#define STATUS_BODY 46u
 #define ACK_MAX (ACK_HEADER + STATUS_BODY)
 
 /* Handles one CRC-checked payload whose CRC field was `crc` (framer_t.crc: a retransmission

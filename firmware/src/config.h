@@ -4,8 +4,8 @@
 
 #include <stdint.h>
 
-#define FW_VERSION 0x0100u /* major.minor, reported by STATUS */
-#define PROTO_VERSION 1u
+#define FW_VERSION 0x0101u /* major.minor, reported by STATUS */
+#define PROTO_VERSION 2u
 
 /* Timer1 runs at F_CPU / 8 = 2 MHz: one tick is 0.5 us. */
 #define TICKS_PER_S 2000000UL
@@ -21,6 +21,20 @@ enum { OUT_LEFT = 0, OUT_RIGHT = 1, OUT_START = 2, N_OUT = 3 };
 /* Longest delay after a frame edge, and the farthest future frame, that a FIRE may name. */
 #define MAX_DELAY_TICKS (10UL * TICKS_PER_S)
 #define MAX_FRAMES_AHEAD 255u
+/* Shortest delay after a sync edge that a FIRE keeps; a shorter one (0 included) means "as
+ * soon as possible after the edge": it fires at edge + MIN_DELAY_TICKS and is counted
+ * (`delay_clamped`, and the FIRE ack's status bit 6). Why a floor: a FIRE parked for a
+ * coming frame is armed in the capture interrupt, which starts once the edge is latched and
+ * needs time to reach the compare register (entry, time extension, a compare write guarded
+ * 32 ticks ahead): measured in simavr without the floor, parked fires make it from 56-64
+ * ticks after the edge and always from 70 (firmware/README.md), so 80 ticks (40 us, 0.7 %
+ * of a 6 ms frame) leaves a margin. When another interrupt delays the capture one (the
+ * 1 kHz tick, the UART), an "as soon as possible" FIRE goes as soon as it can, counted in
+ * `asap_late`; a FIRE that asked for MIN_DELAY_TICKS or more is never fired late (dropped,
+ * `late_drops`). Overridable (-DMIN_DELAY_TICKS=n) only to measure that floor. */
+#ifndef MIN_DELAY_TICKS
+#define MIN_DELAY_TICKS 80u /* 40 us */
+#endif
 
 /* Shortest press, and shortest gap between two presses of one output (closer ones merge):
  * the release is armed from the press's interrupt, which other interrupts and the command

@@ -12,9 +12,19 @@ extern fw_t g_fw;
 /* A compare armed less than ARM_GUARD ticks ahead could be passed by TCNT1 before the
  * register write lands (then it would match a whole 32.768 ms wrap later), and one armed
  * more than ARM_WINDOW ahead would match in the current wrap. Both are checked on every
- * 1 ms tick, so anything due enters the window long before it is needed. */
+ * 1 ms tick, so anything due enters the window long before it is needed. EARLY_GUARD is
+ * the same guard for the capture interrupt's early arming, checked against a time read just
+ * before its writes: it covers those few instructions and write_ocr's wait at a wrap (up to
+ * 8 ticks); simavr 1.6 also misses a match armed under ~28 ticks ahead (measured: 24
+ * missed, 32 never did). With the interrupt's entry it bounds MIN_DELAY_TICKS (config.h). */
 #define ARM_GUARD 48u
+#ifndef EARLY_GUARD
+#define EARLY_GUARD 32u
+#endif
 #define ARM_WINDOW 0xC000u
+/* FIREs parked with a delay under this are armed by the capture interrupt before the
+ * scheduler's bookkeeping (outputs_arm_parked); longer ones have time for the regular path. */
+#define EARLY_ARM_MAX (1UL * TICKS_PER_MS)
 /* The start output acts on the 1 ms tick: it may be one tick late, by design. */
 #define SW_SLACK (2u * TICKS_PER_MS)
 
@@ -123,7 +133,21 @@ static void write_ocr(uint8_t c, uint16_t v)
         OCR1B = v;
 }
 
-static void service_hw(uint8_t c, tick_t now)
+static void service_hw_full(uint8_t c, tick_t now) __attribute__((noinline));
+
+/* Brings compare channel c up to date with its schedule. An idle, disconnected channel has
+ * nothing to arm and PORTB already holds its pin (disarm would change nothing): that check
+ * is inlined ahead of the full path, whose call alone costs ~120 cycles. Why: the 1 kHz
+ * tick runs this for both channels, and a capture interrupt falling in it waits. */
+static inline __attribute__((always_inline)) void service_hw(uint8_t c, tick_t now)
+{
+    if (!hw[c].armed && !g_fw.sched.out[c].n &&
+        !(TCCR1A & (uint8_t)(3u << (c == 0 ? COM1A0 : COM1B0))))
+        return;
+    service_hw_full(c, now);
+}
+
+static void service_hw_full(uint8_t c, tick_t now)
 {
     sched_t *s = &g_fw.sched;
     if (hw[c].armed) {
@@ -186,6 +210,42 @@ void port_outputs_changed(void)
     service_hw(0, now);
     service_hw(1, now);
     service_sw(now);
+}
+
+void outputs_arm_parked(tick_t edge)
+{
+    sched_t *s = &g_fw.sched;
+    for (uint8_t c = 0; c < 2; c++) {
+        tick_t delay = s->early[c]; /* for the edge just latched, not counted yet */
+        if (delay >= EARLY_ARM_MAX || hw[c].armed || pin_level[c] || s->out[c].n)
+            continue; /* none, or not idle: the scheduler's order decides */
+        tick_t t = edge + delay;
+        tick_t now = port_now();
+        if (tick_diff(t, now) < (int32_t)EARLY_GUARD) {
+            pending_t *p = &s->pend[s->early_slot[c]];
+            if (!p->asap)
+                continue; /* too late: sched_on_frame and service_hw drop it, counted */
+            /* "As soon as possible after the edge" (a delay under MIN_DELAY_TICKS), and
+             * another interrupt held this one back: as soon as possible it is. The parked
+             * delay follows, so that the scheduler's press is this one. */
+            t = now + EARLY_GUARD;
+            p->delay = t - edge;
+            s->asap_late++;
+        }
+        settle((uint8_t)(1u - c), now);
+        com_mode(c, 1);
+        write_ocr(c, (uint16_t)t);
+        hw[c].armed = 1;
+        hw[c].level = 1;
+        hw[c].t = t;
+    }
+}
+
+void outputs_arm(uint8_t mask)
+{
+    for (uint8_t c = 0; c < 2; c++)
+        if (mask & (1u << c))
+            service_hw(c, port_now());
 }
 
 uint8_t port_outputs_state(void)

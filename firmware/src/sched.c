@@ -2,9 +2,23 @@
 
 #include <string.h>
 
+/* Recomputes s->early from the parked FIREs (after any change to them or to the frame). */
+static void scan_early(sched_t *s)
+{
+    s->early[0] = s->early[1] = NO_EARLY;
+    for (uint8_t i = 0; i < SCHED_PENDING; i++) {
+        const pending_t *p = &s->pend[i];
+        if (p->used && p->out < 2 && p->frame == s->frame + 1 && p->delay < s->early[p->out]) {
+            s->early[p->out] = p->delay;
+            s->early_slot[p->out] = i;
+        }
+    }
+}
+
 void sched_init(sched_t *s)
 {
     memset(s, 0, sizeof *s);
+    scan_early(s);
     s->out[OUT_LEFT].max_hold = DEFAULT_MAX_HOLD_FLIPPER;
     s->out[OUT_RIGHT].max_hold = DEFAULT_MAX_HOLD_FLIPPER;
     s->out[OUT_START].max_hold = DEFAULT_MAX_HOLD_START;
@@ -18,13 +32,15 @@ static void cut_to_max_hold(sched_t *s, out_sched_t *o, interval_t *iv)
     }
 }
 
-uint8_t sched_add(sched_t *s, uint8_t out, tick_t on, tick_t hold, tick_t now)
+/* sched_add with the lead `on` needs over `now`. */
+static uint8_t add_lead(sched_t *s, uint8_t out, tick_t on, tick_t hold, tick_t now,
+                        tick_t lead)
 {
     if (out >= N_OUT)
         return ST_BAD_OUTPUT;
     if (hold < MIN_HOLD_TICKS || hold > MAX_MAX_HOLD)
         return ST_BAD_VALUE;
-    if (tick_diff(on, now) < (int32_t)SCHED_LEAD)
+    if (tick_diff(on, now) < (int32_t)lead)
         return ST_LATE;
     out_sched_t *o = &s->out[out];
     interval_t m = {on, on + hold};
@@ -72,6 +88,16 @@ uint8_t sched_add(sched_t *s, uint8_t out, tick_t on, tick_t hold, tick_t now)
     return ST_OK;
 }
 
+uint8_t sched_add(sched_t *s, uint8_t out, tick_t on, tick_t hold, tick_t now)
+{
+    return add_lead(s, out, on, hold, now, SCHED_LEAD);
+}
+
+tick_t sched_min_delay(tick_t delay)
+{
+    return delay < MIN_DELAY_TICKS ? MIN_DELAY_TICKS : delay;
+}
+
 uint8_t sched_fire(sched_t *s, uint8_t out, uint32_t frame, tick_t delay, tick_t hold,
                    tick_t now)
 {
@@ -83,26 +109,37 @@ uint8_t sched_fire(sched_t *s, uint8_t out, uint32_t frame, tick_t delay, tick_t
         return ST_TOO_FAR;
     if (frame == 0 || (frame <= s->frame && s->frame - frame >= FRAME_RING))
         return ST_FRAME_GONE;
-    if (frame <= s->frame)
-        return sched_add(s, out, s->edge[frame % FRAME_RING] + delay, hold, now);
-    if (frame - s->frame > MAX_FRAMES_AHEAD)
+    uint8_t clamp = delay < MIN_DELAY_TICKS;
+    delay = sched_min_delay(delay);
+    uint8_t st = ST_BUSY;
+    if (frame <= s->frame) {
+        st = sched_add(s, out, s->edge[frame % FRAME_RING] + delay, hold, now);
+    } else if (frame - s->frame > MAX_FRAMES_AHEAD) {
         return ST_TOO_FAR;
-    for (uint8_t i = 0; i < SCHED_PENDING; i++) {
-        pending_t *p = &s->pend[i];
-        if (!p->used) {
-            p->used = 1;
-            p->out = out;
-            p->frame = frame;
-            p->delay = delay;
-            p->hold = hold;
-            return ST_OK;
+    } else {
+        for (uint8_t i = 0; i < SCHED_PENDING; i++) {
+            pending_t *p = &s->pend[i];
+            if (!p->used) {
+                p->used = 1;
+                p->out = out;
+                p->frame = frame;
+                p->delay = delay;
+                p->hold = hold;
+                p->asap = clamp;
+                st = ST_OK;
+                scan_early(s);
+                break;
+            }
         }
     }
-    return ST_BUSY;
+    if (st == ST_OK && clamp)
+        s->delay_clamped++;
+    return st;
 }
 
-void sched_on_frame(sched_t *s, tick_t edge, tick_t now)
+uint8_t sched_on_frame(sched_t *s, tick_t edge, tick_t now)
 {
+    uint8_t changed = 0;
     s->frame++;
     s->edge[s->frame % FRAME_RING] = edge;
     for (uint8_t i = 0; i < SCHED_PENDING; i++) {
@@ -110,12 +147,18 @@ void sched_on_frame(sched_t *s, tick_t edge, tick_t now)
         if (!p->used || p->frame != s->frame)
             continue;
         p->used = 0;
-        uint8_t st = sched_add(s, p->out, edge + p->delay, p->hold, now);
-        if (st == ST_LATE)
+        /* No SCHED_LEAD here: this runs in the capture interrupt, which arms the compare
+         * at once (the output checks that it still can, and drops the press if not). */
+        uint8_t st = add_lead(s, p->out, edge + p->delay, p->hold, now, 0);
+        if (st == ST_OK)
+            changed |= (uint8_t)(1u << p->out);
+        else if (st == ST_LATE)
             s->late_drops++;
-        else if (st != ST_OK)
+        else
             s->busy_drops++;
     }
+    scan_early(s);
+    return changed;
 }
 
 void sched_release(sched_t *s, uint8_t out, tick_t now)
@@ -133,6 +176,7 @@ void sched_cancel(sched_t *s, uint8_t out)
     for (uint8_t i = 0; i < SCHED_PENDING; i++)
         if (s->pend[i].out == out)
             s->pend[i].used = 0;
+    scan_early(s);
 }
 
 uint8_t sched_next(sched_t *s, uint8_t out, tick_t now, tick_t slack, tick_t *t, uint8_t *level)

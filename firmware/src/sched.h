@@ -45,6 +45,7 @@ typedef struct {
 
 typedef struct {
     uint8_t used, out;
+    uint8_t asap; /* asked for a delay under MIN_DELAY_TICKS: as soon as it can after the edge */
     uint32_t frame;
     tick_t delay, hold;
 } pending_t;
@@ -54,8 +55,15 @@ typedef struct {
     pending_t pend[SCHED_PENDING];
     uint32_t frame; /* sync edges captured so far: frame n is the n-th edge (n >= 1) */
     tick_t edge[FRAME_RING];
-    uint16_t late_drops, busy_drops, clamped;
+    uint16_t late_drops, busy_drops, clamped, delay_clamped, asap_late;
+    /* Per compare output (left, right): the shortest delay of a FIRE parked for frame + 1
+     * (NO_EARLY: none) and its slot in pend; kept up to date here so that the capture
+     * interrupt can arm it at once (outputs.c outputs_arm_parked). */
+    tick_t early[2];
+    uint8_t early_slot[2];
 } sched_t;
+
+#define NO_EARLY 0xFFFFFFFFUL
 
 void sched_init(sched_t *s);
 
@@ -64,14 +72,19 @@ void sched_init(sched_t *s);
  * ST_LATE when `on` is under SCHED_LEAD ahead of now, ST_BUSY when the list is full. */
 uint8_t sched_add(sched_t *s, uint8_t out, tick_t on, tick_t hold, tick_t now);
 
+/* The delay a FIRE keeps: at least MIN_DELAY_TICKS (config.h). */
+tick_t sched_min_delay(tick_t delay);
+
 /* Press `out` at (sync edge of `frame`) + delay for `hold`: scheduled at once when the edge
- * is known, otherwise parked until sched_on_frame captures it. */
+ * is known, otherwise parked until sched_on_frame captures it. A delay under MIN_DELAY_TICKS
+ * becomes MIN_DELAY_TICKS (counted in delay_clamped when the FIRE is accepted). */
 uint8_t sched_fire(sched_t *s, uint8_t out, uint32_t frame, tick_t delay, tick_t hold,
                    tick_t now);
 
 /* A sync edge was latched at `edge`: counts the frame and resolves its parked FIREs (those
- * now too late are dropped and counted, never fired late). */
-void sched_on_frame(sched_t *s, tick_t edge, tick_t now);
+ * whose edge + delay has passed at `now` are dropped and counted, never fired late).
+ * Returns the outputs (bit i) that got a new press, for the caller to arm first. */
+uint8_t sched_on_frame(sched_t *s, tick_t edge, tick_t now);
 
 /* Releases `out` at now + SCHED_LEAD if it is pressed; queued future presses stay. */
 void sched_release(sched_t *s, uint8_t out, tick_t now);

@@ -4,6 +4,7 @@
 #include <avr/io.h>
 
 #include "fw.h"
+#include "outputs.h"
 #include "port.h"
 #include "timebase.h"
 
@@ -29,10 +30,16 @@ tick_t port_now(void) { return extend(TCNT1); }
 
 ISR(TIMER1_OVF_vect) { ovf_count++; }
 
-/* The sync edge is latched into ICR1 by the hardware: interrupt latency does not move it. */
+/* The sync edge is latched into ICR1 by the hardware: interrupt latency does not move it.
+ * The short FIREs parked for this frame are armed here before anything else, so that a delay
+ * of MIN_DELAY_TICKS after the edge is still ahead of the compare write (config.h). */
 ISR(TIMER1_CAPT_vect)
 {
     tick_t edge = extend(ICR1);
-    sched_on_frame(&g_fw.sched, edge, port_now());
+    outputs_arm_parked(edge);
+    /* `now` = the edge: the scheduler keeps every parked press (edge + delay is never before
+     * it), so it agrees with what was just armed; the outputs drop those that are too late
+     * by now (service_hw, counted in late_drops). */
+    outputs_arm(sched_on_frame(&g_fw.sched, edge, edge));
     port_outputs_changed();
 }

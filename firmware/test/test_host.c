@@ -207,6 +207,49 @@ static void test_sched_frames(void)
     CHECK(!sched_next(&s, OUT_START, 12000, 0, &t, &level));
 }
 
+/* A delay under MIN_DELAY_TICKS means "as soon as possible after the edge": it becomes
+ * MIN_DELAY_TICKS, parked or not, counted once per accepted FIRE. */
+static void test_sched_min_delay(void)
+{
+    sched_t s;
+    sched_init(&s);
+    tick_t t;
+    uint8_t level;
+    CHECK(sched_min_delay(0) == MIN_DELAY_TICKS && sched_min_delay(MIN_DELAY_TICKS - 1) ==
+                                                       MIN_DELAY_TICKS);
+    CHECK(sched_min_delay(MIN_DELAY_TICKS) == MIN_DELAY_TICKS);
+    CHECK(sched_min_delay(MIN_DELAY_TICKS + 1) == MIN_DELAY_TICKS + 1);
+    /* Parked for frame 1: the capture interrupt sees the shortest delay per output. */
+    CHECK(s.early[0] == NO_EARLY && s.early[1] == NO_EARLY);
+    CHECK(sched_fire(&s, OUT_LEFT, 1, 0, 2000, 100) == ST_OK);
+    CHECK(sched_fire(&s, OUT_RIGHT, 1, MIN_DELAY_TICKS - 1, 2000, 100) == ST_OK);
+    CHECK(sched_fire(&s, OUT_RIGHT, 2, 1, 2000, 100) == ST_OK); /* two frames ahead */
+    CHECK(sched_fire(&s, OUT_START, 1, MIN_DELAY_TICKS, 2000, 100) == ST_OK);
+    CHECK(s.delay_clamped == 3);
+    CHECK(s.early[0] == MIN_DELAY_TICKS && s.early[1] == MIN_DELAY_TICKS);
+    CHECK(s.pend[s.early_slot[0]].asap && s.pend[s.early_slot[0]].out == OUT_LEFT);
+    /* The edge at 1000, handled 10 ticks later: every one is on at 1000 + MIN_DELAY. */
+    uint8_t changed = sched_on_frame(&s, 1000, 1010);
+    CHECK(changed == ((1u << OUT_LEFT) | (1u << OUT_RIGHT) | (1u << OUT_START)));
+    CHECK(s.late_drops == 0);
+    for (uint8_t o = 0; o < N_OUT; o++)
+        CHECK(sched_next(&s, o, 1010, 0, &t, &level) && t == 1000 + MIN_DELAY_TICKS && level);
+    /* Now frame 2's right fire is the next-frame one. */
+    CHECK(s.early[0] == NO_EARLY && s.early[1] == MIN_DELAY_TICKS);
+    sched_cancel(&s, OUT_RIGHT);
+    CHECK(s.early[1] == NO_EARLY);
+    /* An edge handled after edge + MIN_DELAY: the clamped fire is dropped here (the capture
+     * interrupt's own early arming is what moves it to "as soon as possible"). */
+    CHECK(sched_fire(&s, OUT_START, 2, 0, 2000, 1100) == ST_OK);
+    sched_on_frame(&s, 9000, 9000 + MIN_DELAY_TICKS + 1);
+    CHECK(s.late_drops == 1 && s.delay_clamped == 4);
+    /* A captured frame: edge + MIN_DELAY too; one that is refused is not counted. */
+    CHECK(sched_fire(&s, OUT_LEFT, 2, 0, 2000, 9000 - SCHED_LEAD) == ST_OK);
+    CHECK(s.delay_clamped == 5);
+    CHECK(sched_fire(&s, OUT_RIGHT, 2, 0, 2000, 9000) == ST_LATE);
+    CHECK(s.delay_clamped == 5);
+}
+
 static void test_timebase(void)
 {
     CHECK(tick_extend(3, 0x1234, 0) == 0x31234u);
@@ -260,6 +303,26 @@ static void test_commands(void)
     put32(a + 9, 2000);
     n = send(&fw, 3, CMD_FIRE, a, 13);
     CHECK(ack_buf[4] == ST_OK);
+    {
+        /* Delay 0: accepted, acknowledged with the clamp bit; STATUS reports the floor. */
+        static fw_t f2;
+        fw_init(&f2, 1);
+        host_fw = &f2;
+        uint8_t z[13] = {OUT_RIGHT};
+        put32(z + 1, 1);
+        put32(z + 9, 2000);
+        send(&f2, 1, CMD_FIRE, z, 13);
+        CHECK(ack_buf[4] == (ST_OK | ACK_DELAY_CLAMPED));
+        put32(z + 5, MIN_DELAY_TICKS);
+        send(&f2, 2, CMD_FIRE, z, 13);
+        CHECK(ack_buf[4] == ST_OK);
+        CHECK(send(&f2, 3, CMD_STATUS, NULL, 0) == ACK_HEADER + STATUS_BODY);
+        const uint8_t *b = ack_buf + ACK_HEADER;
+        CHECK(b[20] == (uint8_t)MIN_DELAY_TICKS && b[21] == 0 && b[22] == 0 && b[23] == 0);
+        CHECK(b[24 + 2 * 9] == 1 && b[24 + 2 * 9 + 1] == 0); /* delay_clamped */
+        CHECK(f2.count.errors == 0);
+        host_fw = &fw;
+    }
     /* The retransmission is answered from the cache and parks nothing more. */
     n = send(&fw, 3, CMD_FIRE, a, 13);
     CHECK(ack_buf[4] == (ST_OK | ACK_DUPLICATE) && fw.count.duplicates == 1);
@@ -322,6 +385,7 @@ int main(void)
     test_sched_basic();
     test_sched_active_and_wrap();
     test_sched_frames();
+    test_sched_min_delay();
     test_timebase();
     test_commands();
     test_heartbeat();

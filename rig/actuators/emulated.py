@@ -34,12 +34,14 @@ acknowledgement, and the edges it drives meanwhile are kept until the game reach
 immediate :meth:`~EmulatedActuator.press` therefore lands in the game when the firmware
 drives the pin, after the link's latency, never at the call.
 
-The firmware cannot fire sooner after a frame's edge than it can arm its compare output
-once the edge is latched: a fire parked for a coming frame with a shorter delay (in the
-emulator, below ~90 us always and up to ~160 us sometimes) is acknowledged, dropped at the
-edge (the firmware's ``late_drops`` counter) and never reaches the game, as on the real rig.
-The simulated actuator has no such floor, so a delay-0 decision (SAC, or a controller's
-"fire at the next edge") fires there and not here.
+The firmware fires no sooner after a frame's edge than its minimum delay
+(:data:`rig.protocol.MIN_DELAY_S`, 40 us, reported by its status): a shorter delay, 0
+included, fires at edge + that minimum, as :class:`~rig.actuators.sim.SimActuator` does, so
+the two backends press at the same instants for delay-0 decisions too (SAC, a controller's
+"fire at the next edge"). Only when another interrupt holds the firmware's capture
+interrupt back (measured: 3 of 500 edges) does such an "as soon as possible" fire go a few
+us later (its ``asap_late`` counter); a fire that asked for the minimum or more is never
+fired late.
 """
 
 from __future__ import annotations
@@ -128,8 +130,9 @@ class EmulatedActuator(SimActuator):
         best, best_err = None, MATCH_WINDOW_S
         for i, (frame, delay, _hold) in enumerate(self._commanded[output]):
             edge = self.edges.get(frame)
-            if edge is not None and abs(edge + delay - t) <= best_err:
-                best, best_err = i, abs(edge + delay - t)
+            want = None if edge is None else edge + max(delay, self.min_delay_s)
+            if want is not None and abs(want - t) <= best_err:
+                best, best_err = i, abs(want - t)
         if best is not None:
             frame, delay, hold = self._commanded[output].pop(best)
             return FireRecord(output, frame, self.edges[frame], delay, t, hold)

@@ -103,6 +103,7 @@ class SerialActuator(Actuator):
         self._pending: dict[int, _Pending] = {}
         self.frame_offset = 0
         self.retransmits = 0
+        self.delay_clamped = 0  # fires acknowledged with their delay raised to the minimum
         self.stray_acks = 0
         self.last_ack: P.Ack | None = None
         self._last_sent = clock()
@@ -238,13 +239,15 @@ class SerialActuator(Actuator):
             raise ValueError(
                 f"frame {frame} is before the firmware's first frame (offset {self.frame_offset})"
             )
-        self.transact(
+        ack = self.transact(
             P.FIRE,
             output_index(output),
             mcu_frame,
             P.seconds_to_ticks(delay_s, "delay_s"),
             _hold_ticks(hold_s),
         )
+        # Under the firmware's minimum delay it fires at edge + P.MIN_DELAY_S: say so.
+        self.delay_clamped += ack.delay_clamped
 
     def press(self, output: str, hold_s: float | None = None) -> None:
         if hold_s is None:
@@ -281,6 +284,7 @@ class SerialActuator(Actuator):
             mcu_time_s=ack.mcu_time_s,
             mcu_frame=ack.frame,
             host_retransmits=self.retransmits,
+            host_delay_clamped=self.delay_clamped,
             host_dropped_frames=self._deframer.dropped,
         )
         return facts

@@ -2,7 +2,9 @@
 
 The camera's sync pulse of frame k reaches the actuator as :meth:`SimActuator.sync`; a fire
 for frame k is scheduled at that edge plus the delay, quantised to the firmware's Timer1
-tick of 0.5 us (clk/8 at 16 MHz), with an optional timing jitter (uniform in +-``jitter_s``,
+tick of 0.5 us (clk/8 at 16 MHz), never sooner after the edge than the firmware's minimum
+delay (``min_delay_s``, :data:`rig.protocol.MIN_DELAY_S`: a delay of 0 fires 40 us after
+the edge, as through the firmware), with an optional timing jitter (uniform in +-``jitter_s``,
 seeded; the firmware's input capture latches an edge within one tick, so one tick is the
 realistic figure). A fire for a frame whose edge has not come yet waits for that edge.
 
@@ -27,6 +29,7 @@ import numpy as np
 
 from pipeline.sim.game import PinballGame
 from rig.actuators.base import OUTPUTS, Actuator, ActuatorError
+from rig.protocol import MIN_DELAY_S
 
 TICK_S = 0.5e-6  # Timer1 at clk/8, 16 MHz
 _EPS = 1e-9  # s: round-off guard when comparing simulation times
@@ -59,7 +62,9 @@ class SimActuator(Actuator):
     ``jitter_s`` is the half-width of a uniform timing error added to every scheduled fire
     (drawn from ``seed``'s generator); ``max_hold_s`` caps a press as the firmware does;
     ``clock_ppm`` is the actuator crystal's rate error, which only its reported clock shows
-    (what :class:`rig.loop.ClockMap` measures as drift).
+    (what :class:`rig.loop.ClockMap` measures as drift); ``min_delay_s`` is the shortest
+    delay after a sync edge a fire keeps (a shorter one fires at edge + ``min_delay_s`` and
+    is counted in ``delay_clamped``), by default the firmware's.
     """
 
     def __init__(
@@ -70,9 +75,12 @@ class SimActuator(Actuator):
         seed: int | None = None,
         max_hold_s: float = 2.0,
         clock_ppm: float = 0.0,
+        min_delay_s: float = MIN_DELAY_S,
     ):
         if not tick_s > 0:
             raise ValueError(f"tick_s must be > 0, got {tick_s}")
+        if not 0 <= min_delay_s < 1e-3:
+            raise ValueError(f"min_delay_s must lie in [0, 1 ms), got {min_delay_s}")
         if not 0 <= jitter_s < 1e-3:
             raise ValueError(f"jitter_s must lie in [0, 1 ms), got {jitter_s}")
         self.game = world
@@ -80,6 +88,8 @@ class SimActuator(Actuator):
         self.jitter_s = float(jitter_s)
         self.max_hold_s = float(max_hold_s)
         self.clock_ppm = float(clock_ppm)
+        self.min_delay_s = float(min_delay_s)
+        self.delay_clamped = 0
         self.rng = np.random.default_rng(seed)
         self.edges: dict[int, float] = {}  # frame counter -> sync edge, simulation s
         self.last_frame: int | None = None
@@ -180,7 +190,9 @@ class SimActuator(Actuator):
 
     def _schedule(self, output: str, frame: int, delay_s: float, hold_s: float) -> None:
         edge = self.edges[frame]
-        d = delay_s / (1.0 + self.clock_ppm * 1e-6)  # the delay is counted on its crystal
+        if delay_s < self.min_delay_s:  # the firmware's floor (its ack flags it)
+            self.delay_clamped += 1
+        d = max(delay_s, self.min_delay_s) / (1.0 + self.clock_ppm * 1e-6)  # on its crystal
         if self.jitter_s:
             d += self.rng.uniform(-self.jitter_s, self.jitter_s)
         t = edge + max(0, round(d / self.tick_s)) * self.tick_s
@@ -236,6 +248,8 @@ class SimActuator(Actuator):
             "tick_s": self.tick_s,
             "jitter_s": self.jitter_s,
             "max_hold_s": self.max_hold_s,
+            "min_delay_s": self.min_delay_s,
+            "delay_clamped": self.delay_clamped,
             "frame": self.last_frame,
             "edge_s": None if edge is None else edge * (1.0 + self.clock_ppm * 1e-6),
             "fired": len(self.fired),

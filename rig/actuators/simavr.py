@@ -199,6 +199,7 @@ class SimavrActuator(SerialActuator):
     ``fire`` frames are the camera counters given to :meth:`frame_pulse`. Heartbeats follow
     the emulated clock (every ``heartbeat_s`` of emulated silence inside :meth:`advance_to`;
     None sends none, to let the firmware's host watchdog act). Timeouts are emulated time.
+    ``elf`` runs another firmware build (default: ``firmware/build/firmware.elf``).
     """
 
     def __init__(
@@ -209,8 +210,9 @@ class SimavrActuator(SerialActuator):
         retries: int = 3,
         build: bool = True,
         first_seq: int = 1,
+        elf: Path | None = None,
     ) -> None:
-        self.harness = Harness(build=build)
+        self.harness = Harness(build=build, elf=elf)
         self._edges: list[tuple[float, str, bool]] = []
         self._emu_heartbeat_s = heartbeat_s
         self._first_counter: int | None = None
@@ -299,3 +301,47 @@ class SimavrActuator(SerialActuator):
             super().close()
         finally:
             self.harness.close()
+
+
+def parked_fire_floor(
+    delays_ticks: tuple[int, ...] = (0, 1, 40, 60, 79, 80, 100, 150, 200),
+    reps: int = 40,
+    seed: int = 1,
+    elf: Path | None = None,
+) -> dict:
+    """How soon after its sync edge a FIRE parked for the next frame still fires: for each
+    delay (ticks), over ``reps`` frames whose edges fall at seeded random phases of the
+    firmware's 1 kHz tick, the fraction that fired and their error in ticks against edge +
+    max(delay, the firmware's minimum delay), with the firmware's counters. ``elf`` measures
+    another build, e.g. one made with ``make -C firmware B=/tmp/nofloor
+    EXTRA_CFLAGS=-DMIN_DELAY_TICKS=1`` to see the floor the minimum delay covers."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    got: dict[int, list[float | None]] = {d: [] for d in delays_ticks}
+    with SimavrActuator(build=elf is None, elf=elf) as act:
+        min_ticks = round(act.status()["min_delay_s"] * P.TICKS_PER_S)
+        t, k = 0.01, 0
+        act.frame_pulse(k, t)
+        act.advance_to(t + 2e-4)
+        for _ in range(reps):
+            for d in delays_ticks:
+                out = ("left", "right")[(k // 2) % 2]
+                act.fire(out, k + 1, d / P.TICKS_PER_S, 0.002)
+                k += 1
+                t += 0.005 + float(rng.uniform(0, 0.002))
+                act.frame_pulse(k, t)
+                ups = [e for e in act.advance_to(t + 0.0038) if e[2] and e[1] == out]
+                want = act.harness.pulses[-1] + max(d, min_ticks) * CYCLES_PER_TICK
+                err = (round(ups[0][0] * CPU_HZ) - want) / CYCLES_PER_TICK if ups else None
+                got[d].append(err)
+        counters = act.status()["counters"]
+    per_delay = {}
+    for d, errs in got.items():
+        fired = [e for e in errs if e is not None]
+        per_delay[str(d)] = {
+            "fired": len(fired) / len(errs),
+            "error_ticks_min": min(fired) if fired else None,
+            "error_ticks_max": max(fired) if fired else None,
+        }
+    return {"min_delay_ticks": min_ticks, "reps": reps, "delays": per_delay, "counters": counters}

@@ -20,9 +20,9 @@ from rig.actuators.factory import make_actuator
 from rig.actuators.sim import TICK_S, FireRecord
 from rig.cameras.sim import SimCamera
 
-# Shortest delay after its sync edge a fire for a coming frame gets in the schedule: the
-# firmware drops one due sooner after the edge than it can arm its compare output (tens to
-# ~150 us in the emulator), which the shortest delays of a real controller run into.
+# Shortest delay after its sync edge a fire for a coming frame gets in this schedule. The
+# firmware clamps delays below its 40 us minimum (rig.protocol.MIN_DELAY_S) rather than
+# dropping them; this bench measures fire-time error, so it stays clear of the clamp.
 SCHEDULE_MIN_DELAY_S = 0.5e-3
 
 

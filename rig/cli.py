@@ -125,6 +125,18 @@ def build_parser() -> argparse.ArgumentParser:
     background.add_argument("--out", required=True, help="background model file (.npz)")
     background.set_defaults(handler=_command("background"))
 
+    mapping = commands.add_parser(
+        "map", help="pixel -> playfield mapping from the playfield's ArUco fiducials"
+    )
+    common.add_camera(mapping)
+    common.add_render(mapping)
+    common.add_world(mapping)
+    mapping.add_argument(
+        "--camera-model", default=None, help="calibrated camera YAML (`rig calibrate`)"
+    )
+    mapping.add_argument("--out", required=True, help="mapping YAML to write")
+    mapping.set_defaults(handler=_command("map"))
+
     collect = commands.add_parser("collect", help="sample collection mode: swept shots, recorded")
     _session_options(collect, controller="sweep")
     collect.add_argument(

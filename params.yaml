@@ -45,6 +45,11 @@ calibrate:
 # camera_hz 50: the thesis ran its whole loop at 50 Hz (a 20 ms frame period, section 5.2.3);
 # keep the period a whole number of 1 ms physics steps, or rendered frames show the game up to
 # 1 ms before their sync edge (118 Hz works, with that caveat).
+# The default noise profile (collect and evaluate alike): tracking noise noise_sigma_m = 1.5 mm
+# per axis per frame (truth_noise); coil strength spread 2% per flip (playfield
+# coil.strength_sigma 0.02); ball entry spread 1.5 mm std of the ramp drop point (playfield
+# ramps.left.spread 0.0015; a cradled ball settles where the held bat puts it); actuator
+# jitter uniform in +-actuator_jitter_s = +-0.5 us on every fire.
 collect:
   seed: 20261214
   playfield: default
@@ -90,10 +95,16 @@ camera:
 # flip once the ball is clearance (m) clear of the raised bat, and ends at the first frame
 # more than max_offset (m) off the launch line or slower than min_speed (m/s); its Deming
 # fit (delta = var(x errors) / var(y errors)) gives beta1, beta0 (eq 5.5). Shots with fewer
-# than min_points launch frames are flagged and kept. sigma_a 0.02 (not the filter's generic
-# 0.5): a ball rolling on the bat barely changes its acceleration, and the stiffer filter's
-# z_F brings the SVR's validation miss at y = 0.42 m from 1.9 cm to 1.1 cm with 1.5 mm noise
-# (1.1 cm with noise-free positions). The MPC's filter must use the same sigma_a, sigma_b.
+# than min_points launch frames are flagged and kept. The Kalman settings are the evaluation's
+# loop filter too (the MPC must see the states the predictors learned from). sigma_a 0.005
+# and gate 50 (not the generic 0.5 and 5): a stiff filter that follows the ball from the
+# inlane onto the bat without restarting gives a smooth, consistent z_F (gate 5 restarted it
+# there with no velocity: 1.6 mm, 4.5 cm/s median z_F error for ramp starts at 50 Hz; at
+# sigma_a 0.005 a gate of 20 still does). decision_lead_frames 1: z_F from the frames up to
+# the one the flip was decided on (rig.loop fires on the next edge), the frames the MPC has.
+# Measured on 1.5 mm noise, share of MLP validation lines near the targets within 2.4 cm:
+# sigma_a 0.02, gate 5, lead 0: 91%; gate 20, lead 1: 97%; sigma_a 0.005, gate 50, lead 1:
+# 98%. Closed loop, MLP + A-SAC: 64% -> 97-98% of the models trial (with target D moved).
 label:
   playfield: default
   flipper: left
@@ -103,8 +114,10 @@ label:
   min_speed: 0.5
   max_offset: 0.006
   min_points: 3
-  sigma_a: 0.02
+  sigma_a: 0.005
   sigma_b: 0.0015
+  gate: 50.0
+  decision_lead_frames: 1
 
 # Principal components of the standardised z_F (stage pca, thesis 5.3.1: > 90% in two).
 pca:
@@ -136,7 +149,8 @@ train:
 # A-SAC, Fig 5.16), models (polynomial / SVR / MLP with A-SAC, Figs 5.17-5.19), oracle (the
 # floor: true state, exact timing), train_size (the MLP refitted on train_sizes shots).
 # solver: sampling (samples N in one batched call) or secant. oracle_step_m: ball travel
-# between the oracle's coarse forks.
+# between the oracle's coarse forks. The noise profile is collect's (see there): 1.5 mm
+# tracking noise, 2% coil strength spread, 1.5 mm ramp entry spread, +-0.5 us actuator jitter.
 evaluate:
   seed: 20261215
   targets: [A, B, C, D]
@@ -145,7 +159,7 @@ evaluate:
   solver: sampling
   samples: 20
   shots: {sac_vs_asac: 20, models: 30, oracle: 10, train_size: 10}
-  train_sizes: [30, 60, 120]
+  train_sizes: [30, 40, 60, 120]
   oracle_step_m: 0.003
   processes: 2
 
@@ -179,10 +193,13 @@ tracker:
   ball_box: [0.6, 1.6]
   mask_min_area: 40.0
   mask_ttl_frames: 250
+  circle_fit: true  # step 10: centre of the circle the ball's outline follows (bitten rims)
+  circle_tol: 0.1  # outline points within this x r of the circle count
+  max_merged_frames: 10  # a ball touching a bat/bumper is found by its disc this many frames
 
 # Tracking evaluation (stage tracking): duration_s of scripted play tracked by each method;
 # MOG2 (OpenCV's, ~75 ms a 2048x1140 frame) tracks every mog2.every-th frame to keep the
-# stage within minutes; learning_rate -1 is OpenCV's automatic rate.
+# stage within make repro's ~2.5 min; learning_rate -1 is OpenCV's automatic rate.
 tracking:
   seed: 23
   duration_s: 120
@@ -190,7 +207,7 @@ tracking:
   detect_px: 3.0
   in_per_px: 0.019
   gi_compensation: true
-  mog2: {history: 500, var_threshold: 6.25, learning_rate: -1.0, prime_frames: 100, every: 4,
+  mog2: {history: 500, var_threshold: 6.25, learning_rate: -1.0, prime_frames: 100, every: 20,
          threads: 2}
   kalman: {sigma_a: 0.5, sigma_b: 0.0015, gate: 5.0}
   progress: true

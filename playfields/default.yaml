@@ -231,11 +231,14 @@ targets:
     facing_deg: -106.3649
     material: metal
     returns_to: left.upper
+  # D: the right ramp's entrance beside the shooter lane's top, well inside the left
+  # flipper's reach from every start (at (-0.06, 0.74), left of bumper_1, ramp starts could
+  # not reach it and the oracle hit it 20%); facing the left flipper (0.03, 0).
   D:
     kind: ramp_entrance
-    center: [-0.06, 0.74]
+    center: [0.27, 0.62]
     width: 0.04572
-    facing_deg: -82.7757
+    facing_deg: -111.1613
     material: metal
     returns_to: left.upper
 ramps:

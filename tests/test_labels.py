@@ -129,3 +129,38 @@ def test_missing_columns_are_named():
     shots, tracks = shot_tables(4, 0, ("ramp_middle",))
     with pytest.raises(ValueError, match="flip_time"):
         label_shots(shots.drop(columns="flip_time"), tracks, PF, LabelParams())
+
+
+def test_decision_frames_are_those_the_controller_had():
+    from pipeline.shots.labels import decision_frames
+
+    t = np.arange(0.0, 0.2, 0.02)  # 50 Hz frames
+    flip = 0.1 + 0.013  # fired 13 ms after the edge of the frame at 0.1
+    # The decision was taken on the frame at 0.08 (lead 1); the frame at 0.10 came later.
+    np.testing.assert_array_equal(np.flatnonzero(decision_frames(t, flip, 1)), range(5))
+    np.testing.assert_array_equal(np.flatnonzero(decision_frames(t, flip, 0)), range(6))
+    # Fired right at the edge of 0.10 (decided on 0.08), the actuator's 0.5 us jitter early
+    # or late: the frames up to 0.08 either way.
+    np.testing.assert_array_equal(np.flatnonzero(decision_frames(t, 0.1 - 5e-7, 1)), range(5))
+    np.testing.assert_array_equal(np.flatnonzero(decision_frames(t, 0.1 + 5e-7, 1)), range(5))
+    # One frame gives no period: it is kept, as with lead 0.
+    np.testing.assert_array_equal(decision_frames(t[:1], 0.01, 1), [True])
+
+
+def test_z_at_flip_from_the_decision_frame_predicts_over_the_lead():
+    # Constant acceleration: the filter's prediction over the extra period is exact, so the
+    # decision-frame z_F matches the one from every frame before the flip.
+    t = np.arange(0.0, 0.3, 0.02)
+    x = 0.01 + 0.4 * t + 0.5 * 1.0 * t**2
+    y = 0.03 - 0.3 * t
+    flip = 0.2 + 0.007
+    p = LabelParams(sigma_b=1e-4)
+    late = LabelParams(sigma_b=1e-4, decision_lead_frames=1)
+    from pipeline.shots.labels import decision_frames
+
+    z0 = z_at_flip(*(a[t < flip] for a in (t, x, y)), flip, p.kalman())
+    keep = decision_frames(t, flip, late.decision_lead_frames)
+    assert keep.sum() == (t < flip).sum() - 1
+    z1 = z_at_flip(t[keep], x[keep], y[keep], flip, late.kalman())
+    assert z1 == pytest.approx(z0, abs=2e-3)
+    assert z1[0] == pytest.approx(0.01 + 0.4 * flip + 0.5 * flip**2, abs=1e-3)

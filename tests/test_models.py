@@ -149,3 +149,22 @@ def test_bad_data_is_named(tmp_path):
     (tmp_path / "junk.pkl").write_bytes(b"\x80\x04K\x01.")
     with pytest.raises(ValueError, match="format"):
         load_predictor(tmp_path / "junk.pkl")
+
+
+def test_mlp_keeps_the_weights_of_its_best_validation_epoch():
+    Z, Zv = _states(60, 7), _states(30, 8)
+    rng = np.random.default_rng(9)
+    Y = _truth(Z) + rng.normal(0, [0.05, 0.002], (60, 2))  # noisy labels: it overfits late
+    Yv = _truth(Zv)
+    kw = dict(hidden=(64, 64), epochs=400, lr=0.02, seed=1)
+    best = MLPPredictor(**kw).fit(Z, Y, Zv, Yv)
+    last = MLPPredictor(**kw, restore_best=False).fit(Z, Y, Zv, Yv)
+    for j, out in enumerate(("beta1", "beta0")):
+        curve = np.asarray(best.curves_[out]["validation"])
+        e = int(np.argmin(curve))
+        assert best.best_epochs_[out] == e and last.best_epochs_[out] is None
+        # The curve is the loss before each epoch's step, i.e. of the weights kept at e.
+        mse = float(((best.predict(Zv)[:, j] - Yv[:, j]) ** 2).mean())
+        assert mse == pytest.approx(curve[e], rel=1e-6)
+        mse_last = float(((last.predict(Zv)[:, j] - Yv[:, j]) ** 2).mean())
+        assert mse <= mse_last + 1e-15

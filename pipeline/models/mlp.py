@@ -74,7 +74,8 @@ class MLPPredictor(Predictor):
 
     ``hidden`` and ``activations`` are shared by the two nets (two layers each);
     ``dropout`` is (beta1 net, beta0 net). ``fit(Z, Y, Z_val, Y_val)`` records validation
-    loss too when given a validation set. Same ``seed``, same data: same weights.
+    loss too when given a validation set, and then (``restore_best``) keeps each net's weights
+    of its lowest validation loss. Same ``seed``, same data: same weights.
     """
 
     _state_names = ("layers_", "curves_")
@@ -88,6 +89,7 @@ class MLPPredictor(Predictor):
         epochs: int = 1500,
         weight_decay: float = 1e-5,
         seed: int = 0,
+        restore_best: bool = True,
     ):
         self.hidden = hidden
         self.activations = activations
@@ -96,6 +98,7 @@ class MLPPredictor(Predictor):
         self.epochs = epochs
         self.weight_decay = weight_decay
         self.seed = seed
+        self.restore_best = restore_best
 
     def _validate(self) -> None:
         hidden, acts, drop = tuple(self.hidden), tuple(self.activations), tuple(self.dropout)
@@ -123,6 +126,7 @@ class MLPPredictor(Predictor):
         zt = torch.from_numpy((Z - z_mean) / z_sd)
         zv = torch.from_numpy((val[0] - z_mean) / z_sd) if val else None
         folded, self.curves_ = [], {}
+        self.best_epochs_: dict[str, int | None] = {}  # restore_best's epochs (not saved)
         for j, name in enumerate(("beta1", "beta0")):
             yt = torch.from_numpy((Y[:, j : j + 1] - y_mean[j]) / y_sd[j])
             yv = torch.from_numpy((val[1][:, j : j + 1] - y_mean[j]) / y_sd[j]) if val else None
@@ -131,7 +135,11 @@ class MLPPredictor(Predictor):
             gen = torch.Generator().manual_seed(int(self.seed) * 2 + j)
             net = _net(self.hidden, self.activations, float(self.dropout[j]), gen)
             with _one_thread():
-                curve = _train(net, zt, yt, zv, yv, self.lr, int(self.epochs), self.weight_decay)
+                curve = _train(
+                    net, zt, yt, zv, yv, self.lr, int(self.epochs), self.weight_decay,
+                    bool(self.restore_best),
+                )  # fmt: skip
+            self.best_epochs_[name] = curve.pop("best_epoch", None)
             self.curves_[name] = {k: (v * y_sd[j] ** 2).tolist() for k, v in curve.items()}
             folded.append(_fold(net, z_mean, z_sd, y_mean[j], y_sd[j]))
         self.layers_ = _block_diagonal(*folded)
@@ -172,11 +180,16 @@ def _sd(A: np.ndarray) -> np.ndarray:
     return np.where(sd > 0, sd, 1.0)
 
 
-def _train(net, zt, yt, zv, yv, lr: float, epochs: int, weight_decay: float) -> dict:
-    """Full-batch Adam on the MSE; per-epoch losses in standardised units."""
+def _train(
+    net, zt, yt, zv, yv, lr: float, epochs: int, weight_decay: float, restore_best: bool = False
+) -> dict:
+    """Full-batch Adam on the MSE; per-epoch losses in standardised units. With a validation
+    set and ``restore_best``, the net ends with the weights of its best validation epoch
+    (early stopping without stopping: the curve stays whole for Figure 5.11)."""
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
     loss_fn = nn.MSELoss()
     train, valid = np.empty(epochs), np.empty(epochs) if zv is not None else None
+    best, best_state, best_epoch = math.inf, None, None
     for e in range(epochs):
         net.train()
         opt.zero_grad(set_to_none=True)
@@ -188,8 +201,15 @@ def _train(net, zt, yt, zv, yv, lr: float, epochs: int, weight_decay: float) -> 
             net.eval()
             with torch.no_grad():
                 valid[e] = loss_fn(net(zv), yv).item()
+            if restore_best and valid[e] < best:
+                best, best_epoch = valid[e], e
+                best_state = {k: v.clone() for k, v in net.state_dict().items()}
+    if best_state is not None:
+        net.load_state_dict(best_state)
     net.eval()
     out = {"train": train}
+    if best_epoch is not None:
+        out["best_epoch"] = best_epoch
     if valid is not None:
         out["validation"] = valid
     return out

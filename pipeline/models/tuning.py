@@ -130,6 +130,13 @@ def tune(
 
     def objective(trial: optuna.Trial) -> float:
         point = {k: trial.suggest_categorical(k, v) for k, v in space.items()}
+        # TPE on a small finite space proposes points it has tried (13 of the SVR's 60 trials,
+        # 3 of the MLP's 20 at the defaults): every fit is deterministic, so a repeat scores
+        # as it did the first time, without refitting.
+        done = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+        for t in done:
+            if t.params == point:
+                return t.value
         model = cls(**estimator_params(name, point), **fixed).fit(Z, Y)
         err = validation_error(model.predict(Z_val), Y_val)
         return err if math.isfinite(err) else float("inf")

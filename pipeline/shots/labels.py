@@ -43,10 +43,17 @@ class LabelParams(BaseModel):
     min_speed: Annotated[float, Field(ge=0)] = 0.5
     max_offset: Annotated[float, Field(gt=0)] = 0.006
     min_points: Annotated[int, Field(ge=2)] = 3
-    # Kalman, eq 4.12: stiffer than the filter's generic 0.5, since a ball rolling on the bat
-    # keeps its acceleration; measured on simulated shots it halves the z_F noise (params.yaml)
-    sigma_a: Annotated[float, Field(gt=0)] = 0.02
+    # Kalman, eq 4.12: far stiffer than the filter's generic 0.5, since a ball rolling on the
+    # bat keeps its acceleration; measured on simulated shots (params.yaml)
+    sigma_a: Annotated[float, Field(gt=0)] = 0.005
     sigma_b: Annotated[float, Field(gt=0)] = 0.0015  # Kalman, eq 4.13: the tracking noise
+    # Kalman innovation gate (Mahalanobis): wide, so that the stiff filter follows the ball
+    # from the inlane onto the bat instead of restarting with no velocity there (params.yaml)
+    gate: Annotated[float, Field(gt=0)] = 50.0
+    # z_F from the frames the controller had when it decided on the flip: a decision on frame
+    # k fires at the edge of frame k + lead (rig.loop, Figure 5.6), so the last lead frames
+    # before the flip are not known to it; the MPC predicts from the same frames (params.yaml)
+    decision_lead_frames: Annotated[int, Field(ge=0)] = 1
 
     def launch(self) -> LaunchParams:
         return LaunchParams(
@@ -54,7 +61,7 @@ class LabelParams(BaseModel):
         )
 
     def kalman(self) -> KalmanParams:
-        return KalmanParams(sigma_a=self.sigma_a, sigma_b=self.sigma_b)
+        return KalmanParams(sigma_a=self.sigma_a, sigma_b=self.sigma_b, gate=self.gate)
 
 
 def z_at_flip(t, x, y, flip_time: float, params: KalmanParams) -> tuple[float, ...] | None:
@@ -69,6 +76,22 @@ def z_at_flip(t, x, y, flip_time: float, params: KalmanParams) -> tuple[float, .
     if not kf.tracking or (_ns(flip_time) - kf.t_ns) * 1e-9 > params.max_gap_s:
         return None
     return BallKalman.z(kf.state_at(_ns(flip_time)))
+
+
+# Slack for the actuator's timing jitter (+-0.5 us) in "frame at or before flip - lead T".
+_EDGE_SLACK_S = 1e-5
+
+
+def decision_frames(t: np.ndarray, flip_time: float, lead_frames: int = 1) -> np.ndarray:
+    """Mask of the frames known when the flip was decided: those before ``flip_time`` by
+    ``lead_frames`` frame periods or more (0: every frame before the flip). The period is
+    the median spacing of the frames before the flip (the camera rate is not in the track)."""
+    t = np.asarray(t, float)
+    before = t < flip_time
+    if lead_frames == 0 or before.sum() < 2:
+        return before
+    period = float(np.median(np.diff(t[before])))
+    return t <= flip_time - lead_frames * period + _EDGE_SLACK_S
 
 
 def _ns(t: float) -> int:
@@ -86,7 +109,7 @@ def label_shot(
     row = dict(shot)
     phase = track["phase"].to_numpy(dtype=object).copy()
     t, x, y = (track[c].to_numpy(float) for c in ("t", "x", "y"))
-    before = t < shot["flip_time"]
+    before = decision_frames(t, shot["flip_time"], p.decision_lead_frames)
     z = z_at_flip(t[before], x[before], y[before], shot["flip_time"], p.kalman())
     for name, v in zip(Z_COLUMNS, z or (math.nan,) * 4, strict=True):
         row[name] = v

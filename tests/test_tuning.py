@@ -38,6 +38,17 @@ def test_same_seed_same_trials_and_resume_adds_only_missing(tmp_path):
     assert other["study"] != a["study"] and other["trials"] == 2
 
 
+def test_parallel_trials_are_as_reproducible_as_serial_ones(tmp_path):
+    # 14 trials: past TPE's 10 random start-up trials, so the model-based picks are compared
+    runs = [
+        tune("svr", *_data(), n_trials=14, n_jobs=jobs, storage=tmp_path / f"{tag}.log", seed=5)
+        for tag, jobs in (("a", 2), ("b", 2), ("c", 3))
+    ]
+    assert runs[0]["history"] == runs[1]["history"]
+    assert runs[0]["best_params"] == runs[1]["best_params"]
+    assert runs[2]["trials"] == 14
+
+
 def test_mlp_study_in_parallel_gives_constructor_params(tmp_path):
     fixed = {"epochs": 30, "seed": 0}
     s = tune("mlp", *_data(), n_trials=4, n_jobs=2, storage=tmp_path / "m.log", fixed=fixed)

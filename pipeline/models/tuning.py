@@ -11,9 +11,9 @@ Studies live in a journal file (``storage``): a run that stops can be run again 
 only the trials that are missing. The study name carries a digest of the space, the data
 and the fixed arguments, so a study is never resumed with other data or another space.
 
-Reproducibility: with ``n_jobs=1`` the same seed gives the same trials; with parallel
-trials the order in which they finish changes what TPE sees (optuna's documented limit),
-the best params are then reproducible only up to ties.
+Reproducibility: the same seed gives the same trials for any ``n_jobs``: parallel trials run
+in synchronous batches (asked together from the same history, told in order), so the order
+in which they finish never reaches TPE.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import json
 import logging
 import math
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -85,6 +86,10 @@ def _digest(*parts) -> str:
     return h.hexdigest()[:12]
 
 
+def _key(point: Mapping) -> str:
+    return json.dumps(point, sort_keys=True, default=str)
+
+
 def tune(
     name: str,
     Z,
@@ -128,22 +133,34 @@ def tune(
         load_if_exists=True,
     )
 
-    def objective(trial: optuna.Trial) -> float:
-        point = {k: trial.suggest_categorical(k, v) for k, v in space.items()}
-        # TPE on a small finite space proposes points it has tried (13 of the SVR's 60 trials,
-        # 3 of the MLP's 20 at the defaults): every fit is deterministic, so a repeat scores
-        # as it did the first time, without refitting.
-        done = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
-        for t in done:
-            if t.params == point:
-                return t.value
+    def score(point: dict) -> float:
         model = cls(**estimator_params(name, point), **fixed).fit(Z, Y)
         err = validation_error(model.predict(Z_val), Y_val)
         return err if math.isfinite(err) else float("inf")
 
-    done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
-    if done < n_trials:
-        study.optimize(objective, n_trials=n_trials - done, n_jobs=n_jobs)
+    complete = (optuna.trial.TrialState.COMPLETE,)
+    # A run killed mid-batch leaves trials asked but never told: close them as failed so
+    # that they neither count nor stay "running" in the history TPE reads.
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        study.tell(t.number, state=optuna.trial.TrialState.FAIL)
+    dists = {k: optuna.distributions.CategoricalDistribution(v) for k, v in space.items()}
+    # Parallel trials in synchronous batches: n_jobs points are asked from the same history,
+    # scored at once, and told in order. optimize(n_jobs=...) would instead let the order in
+    # which trials finish steer TPE, so the same seed could pick different params.
+    with ThreadPoolExecutor(max_workers=n_jobs) as pool:
+        while (done := len(study.get_trials(deepcopy=False, states=complete))) < n_trials:
+            batch = [study.ask(dists) for _ in range(min(n_jobs, n_trials - done))]
+            # TPE on a small finite space proposes points it has tried (13 of the SVR's 60
+            # trials, 3 of the MLP's 20 at the defaults): every fit is deterministic, so a
+            # repeat scores as it did the first time, without refitting.
+            known = {_key(t.params): t.value for t in study.get_trials(states=complete)}
+            todo = {}
+            for t in batch:
+                if _key(t.params) not in known:
+                    todo.setdefault(_key(t.params), t.params)
+            known.update(zip(todo, pool.map(score, todo.values()), strict=True))
+            for t in batch:
+                study.tell(t, known[_key(t.params)])
     return summarise(name, study, fixed)
 
 

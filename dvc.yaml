@@ -110,7 +110,7 @@ stages:
       - datasets/models/mlp.pkl
       - datasets/models/curves.json
       - datasets/evaluation/shots.parquet
-      - reports/metrics/evaluate.json
+      - reports/metrics.json
     outs:
       - reports/index.html:
           cache: false
@@ -248,7 +248,7 @@ stages:
     outs:
       - datasets/evaluation/shots.parquet
     metrics:
-      - reports/metrics/evaluate.json:
+      - reports/metrics.json:
           cache: false
   background:
     cmd: python -m stages.background

@@ -15,7 +15,7 @@ evaluation shots are made and judged as the training shots were. Shots run on
 ``processes`` worker processes; every shot's seed derives from ``evaluate.seed``, its trial,
 target, start and index, so the results (all but the measured latencies) do not depend on
 the worker count. Writes ``datasets/evaluation/shots.parquet`` (one row per shot,
-:data:`pipeline.control.evaluation.SHOTS_SCHEMA`) and ``reports/metrics/evaluate.json``.
+:data:`pipeline.control.evaluation.SHOTS_SCHEMA`) and ``reports/metrics.json``.
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ from stages.collect import CollectParams
 from stages.train import TrainParams
 
 SHOTS_OUT = Path("datasets/evaluation/shots.parquet")
-METRICS = Path("reports/metrics/evaluate.json")
+METRICS = Path("reports/metrics.json")
 MODELS_IN = Path("datasets/models")
 LABELS_IN = Path("datasets/labels/shots.parquet")
 BEST_IN = Path("datasets/tune/best.json")

@@ -1,6 +1,6 @@
 """Report section of the closed-loop evaluation (thesis 5.5, Figures 5.16-5.19).
 
-Reads ``datasets/evaluation/shots.parquet`` and ``reports/metrics/evaluate.json`` (stage
+Reads ``datasets/evaluation/shots.parquet`` and ``reports/metrics.json`` (stage
 ``evaluate``): the hit-rate table beside the thesis' numbers, SAC vs A-SAC errors (5.16),
 the error distributions per model x target x start (5.17; 5.18 cradled, 5.19 ramp), hit
 rate versus training-set size, the decision-latency histogram and the shot counts.
@@ -20,7 +20,7 @@ from pipeline.control.evaluation import OUTLIER_IN, TOLERANCE_IN
 from pipeline.report.html import Section
 
 SHOTS = Path("datasets/evaluation/shots.parquet")
-METRICS = Path("reports/metrics/evaluate.json")
+METRICS = Path("reports/metrics.json")
 # Thesis 5.5.3: the lowest hit rate over the targets of each model, cradled / ramp middle.
 THESIS_HIT_RATE = {
     "polynomial": {"cradled": 0.92, "ramp_middle": 0.85},

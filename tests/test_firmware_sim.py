@@ -51,7 +51,9 @@ def test_fire_time_within_one_tick_over_1000_frames():
         edges = []
         t0 = 0.01
         for k in range(n_frames):
-            t = t0 + k * period
+            # Pulses at every phase of Timer1's prescaler (8 cycles a tick): ICR1 latches the
+            # tick the edge falls in, so the phase is the sub-tick part of the error.
+            t = t0 + k * period + (k % CYCLES_PER_TICK) / CPU_HZ
             act.frame_pulse(k, t)
             edges += act.advance_to(t + 0.0002)
             out = "left" if k % 2 == 0 else "right"
@@ -86,16 +88,47 @@ def test_fire_time_within_one_tick_over_1000_frames():
         for (want, hold), up, down in zip(mine, ups, downs, strict=True):
             errors.append((up - want) / CYCLES_PER_TICK)
             assert abs((down - up) / CYCLES_PER_TICK - hold) <= 1, (name, want, up, down)
-    errors = np.abs(np.asarray(errors))
-    # simavr runs its timer events between instructions and interrupt entries, so an edge
-    # is reported up to EMULATOR_LAG cycles after the compare made it (../shared/NOTES.md);
-    # a rare edge can thus read just over 1 tick although the compare unit was exact. And
-    # ICR1 latches the edge's tick (a floor), so the error also holds the pulse's phase
-    # against Timer1's prescaler, which the firmware's start-up length sets: firmware 1.1
-    # starts Timer1 2 cycles later than 1.0, moving every error here by +0.25 tick (pulses
-    # 2 cycles later give 1.0's figures back; measured).
-    assert np.mean(errors <= 1.0 + 2 / CYCLES_PER_TICK) >= 0.995, np.sort(errors)[-10:]
-    assert errors.max() <= 1.0 + EMULATOR_LAG / CYCLES_PER_TICK, np.sort(errors)[-10:]
+    errors = np.asarray(errors)
+    # Firmware 1.2 arms OCR1x one tick before the transition (the compare switches the pin a
+    # timer clock after TCNT1 == OCR1x, src/outputs.c write_ocr), so the pin changes at the
+    # commanded tick: the error is minus the edge's phase within its tick (ICR1 latches that
+    # tick, a floor), up to -7/8 tick, plus simavr's report of the edge (a compare runs
+    # between instructions, so it is seen a few cycles after its tick starts).
+    assert np.all(np.abs(errors) <= 1.0), np.sort(np.abs(errors))[-10:]
+    assert errors.min() < -0.5 and errors.max() > 0  # every phase of the prescaler came up
+
+
+def test_transitions_around_the_timer1_wrap_fire_on_their_tick():
+    """A press aimed (through the captured ICR1, firmware/sim/harness.c) at each Timer1 value
+    0xFFFE..3 switches on its tick: OCR1x = tick - 1 (src/outputs.c write_ocr), 0xFFFF
+    matching at the wrap. Bar tick 1: simavr 1.6 never matches OCR1x = 0, so the firmware
+    writes 1 there and that press comes exactly one tick later than the others."""
+    targets = [0xFFFE, 0xFFFF, 0, 1, 2, 3] * 2
+    period = 0.04  # 640 000 cycles: every pulse at the same prescaler phase
+    results = []  # (target, error in ticks against edge + delay)
+    with SimavrActuator(build=False) as act:
+        for k, target in enumerate(targets):
+            t = 0.01 + k * period
+            act.frame_pulse(k, t)
+            act.advance_to(t + 0.0002)
+            delay = (target - act.harness.captures[k]) % 0x10000
+            delay += 0x10000 if delay < 2000 else 0  # the regular path, across a wrap
+            out = ("left", "right")[k % 2]
+            act.fire(out, k, delay * TICK_S, 0.001)
+            edges = [e for e in act.advance_to(t + period - 0.001) if e[1] == out]
+            assert [e[2] for e in edges] == [True, False], (target, edges)
+            want = act.harness.pulses[k] + delay * CYCLES_PER_TICK
+            results.append((target, (round(edges[0][0] * CPU_HZ) - want) / CYCLES_PER_TICK))
+        pulses, captures = act.harness.pulses, act.harness.captures
+        counters = act.status()["counters"]
+    assert counters["late_drops"] == 0 and counters["errors"] == 0
+    # The harness reports the capture the firmware sees: one tick per 8 cycles between edges.
+    for p, c in zip(pulses, captures, strict=True):
+        assert (c - captures[0]) % 0x10000 == (p - pulses[0]) // CYCLES_PER_TICK % 0x10000
+    on_time = np.array([e for target, e in results if target != 1])
+    late = np.array([e for target, e in results if target == 1])
+    assert np.all(np.abs(on_time) <= 1.0), results
+    assert np.all(np.abs(late - np.median(on_time) - 1.0) <= 0.5), results
 
 
 def corrupted_stream(rng: np.random.Generator, n_frames: int) -> bytes:
@@ -182,7 +215,7 @@ def test_serial_driver_through_pty_retransmit_fires_once():
             while (facts := act.status())["mcu_frame"] < 3:
                 assert time.monotonic() < deadline, "no sync pulses reach the firmware"
                 time.sleep(0.02)
-            assert facts["protocol"] == P.PROTOCOL_VERSION and facts["firmware"] == "1.1"
+            assert facts["protocol"] == P.PROTOCOL_VERSION and facts["firmware"] == "1.2"
             frame = facts["mcu_frame"] + 5
             act.fire("left", frame, 0.002, 0.004)
             harness.drop_tx(17)  # the next acknowledgement is lost on the line

@@ -126,9 +126,9 @@ def test_host_decodes_the_clamp_flag_and_the_status_layout():
     dup = P.decode_ack(bytes([0xB2, 1, 0, P.FIRE | 0x80, 0xC5]) + bytes(8))
     assert dup.status == 5 and dup.duplicate and dup.delay_clamped
     counters = list(range(1, len(P.STATUS_COUNTERS) + 1))
-    body = struct.pack("<BHBBBH3II11H", 2, 0x0101, 1, 0, 0, 1000, 1, 2, 3, MIN, *counters)
+    body = struct.pack("<BHBBBH3II11H", 2, 0x0102, 1, 0, 0, 1000, 1, 2, 3, MIN, *counters)
     facts = P.decode_status(body)
-    assert facts["protocol"] == P.PROTOCOL_VERSION and facts["firmware"] == "1.1"
+    assert facts["protocol"] == P.PROTOCOL_VERSION and facts["firmware"] == "1.2"
     assert facts["min_delay_s"] == P.MIN_DELAY_S
     assert facts["counters"]["delay_clamped"] == 10 and facts["counters"]["asap_late"] == 11
     with pytest.raises(P.ProtocolError, match="expected 46: a protocol 1 firmware"):

@@ -7,7 +7,8 @@
  *
  * Control is line based on stdin / stdout, so a simulator can run it in lockstep:
  *   run N          run until cycle N (absolute), then answer "at CYCLE"
- *   pulse M W      ICP1 high at cycle M for W cycles ("pulse CYCLE" is printed when it rises)
+ *   pulse M W      ICP1 high at cycle M for W cycles ("pulse CYCLE ICR1" is printed when it
+ *                  rises, with the Timer1 value the capture latched)
  *   drop_tx N      discard the next N bytes the firmware sends (a lost acknowledgement)
  *   quit
  * and it prints "edge CYCLE NAME LEVEL" as outputs switch. With --realtime it runs free,
@@ -38,6 +39,7 @@
 #define HZ 16000000ULL
 #define POLL_CYCLES 512 /* 32 us: how often the pty is read (3 bytes' time at 1 Mbaud) */
 #define MAX_PULSES 1024
+#define ICR1_ADDR 0x86 /* ATmega328P data address of ICR1L (ICR1H follows) */
 
 static avr_t *avr;
 static avr_irq_t *icp_irq, *uart_in;
@@ -201,7 +203,11 @@ static avr_cycle_count_t pulse_timer(avr_t *a, avr_cycle_count_t when, void *par
         n_events--;
         avr_raise_irq(icp_irq, level);
         if (level) {
-            say("pulse %llu\n", (unsigned long long)a->cycle);
+            /* ICR1 as the capture latched it just now (simavr latches it synchronously in the
+             * pin's notification): the tick the firmware will take for this edge. A test can
+             * then aim a transition at an exact Timer1 value (firmware/README.md). */
+            say("pulse %llu %u\n", (unsigned long long)a->cycle,
+                (unsigned)(a->data[ICR1_ADDR] | (a->data[ICR1_ADDR + 1] << 8)));
             if (sync_period) {
                 add_event(a->cycle + sync_period, 1);
                 add_event(a->cycle + sync_width, 0);

@@ -4,7 +4,7 @@
 
 #include <stdint.h>
 
-#define FW_VERSION 0x0101u /* major.minor, reported by STATUS */
+#define FW_VERSION 0x0102u /* major.minor, reported by STATUS */
 #define PROTO_VERSION 2u
 
 /* Timer1 runs at F_CPU / 8 = 2 MHz: one tick is 0.5 us. */

@@ -14,14 +14,21 @@ extern fw_t g_fw;
  * more than ARM_WINDOW ahead would match in the current wrap. Both are checked on every
  * 1 ms tick, so anything due enters the window long before it is needed. EARLY_GUARD is
  * the same guard for the capture interrupt's early arming, checked against a time read just
- * before its writes: it covers those few instructions and write_ocr's wait at a wrap (up to
- * 8 ticks); simavr 1.6 also misses a match armed under ~28 ticks ahead (measured: 24
- * missed, 32 never did). With the interrupt's entry it bounds MIN_DELAY_TICKS (config.h). */
+ * before its writes: it covers those few instructions (its waits, for Timer1's wrap and the
+ * other channel, come before that read, so write_ocr does not wait); simavr 1.6 also misses
+ * a match armed under ~28 ticks ahead (measured: 24 missed, 32 never did; since 1.2 the
+ * match is one tick before the transition the guards are checked on, 31 ticks: none missed
+ * in the parked-fire floor runs, README.md). With the interrupt's entry it bounds
+ * MIN_DELAY_TICKS (config.h). */
 #define ARM_GUARD 48u
 #ifndef EARLY_GUARD
 #define EARLY_GUARD 32u
 #endif
 #define ARM_WINDOW 0xC000u
+/* A transition of the other channel due within this of the time read before a TCCR1A /
+ * OCR1x write is waited for (settle_other): it must cover the check-to-write path (settle,
+ * com_mode, write_ocr with its wrap wait: ~10-20 ticks; 8 was measured too short). */
+#define SETTLE_TICKS 32u
 /* FIREs parked with a delay under this are armed by the capture interrupt before the
  * scheduler's bookkeeping (outputs_arm_parked); longer ones have time for the regular path. */
 #define EARLY_ARM_MAX (1UL * TICKS_PER_MS)
@@ -43,33 +50,30 @@ void outputs_init(void)
     TCCR1A = 0; /* compare outputs disconnected: the pins follow PORTB, low */
 }
 
-/* The level channel c's pin has now: a compare transition that is due has happened even if
- * its interrupt has not run yet. */
-static uint8_t level_now(uint8_t c, tick_t now)
-{
-    return (hw[c].armed && tick_diff(hw[c].t, now) <= 0) ? hw[c].level : pin_level[c];
-}
-
-/* Sets PORTB's bit of channel c to `level`, the other channel's bit to that pin's level.
+/* Sets PORTB's bit of channel c to `level`, and no other bit, in one instruction (SBI/CBI).
  *
  * Why: an idle channel is disconnected from its compare unit (COM1x = 0) and driven from
  * PORTB holding its level, and simavr 1.6 re-drives every output pin of a port from PORTB on
- * any write to it (and reads PINB of an output back from PORTB), so PORTB must mirror both
- * pins, including one that its compare unit has just switched. PORTB is written only when
- * it changes. (On the real part a connected channel ignores PORTB.) */
+ * any write to it (and reads PINB of an output back from PORTB). A toggle match there also
+ * updates the channel's PORTB bit, so the other channel's bit is always its pin's level and
+ * must be left as it is: firmware 1.1 rewrote it from its schedule, read from the time a few
+ * ticks before the write, and a match of that channel in between was undone (seen once the
+ * compare matched at the very tick of its transition, write_ocr: a press cut 6 ticks after
+ * its edge). A single-bit read-modify-write instruction leaves no such window. (On the real
+ * part a connected channel ignores PORTB; a disconnected one holds the level disarm set.) */
 static void port_level(uint8_t c, uint8_t level)
 {
-    uint8_t o = (uint8_t)(1u - c);
-    uint8_t mask_c = c == 0 ? _BV(PB1) : _BV(PB2);
-    uint8_t mask_o = o == 0 ? _BV(PB1) : _BV(PB2);
-    uint8_t old = PORTB;
-    uint8_t v = old & (uint8_t)~(mask_c | mask_o);
-    if (level)
-        v |= mask_c;
-    if (level_now(o, port_now()))
-        v |= mask_o;
-    if (v != old)
-        PORTB = v;
+    if (c == 0) {
+        if (level)
+            PORTB |= _BV(PB1);
+        else
+            PORTB &= (uint8_t)~_BV(PB1);
+    } else {
+        if (level)
+            PORTB |= _BV(PB2);
+        else
+            PORTB &= (uint8_t)~_BV(PB2);
+    }
 }
 
 /* Connects channel c to its compare unit in "toggle on match" mode.
@@ -115,13 +119,29 @@ static void settle(uint8_t c, tick_t now)
     }
 }
 
-/* Writes OCR1x, never within 4 ticks of a Timer1 wrap.
+/* Programs channel c's compare so that its pin switches at tick `t` (the low 16 bits of
+ * the transition time): OCR1x = t - 1. Never written within 4 ticks of a Timer1 wrap.
  *
- * Why: simavr 1.6 re-times Timer1 on every OCR1x write from the last overflow, and a write
- * in the few cycles between the wrap and its processing loses that overflow (the extended
- * clock then jumps back 32.768 ms). The wait is at most 4 us and harmless on the part. */
-static void write_ocr(uint8_t c, uint16_t v)
+ * Why t - 1: when TCNT1 equals OCR1x the comparator signals a match, and the match sets
+ * OCF1x and drives OC1x at the NEXT timer clock (ATmega328P datasheet, 16-bit
+ * Timer/Counter1, Output Compare Units and its timing diagrams), i.e. when TCNT1 becomes
+ * OCR1x + 1; simavr 1.6 does the same (a match (OCR1x + 1) x 8 cycles after the wrap).
+ * OCR1x = t would switch the pin one tick late. Every caller keeps its guards on `t`, the
+ * instant the pin changes, so the match itself is one tick nearer than they check: ARM_GUARD
+ * and EARLY_GUARD were sized with that tick to spare.
+ * The one exception: simavr 1.6 never matches OCR1x = 0 (it takes 0 for "no compare"), so a
+ * transition at t = 1 (mod 2^16) is written as OCR1x = 1 and comes one tick late (at most
+ * 1 in 65536 transitions; on the part too, which keeps the firmware one binary).
+ *
+ * Why the wait: simavr 1.6 re-times Timer1 on every OCR1x write from the last overflow, and
+ * a write in the few cycles between the wrap and its processing loses that overflow (the
+ * extended clock then jumps back 32.768 ms). The wait is at most 4 us and harmless on the
+ * part. */
+static void write_ocr(uint8_t c, uint16_t t)
 {
+    uint16_t v = (uint16_t)(t - 1u);
+    if (v == 0)
+        v = 1;
     while ((uint16_t)(TCNT1 + 4u) < 8u)
         ;
     /* No TIFR1 write to drop a stale match flag: simavr 1.6 then clears every pending
@@ -131,6 +151,47 @@ static void write_ocr(uint8_t c, uint16_t v)
         OCR1A = v;
     else
         OCR1B = v;
+}
+
+/* True while TCNT1 is within 12 ticks before or 8 after a wrap: write_ocr's own wait zone
+ * (4 each side) and the few ticks com_mode takes to get there. */
+static inline uint8_t near_wrap(void) { return (uint16_t)(TCNT1 + 12u) < 20u; }
+
+/* Settles the other channel than c before c's TCCR1A / OCR1x writes, waiting out its
+ * transition when that is due within SETTLE_TICKS of `now`; returns the time it ends at.
+ *
+ * Why: those writes make simavr 1.6 re-time Timer1 and apply the wrap action of each
+ * connected channel, which undoes a transition that its interrupt has not recorded yet
+ * (settle). The compare matches at the very tick of its transition (write_ocr), so one
+ * checked as "not yet" from a time read a few instructions before the write could be made
+ * in between (seen: a press cut 2 cycles after its edge). Inlined: the capture interrupt's
+ * early arming pays only a flag test when the other channel is idle. */
+static inline __attribute__((always_inline)) tick_t settle_other(uint8_t c, tick_t now)
+{
+    uint8_t o = (uint8_t)(1u - c);
+    if (!hw[o].armed)
+        return now;
+    int32_t d = tick_diff(hw[o].t, now);
+    if (d > 0 && d <= (int32_t)SETTLE_TICKS)
+        while (tick_diff(hw[o].t, now = port_now()) > 0)
+            ;
+    settle(o, now);
+    return now;
+}
+
+/* Makes ready to connect channel c and write its OCR1x on the regular path: clear of
+ * Timer1's wrap (so that write_ocr will not wait: the other channel could match in a wait)
+ * and with the other channel settled (settle_other); settling can take long enough to reach
+ * the wrap, hence the loop. */
+static void fence(uint8_t c)
+{
+    for (;;) {
+        while (near_wrap())
+            ;
+        settle_other(c, port_now());
+        if (!near_wrap())
+            return;
+    }
 }
 
 static void service_hw_full(uint8_t c, tick_t now) __attribute__((noinline));
@@ -182,7 +243,7 @@ static void service_hw_full(uint8_t c, tick_t now)
         disarm(c);
         return;
     }
-    settle((uint8_t)(1u - c), now);
+    fence(c);
     com_mode(c, level);
     write_ocr(c, (uint16_t)t);
     hw[c].armed = 1;
@@ -219,8 +280,12 @@ void outputs_arm_parked(tick_t edge)
         tick_t delay = s->early[c]; /* for the edge just latched, not counted yet */
         if (delay >= EARLY_ARM_MAX || hw[c].armed || pin_level[c] || s->out[c].n)
             continue; /* none, or not idle: the scheduler's order decides */
+        /* Clear of the wrap and the other channel settled first (rarely a wait: up to 20
+         * ticks, up to 32): they count against EARLY_GUARD below. */
+        while (near_wrap())
+            ;
+        tick_t now = settle_other(c, port_now());
         tick_t t = edge + delay;
-        tick_t now = port_now();
         if (tick_diff(t, now) < (int32_t)EARLY_GUARD) {
             pending_t *p = &s->pend[s->early_slot[c]];
             if (!p->asap)
@@ -232,7 +297,6 @@ void outputs_arm_parked(tick_t edge)
             p->delay = t - edge;
             s->asap_late++;
         }
-        settle((uint8_t)(1u - c), now);
         com_mode(c, 1);
         write_ocr(c, (uint16_t)t);
         hw[c].armed = 1;

@@ -31,6 +31,9 @@ tick_t port_now(void) { return extend(TCNT1); }
 ISR(TIMER1_OVF_vect) { ovf_count++; }
 
 /* The sync edge is latched into ICR1 by the hardware: interrupt latency does not move it.
+ * ICR1 holds the tick the edge falls in (a floor); on the part the pin synchroniser, edge
+ * detector and noise canceller delay the latch by a fixed ~7 system cycles, under a tick, so
+ * it is not compensated (README.md, "Compare timing").
  * The short FIREs parked for this frame are armed here before anything else, so that a delay
  * of MIN_DELAY_TICKS after the edge is still ahead of the compare write (config.h). */
 ISR(TIMER1_CAPT_vect)

@@ -38,15 +38,19 @@ def _stats(values: np.ndarray) -> dict:
 
 def fire_time_errors(frames: int = 1000, period_s: float = 0.008, seed: int = 0) -> dict:
     """Fire-time error distribution (ticks) over ``frames`` lockstep frames, one FIRE each
-    (alternating flippers, delays 1-40 ms so that many cross Timer1's 32.768 ms wrap)."""
+    (alternating flippers, delays 1-40 ms so that many cross Timer1's 32.768 ms wrap), the
+    sync pulses at every phase of Timer1's prescaler in turn (frame k at k mod 8 cycles past a
+    tick of the frame grid): ICR1 latches the tick an edge falls in, so the error is minus
+    that phase plus simavr's report of the output edge; ``by_phase`` splits it up."""
     rng = np.random.default_rng(seed)
     wanted = {"left": [], "right": []}
+    phases = {"left": [], "right": []}
     edges = []
     t_cmd = []
     with SimavrActuator(build=False) as act:
         t0 = 0.01
         for k in range(frames):
-            t = t0 + k * period_s
+            t = t0 + k * period_s + (k % CYCLES_PER_TICK) / CPU_HZ
             act.frame_pulse(k, t)
             edges += act.advance_to(t + 0.0002)
             out = ("left", "right")[k % 2]
@@ -56,16 +60,26 @@ def fire_time_errors(frames: int = 1000, period_s: float = 0.008, seed: int = 0)
             act.fire(out, k, delay / P.TICKS_PER_S, 0.001)
             t_cmd.append(act.time_s - before)
             wanted[out].append(act.harness.pulses[k] + delay * CYCLES_PER_TICK)
+            phases[out].append(k % CYCLES_PER_TICK)
         edges += act.advance_to(t0 + frames * period_s + 0.05)
-    errors = []
+    errors, phase = [], []
     for name, want in wanted.items():
         ups = [round(e[0] * CPU_HZ) for e in edges if e[1] == name and e[2]]
         if len(ups) != len(want):
             raise RuntimeError(f"{name}: {len(ups)} presses for {len(want)} fires")
         errors += [(u - w) / CYCLES_PER_TICK for u, w in zip(sorted(ups), want, strict=True)]
+        phase += phases[name]
+    errors_a, phase_a = np.asarray(errors), np.asarray(phase)
     return {
-        "error_ticks": _stats(np.asarray(errors)),
-        "abs_error_within_1_tick": float(np.mean(np.abs(errors) <= 1.0)),
+        "error_ticks": _stats(errors_a),
+        "abs_error_within_1_tick": float(np.mean(np.abs(errors_a) <= 1.0)),
+        "by_phase": {
+            str(p): {
+                "min": float(errors_a[phase_a == p].min()),
+                "max": float(errors_a[phase_a == p].max()),
+            }
+            for p in range(CYCLES_PER_TICK)
+        },
         "fire_command_emulated_s": _stats(np.asarray(t_cmd)),
     }
 

@@ -118,6 +118,8 @@ class Harness:
         self.cycle = int(ready[1])
         self.edges: list[tuple[int, str, int]] = []
         self.pulses: list[int] = []
+        # ICR1 as each pulse's capture latched it: the firmware's tick of that edge (low 16 bits).
+        self.captures: list[int] = []
         self._cond = threading.Condition()
         self._replies: list[str] = []
         self._reader = threading.Thread(target=self._read_loop, name="simavr-harness", daemon=True)
@@ -133,6 +135,7 @@ class Harness:
                     self.edges.append((int(parts[1]), parts[2], int(parts[3])))
                 elif parts[0] == "pulse":
                     self.pulses.append(int(parts[1]))
+                    self.captures.append(int(parts[2]))
                 else:
                     self._replies.append(line.strip())
                 self._cond.notify_all()

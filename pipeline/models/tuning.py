@@ -53,7 +53,10 @@ SPACES: dict[str, dict[str, list]] = {
         "degree": [2, 3, 4],
         "gamma": ["scale", 0.03, 0.1, 0.3, 1.0],
     },
-    "polynomial": {"degree": [1, 2, 3, 4, 5]},
+    # Low orders only: degrees 4 and 5 fit the validation split a little better but swing
+    # between the shots in closed loop (measured at the defaults: degree 5 hit 0% of cradled
+    # shots, degree 4 13% of cradled C).
+    "polynomial": {"degree": [1, 2, 3]},
 }
 
 

@@ -196,6 +196,7 @@ tracker:
   circle_fit: true  # step 10: centre of the circle the ball's outline follows (bitten rims)
   circle_tol: 0.1  # outline points within this x r of the circle count
   max_merged_frames: 10  # a ball touching a bat/bumper is found by its disc this many frames
+  static_frames: 3  # a "ball" the whole-frame search found that stays put this long: masked
 
 # Tracking evaluation (stage tracking): duration_s of scripted play tracked by each method;
 # MOG2 (OpenCV's, ~75 ms a 2048x1140 frame) tracks every mog2.every-th frame to keep the

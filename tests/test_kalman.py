@@ -83,3 +83,39 @@ def test_lost_ball_and_bad_timestamps():
         kf.update(FRAME_NS * 5, (0.1, 0.2))
     with pytest.raises(ValueError, match="sigma_b"):
         KalmanParams(sigma_b=0)
+
+
+def test_same_as_filterpy_to_float_rounding():
+    """The written-out algebra is filterpy's KalmanFilter on the same matrices, step by step,
+    through gating, restarts, a lost ball and an irregular frame period."""
+    from filterpy.kalman import KalmanFilter
+
+    p = KalmanParams()
+    ours = BallKalman(p)
+    ref = KalmanFilter(dim_x=6, dim_z=2)
+    ref.H, ref.R = H.copy(), np.eye(2) * p.sigma_b**2
+    rng = np.random.default_rng(3)
+    t, t_ref, compared = 0, None, 0
+    for k in range(300):
+        t += FRAME_NS + int(rng.integers(-2_000_000, 2_000_000))
+        xy = (0.3 + 0.4 * np.sin(k / 30), 0.5 + 0.3 * np.cos(k / 40))
+        xy = (xy[0] + rng.normal(0, 0.001), xy[1] + rng.normal(0, 0.001))
+        if k % 50 == 20:
+            xy = (xy[0] + 0.1, xy[1])  # an outlier the gate drops
+        restarts = ours.restarts
+        was_tracking = ours.tracking
+        m = ours.update(t, xy)
+        if not was_tracking or ours.restarts != restarts:
+            ref.x, ref.P = ours.kf.x.copy(), ours.kf.P.copy()  # (re)started: same state
+        else:
+            dt = (t - t_ref) * 1e-9
+            ref.predict(F=transition(dt), Q=process_noise(dt, p.sigma_a))
+            y = np.asarray(xy) - H @ ref.x
+            d = np.sqrt(y @ np.linalg.solve(H @ ref.P @ H.T + ref.R, y))
+            if d <= p.gate:
+                ref.update(np.asarray(xy))
+            np.testing.assert_allclose(m, ref.x, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(ours.kf.P, ref.P, rtol=1e-9, atol=1e-15)
+            compared += 1
+        t_ref = t
+    assert compared > 250 and ours.rejected >= 5

@@ -405,7 +405,9 @@ def test_end_to_end_on_the_synthetic_camera():
     from pipeline.vision.illumination import GainCompensated, normalise_frames
 
     camera = SyntheticCamera("default", SyntheticCameraParams(width=1024, height=570), seed=3)
-    empty = np.stack([f.image for f in camera.empty_frames(40)])
+    # The thesis' N = 100 empty frames (the background stage's): with fewer, a rarely lit
+    # lamp is missing from the model and passes for a ball while the ball is in a ramp.
+    empty = np.stack([f.image for f in camera.empty_frames(100)])
     model = GainCompensated(GMMBackground.fit(normalise_frames(empty)))
     run = MethodRun.of("gmm", tracker_for(camera, model))
     n = 150
@@ -415,7 +417,7 @@ def test_end_to_end_on_the_synthetic_camera():
     assert m["detection_rate"] >= 0.97
     assert m["false_detection_pct"] <= 1.0
     assert m["flipper_accuracy"] >= 0.99
-    assert m["centroid_rms_px"] <= 1.2
+    assert m["centroid_rms_px"] <= 1.0
 
 
 # --- illumination, shadows and shake; the MOG2 peer ----------------------------------------
@@ -461,6 +463,58 @@ def test_a_shadow_is_labelled_not_foreground():
     fg[2:8, 2:8] = fg[12:18, 12:18] = 255
     label_shadows(fg, image, mean)
     assert (fg[2:8, 2:8] == 127).all() and (fg[12:18, 12:18] == 255).all()
+
+
+def test_a_shadow_over_a_lit_lamp_is_a_shadow_too():
+    """Against a lamp's off colour alone, its lit state darkened is no uniform darkening."""
+    from pipeline.vision.illumination import label_shadows
+
+    off = np.full((10, 10, 3), (60.0, 40.0, 30.0), np.float32)
+    lit = np.full((10, 10, 3), (230.0, 150.0, 60.0), np.float32)
+    image = (lit * 0.55).astype(np.uint8)  # the lit lamp in the ball's shadow
+    fg = np.full((10, 10), 255, np.uint8)
+    assert (label_shadows(fg.copy(), image, off) == 255).all()
+    assert (label_shadows(fg, image, [off, lit]) == 127).all()
+
+
+def _disc(shape, centre, r, value=255):
+    img = np.zeros(shape, np.uint8)
+    cv2.circle(img, (round(centre[0] * 16), round(centre[1] * 16)), round(r * 16), value, -1,
+               lineType=cv2.LINE_AA, shift=4)  # fmt: skip
+    return np.where(img >= 128, np.uint8(255), np.uint8(0))
+
+
+def test_circle_fit_ignores_a_bitten_rim_and_an_attached_crescent():
+    r, c = 20.0, (60.3, 55.7)
+    binary = _disc((120, 120), c, r)
+    binary[:, :45] = 0  # a rim eaten away on the left (mirrored table taken for shadow)
+    binary |= _disc((120, 120), (c[0] + 17, c[1] + 9), 0.5 * r)  # a shadow piece glued on
+    (blob,) = steps.find_blobs(binary, (0, 0, 120, 120), 12)
+    assert math.dist(blob.centroid, c) > 3  # the blob's centroid is pulled pixels off
+    start = steps.refine_centroid(binary, (0, 0, 120, 120), blob.centroid, r)  # as step 10
+    assert math.dist(start, c) > 2
+    uv = steps.fit_circle(blob.contour, start, r, tol=2.0, min_arc=0.3)
+    assert uv is not None and math.dist(uv, c) < 0.5
+    # An outline that is no ball's circle gives no fit.
+    square = np.zeros((120, 120), np.uint8)
+    square[20:100, 20:100] = 255
+    (sq,) = steps.find_blobs(square, (0, 0, 120, 120))
+    assert steps.fit_circle(sq.contour, sq.centroid, r, tol=2.0, min_arc=0.3) is None
+
+
+def test_ball_touching_a_bigger_blob_is_found_by_its_disc():
+    r, c = 15.0, (50.0, 52.0)
+    binary = _disc((110, 160), c, r)
+    binary[20:90, 62:150] = 255  # a bumper's skirt the ball touches
+    region = (0, 0, 160, 110)
+    blobs = steps.find_blobs(binary, region, 12)
+    assert steps.pick_ball(blobs, r) is None  # one blob, far too big for a ball
+    ball = steps.ball_in_merged(binary, region, blobs, r, near=(48.0, 50.0), tol=1.5)
+    assert ball is not None and math.dist(ball.centroid, c) < 0.7
+    # Nothing ball-like where the ball should be: nothing.
+    binary[:, :62] = 0
+    blobs = steps.find_blobs(binary, region, 12)
+    assert steps.ball_in_merged(binary, region, blobs, r, near=(48.0, 50.0), tol=1.5) is None
 
 
 def test_camera_shake_is_measured_and_taken_out(gmm):

@@ -8,11 +8,14 @@ same frames. Render time is the camera's own bench
 (``pipeline.camera.synthetic.bench``). Writes ``reports/bench/vision.json``.
 
 Speed is measured here and only here, never asserted in a test: these machines are shared.
+Each time is the median wall time; beside it the median CPU time of the process
+(``*_cpu``), which a busy machine inflates less, and the load average when the run began.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -39,7 +42,7 @@ def _goal(value: float, key: str) -> dict:
     return {"value": float(value), "goal": goal, "met": bool(met)}
 
 
-def _kalman_step_us(steps: int = 2000) -> float:
+def _kalman_step_us(steps: int = 2000, clock=time.perf_counter) -> float:
     from pipeline.estimation.kalman import BallKalman
 
     kf = BallKalman()
@@ -47,10 +50,10 @@ def _kalman_step_us(steps: int = 2000) -> float:
     t = np.arange(steps) * 20_000_000
     xy = np.column_stack([0.3 + 0.5 * np.sin(t * 1e-9), 0.4 + 0.3 * np.cos(t * 1e-9)])
     xy += rng.normal(0.0, 0.001, xy.shape)
-    start = time.perf_counter()
+    start = clock()
     for k in range(steps):
         kf.update(int(t[k]) + 1, xy[k])
-    return 1e6 * (time.perf_counter() - start) / steps
+    return 1e6 * (clock() - start) / steps
 
 
 def bench(frames: int = 60, background_frames: int = 100, seed: int = 0) -> dict:
@@ -62,6 +65,8 @@ def bench(frames: int = 60, background_frames: int = 100, seed: int = 0) -> dict
     from pipeline.vision.illumination import GainCompensated, normalise_frames
     from pipeline.vision.peers import MOG2Background
 
+    load = os.getloadavg()
+    cpu = time.process_time
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
@@ -76,19 +81,22 @@ def bench(frames: int = 60, background_frames: int = 100, seed: int = 0) -> dict
         tracked = tracker_for(camera, model)
         lost = tracker_for(camera, GainCompensated(gmm))
         t_track, t_acq, t_fg, t_comp, t_mog2 = [], [], [], [], []
+        c_track, c_acq = [], []
         found = 0
         for frame in play_frames(camera, "default", seed, frames, camera.params.fps):
             img = frame.image
             searching = tracked.last_uv is not None
-            start = time.perf_counter()
+            c0, start = cpu(), time.perf_counter()
             det = tracked.track(img)
-            dt = time.perf_counter() - start
+            dt, dc = time.perf_counter() - start, cpu() - c0
             if searching and det.found and det.region is not None:
                 t_track.append(dt)
+                c_track.append(dc)
             lost.reset()
-            start = time.perf_counter()
+            c0, start = cpu(), time.perf_counter()
             found += lost.track(img).found
             t_acq.append(time.perf_counter() - start)
+            c_acq.append(cpu() - c0)
             start = time.perf_counter()
             gmm.foreground(img)
             t_fg.append(time.perf_counter() - start)
@@ -108,10 +116,13 @@ def bench(frames: int = 60, background_frames: int = 100, seed: int = 0) -> dict
         "frames": frames,
         "opencv_threads": 1,
         "tracked_frame_ms": _goal(1e3 * med(t_track), "tracked_frame_ms"),
+        "tracked_frame_ms_cpu": 1e3 * med(c_track),
         "tracked_frames": len(t_track),
         "acquisition_ms": _goal(1e3 * med(t_acq), "acquisition_ms"),
+        "acquisition_ms_cpu": 1e3 * med(c_acq),
         "acquisition_found_fraction": found / max(1, frames),
         "kalman_step_us": _goal(_kalman_step_us(), "kalman_step_us"),
+        "kalman_step_us_cpu": _kalman_step_us(clock=cpu),
         "gmm_build_s": _goal(build_s, "gmm_build_s"),
         "gmm_build_frames": background_frames,
         "foreground_full_frame_ms": fg_ms,
@@ -119,6 +130,7 @@ def bench(frames: int = 60, background_frames: int = 100, seed: int = 0) -> dict
         "foreground_compensated_full_frame_ms": 1e3 * med(t_comp),
         "mog2_apply_ms": mog2_ms,
         "mog2_over_ours": _goal(mog2_ms / fg_ms, "mog2_over_ours"),
+        "load_average_1_5_15min": [round(v, 2) for v in load],
         "machine": platform.machine(),
         "python": platform.python_version(),
         "opencv": cv2.__version__,

@@ -140,6 +140,9 @@ class GainCompensated:
                 np.clip(np.ceil(hi), 0, 255).astype(np.uint8),
             )
         self.mean = np.ascontiguousarray(mean)
+        # A shadow darkens the table in whatever state its lamps are: the references are the
+        # darker and the brighter background state per value (the same where one state).
+        self.shadow_refs = _state_means(model)
         self.shape = model.shape
         self.max_shift = int(max_shift)
         self.shift = (0, 0)
@@ -196,23 +199,26 @@ class GainCompensated:
             cv2.transform(src, self._inverse, dst=dst)
         return self._scratch
 
-    def foreground(self, image: np.ndarray, region: Region | None = None) -> np.ndarray:
-        """0 background, 255 foreground, 127 shadow, inside ``region``."""
+    def foreground(
+        self, image: np.ndarray, region: Region | None = None, shadows: bool = True
+    ) -> np.ndarray:
+        """0 background, 255 foreground, 127 shadow (unless ``shadows`` is False: the
+        shadow test is most of the cost, and a flipper zone's test does not need it),
+        inside ``region``."""
         fixed = self.corrected(image, region)
         fg = self.model.foreground(fixed, region)
-        if self.shadows:
+        if self.shadows and shadows:
             r = clip_region(region, image.shape)
-            label_shadows(fg, crop(fixed, r), crop(self.mean, r), self.shadow_ratio,
-                          self.shadow_spread)  # fmt: skip
+            label_shadows(fg, fixed, self.shadow_refs, self.shadow_ratio, self.shadow_spread,
+                          origin=(r[0], r[1]))  # fmt: skip
         return fg
 
     def coarse(self, stride: int) -> _CoarseGain:
         from pipeline.vision.tracker import _Coarse
 
         s = np.s_[::stride, ::stride]
-        return _CoarseGain(
-            self, _Coarse(self.model, stride).model, np.ascontiguousarray(self.mean[s])
-        )
+        refs = [np.ascontiguousarray(m[s]) for m in self.shadow_refs]
+        return _CoarseGain(self, _Coarse(self.model, stride).model, refs)
 
 
 def _edge_samples(mean: np.ndarray, steady: np.ndarray, margin: int, n: int, seed: int):
@@ -277,26 +283,67 @@ def _lamp_intervals(gmm, slack: float):
     )
 
 
+def _state_means(model) -> list[np.ndarray]:
+    """The background colours a shadow can darken, (H, W, C) float32 each: a GMM's darker
+    and brighter background component per value (a lamp off and on; one array where no
+    value has two), else the model's mean."""
+    mean = np.ascontiguousarray(_model_mean(model))
+    m = getattr(model, "mixture", None)
+    if m is None:
+        return [mean]
+    second = m.weight[0] < model.background_ratio
+    if not second.any():
+        return [mean]
+    other = np.where(second, m.mean[1], m.mean[0]).astype(np.float32)
+    return [np.ascontiguousarray(np.minimum(mean, other)),
+            np.ascontiguousarray(np.maximum(mean, other))]  # fmt: skip
+
+
 def label_shadows(
     fg: np.ndarray,
     image: np.ndarray,
-    mean: np.ndarray,
+    mean,
     ratio: tuple[float, float] = (0.2, 0.98),
     spread: float = 0.12,
+    origin: tuple[int, int] = (0, 0),
 ) -> np.ndarray:
     """Relabel 127 the foreground pixels of ``fg`` (in place) where ``image`` is ``mean``
     uniformly darkened: each well-lit channel's ratio in ``ratio``, all within ``spread``
-    of each other, and no dark channel (whose ratio is noise) brighter than its mean."""
-    ys, xs = np.nonzero(fg)
-    if ys.size == 0:
+    of each other, and no dark channel (whose ratio is noise) brighter than its mean.
+
+    ``mean`` may be a list of references (a lamp's states): darkened like any one counts.
+    ``image`` and the references may be whole frames of which ``fg`` is the crop at
+    ``origin`` (x, y): only ``fg``'s foreground pixels are then read from them."""
+    refs = mean if isinstance(mean, list | tuple) else [mean]
+    pts = cv2.findNonZero(cv2.compare(fg, 255, cv2.CMP_EQ))
+    if pts is None:
         return fg
-    v = image[ys, xs].astype(np.float32)
-    m = mean[ys, xs]
+    pts = pts.reshape(-1, 2)
+    xs, ys = pts[:, 0], pts[:, 1]
+    c = image.shape[2]
+    # Flat pixel indices into the whole arrays: a gather of rows, far cheaper than 2-D
+    # fancy indexing of (H, W, C) views.
+    idx = (ys + origin[1]) * image.shape[1] + (xs + origin[0])
+    v = np.ascontiguousarray(image).reshape(-1, c).take(idx, axis=0).astype(np.float32)
+    shadow = np.zeros(idx.size, bool)
+    for ref in refs:
+        todo = np.flatnonzero(~shadow)
+        if todo.size == 0:
+            break
+        m = np.ascontiguousarray(ref).reshape(-1, c).take(idx[todo], axis=0)
+        shadow[todo] = _is_shadow(v[todo], m, ratio, spread)
+    fg[ys[shadow], xs[shadow]] = 127
+    return fg
+
+
+def _is_shadow(v: np.ndarray, m: np.ndarray, ratio, spread) -> np.ndarray:
+    """Per row of ``v`` (N, C) float32: whether it is ``m`` (N, C) uniformly darkened."""
+    n = v.shape[0]
     # Channel by channel on 1-D columns: numpy reduces (n, 3) arrays along axis 1 slowly.
-    shadow = np.ones(ys.size, bool)
-    any_lit = np.zeros(ys.size, bool)
-    hi = np.full(ys.size, -np.inf, np.float32)
-    lo = np.full(ys.size, np.inf, np.float32)
+    shadow = np.ones(n, bool)
+    any_lit = np.zeros(n, bool)
+    hi = np.full(n, -np.inf, np.float32)
+    lo = np.full(n, np.inf, np.float32)
     for c in range(v.shape[1]):
         vc, mc = v[:, c], m[:, c]
         lit = mc >= _SHADOW_LIT
@@ -305,21 +352,19 @@ def label_shadows(
         any_lit |= lit
         hi = np.where(lit, np.maximum(hi, q), hi)
         lo = np.where(lit, np.minimum(lo, q), lo)
-    shadow &= any_lit & (hi - lo <= spread)
-    fg[ys[shadow], xs[shadow]] = 127
-    return fg
+    return shadow & any_lit & (hi - lo <= spread)
 
 
 class _CoarseGain:
-    def __init__(self, parent: GainCompensated, coarse_model, mean: np.ndarray):
-        self.parent, self.model, self.mean = parent, coarse_model, mean
+    def __init__(self, parent: GainCompensated, coarse_model, refs: list[np.ndarray]):
+        self.parent, self.model, self.refs = parent, coarse_model, refs
 
     def foreground(self, image: np.ndarray, region: Region | None = None) -> np.ndarray:
         p = self.parent
         out = cv2.transform(image, p._inverse)
         fg = self.model.foreground(out, region)
         if p.shadows:
-            label_shadows(fg, out, self.mean, p.shadow_ratio, p.shadow_spread)
+            label_shadows(fg, out, self.refs, p.shadow_ratio, p.shadow_spread)
         return fg
 
 

@@ -133,7 +133,7 @@ def find_blobs(binary: np.ndarray, region: Region, min_area: float = 0.0) -> lis
     """Step 6: the outer contours of ``binary`` (a ``region`` crop), by Suzuki's method
     (``cv2.findContours``), as full-frame blobs of at least ``min_area`` px^2."""
     contours, _ = cv2.findContours(
-        binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(region[0], region[1])
+        binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(region[0], region[1])
     )
     blobs = []
     for c in contours:
@@ -350,6 +350,131 @@ def refine_centroid(
         if done:
             break
     return cu + x0, cv + y0
+
+
+def fit_circle(
+    points: np.ndarray,
+    centre: tuple[float, float],
+    radius: float,
+    tol: float,
+    radius_range: tuple[float, float] = (0.8, 1.25),
+    iterations: int = 6,
+    min_arc: float = 0.0,
+) -> tuple[float, float] | None:
+    """Step 10's centre from the ball's outline: the circle through the outline ``points``
+    (N, 2, full-frame px) that lie within ``tol`` px of it, refitted ``iterations`` times
+    from ``centre`` and ``radius`` (least squares, Kasa's linear fit). None when too few
+    points fit (under ``min_arc`` of the circumference, the outline being one point per
+    px) or the radius leaves ``radius_range`` times ``radius``.
+
+    A chrome ball's rim mirrors the nearby playfield darkened, which the shadow test takes
+    for the ball's shadow, and a shadow over a lamp can pass for the ball: both bend the
+    blob's outline, in and out, along an arc. The silhouette is a circle (a capsule when
+    blurred, which a circle fit centres all the same), so the outline points off the circle
+    are dropped and the centre is the circle's, not the bent blob's."""
+    fit = _fit_circle(points, centre, radius, tol, radius_range, iterations, min_arc)
+    return None if fit is None else fit[:2]
+
+
+def _fit_circle(points, centre, radius, tol, radius_range=(0.8, 1.25), iterations=6, min_arc=0.0):
+    """:func:`fit_circle`'s fit as (u, v, outline points on the circle), or None."""
+    pts = np.asarray(points, np.float64).reshape(-1, 2)
+    if len(pts) < 8:
+        return None
+    cu, cv = centre
+    r = radius
+    x, y = pts[:, 0] - cu, pts[:, 1] - cv  # relative to the start: well conditioned
+    keep = None
+    for k in range(iterations):
+        d = np.hypot(x - (cu - centre[0]), y - (cv - centre[1])) - r
+        # Wide first, to reach the circle from a start pixels off; then tight, so that the
+        # ends of a bent stretch of the outline near the circle do not pull it.
+        new = np.abs(d) <= (tol if k < 2 else max(0.5 * tol, 1.0))
+        if new.sum() < 8:
+            return None
+        if k > 2 and np.array_equal(new, keep):
+            break
+        keep = new
+        xs, ys = x[keep], y[keep]
+        a = np.column_stack([xs, ys, np.ones(xs.size)])
+        try:  # the normal equations: 3x3, well conditioned around the start
+            sol = np.linalg.solve(a.T @ a, a.T @ (xs * xs + ys * ys))
+        except np.linalg.LinAlgError:
+            return None
+        ou, ov = 0.5 * sol[0], 0.5 * sol[1]
+        r = math.sqrt(max(sol[2] + ou * ou + ov * ov, 0.0))
+        cu, cv = centre[0] + ou, centre[1] + ov
+    if not radius_range[0] * radius <= r <= radius_range[1] * radius:
+        return None
+    if keep.sum() < min_arc * 2.0 * math.pi * radius:
+        return None
+    return cu, cv, int(keep.sum())
+
+
+def ball_in_merged(
+    binary: np.ndarray,
+    region: Region,
+    blobs: list[Blob],
+    radius_px: float,
+    near: tuple[float, float] | None,
+    tol: float,
+    min_arc: float = 0.45,
+    core: tuple[float, float] = (0.7, 1.4),
+    max_starts: int = 4,
+) -> Blob | None:
+    """Step 10 for a ball touching something (a raised bat, a bumper's skirt, a lit lamp's
+    halo): one blob too big for :func:`is_ball` that holds a disc of about the ball's
+    radius. Disc centres are where the blob's distance to its outside peaks locally (at
+    least ``core[0]`` times the radius: a bat is narrower); from up to ``max_starts`` of
+    them, nearest ``near`` first, a circle is fitted to the blob's outline
+    (:func:`fit_circle`, over at least ``min_arc`` of the circumference), and the one the
+    outline follows most is the ball. Of several blobs, the ball nearest ``near``. ``binary`` is the
+    ``region`` crop after step 5."""
+    expected = math.pi * radius_px * radius_px
+    big = [b for b in blobs if b.area > 0.8 * expected]
+    if not big:
+        return None
+    dist = cv2.distanceTransform(binary, cv2.DIST_L2, cv2.DIST_MASK_5)
+    x0, y0 = region[0], region[1]
+    found = []
+    for b in big:
+        bx, by, bw, bh = b.box
+        sub = dist[by - y0 : by - y0 + bh, bx - x0 : bx - x0 + bw].copy()
+        inside = np.zeros(sub.shape, np.uint8)
+        cv2.drawContours(inside, [b.contour], -1, 255, -1, offset=(-bx, -by))
+        sub[inside == 0] = 0
+        peak = float(sub.max())
+        if peak < core[0] * radius_px or (near is None and peak > core[1] * radius_px):
+            continue  # (near the expected place, a disc beside a bigger blob counts too)
+        # Disc centres: the distance's local maxima of at least core[0] r; tried nearest to
+        # where the ball should be first (a few), the fit the outline follows most wins.
+        peaks = (sub >= core[0] * radius_px) & (sub >= cv2.dilate(sub, np.ones((5, 5), np.uint8)))
+        ys, xs = np.nonzero(peaks)
+        if near is not None:
+            order = np.argsort((xs + bx - near[0]) ** 2 + (ys + by - near[1]) ** 2)
+        else:
+            order = np.argsort(-sub[ys, xs])
+        best, support = None, 0
+        tried: list[tuple[float, float]] = []
+        for k in order:
+            start = (float(xs[k] + bx), float(ys[k] + by))
+            if any(math.dist(start, t) < 0.5 * radius_px for t in tried):
+                continue  # the same disc
+            tried.append(start)
+            fit = _fit_circle(b.contour, start, radius_px, tol, min_arc=min_arc)
+            if fit is not None and fit[2] > support:
+                best, support = fit[:2], fit[2]
+            if len(tried) >= max_starts:
+                break
+        uv = best
+        if uv is None:
+            continue
+        found.append(Blob(expected, b.box, uv, b.contour, (2 * radius_px, 2 * radius_px)))
+    if not found:
+        return None
+    if near is None:
+        return found[0]
+    return min(found, key=lambda b: math.dist(b.centroid, near))
 
 
 def centroid_to_playfield(uv: tuple[float, float], mapping) -> tuple[float, float] | None:

@@ -9,7 +9,13 @@ Per frame (steps in :mod:`pipeline.vision.steps`):
     in the whole frame (9b): a coarse pass over every ``acquire_stride``-th pixel finds the
     candidates, each is then confirmed at full resolution in a square around it;
 1-6, 4 and 10 in the search square: the same steps with the dynamic mask too, then the ball
-    blob by area and box, its centroid undistorted and mapped to the playfield.
+    blob by area and box, its centre (the circle its outline follows: a chrome rim that
+    mirrors the table reads as shadow and bites the blob) undistorted and mapped to the
+    playfield. A ball touching a bat, a bumper or a lamp's halo is found by its disc in the
+    merged blob, while it is being tracked.
+
+A "ball" that the whole-frame search found and that then does not move is a ball-like part
+of the table (seen while the ball is in a ramp): it is masked until its entry expires.
 
 The dynamic mask (step 4) follows the thesis' rules: (a) blobs found beside the ball (not
 the ball, not a flipper) are masked from the next frame on; (b) when the ball is not found
@@ -36,6 +42,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from pipeline.camera.frame import Frame
 from pipeline.vision import steps
 from pipeline.vision.background import FrameError, _check_frame, _IntervalBackground
+from pipeline.vision.illumination import GainCompensated
 from pipeline.vision.steps import Blob, FlipperShape, Region
 
 Range = tuple[float, float]
@@ -56,6 +63,7 @@ class TrackerParams(BaseModel):
     flipper_area: Range = (0.5, 1.4)  # step 7: x the area the raised bat uncovers
     flipper_box: Range = (0.7, 1.3)  # step 7: x its box's long side
     flipper_grow: int = Field(3, ge=0)  # step 8: px masked around each bat for blur
+    flipper_shadows: bool = False  # steps 1-2 in the flipper zones: label shadows too
     search_diameters: float = Field(3.5, gt=1)  # step 9a: square side in ball diameters
     search_speed_gain: float = Field(2.0, ge=0)  # and + this x the px moved per frame
     acquire_stride: int = Field(4, ge=1, le=16)  # step 9b: coarse pass over every n-th px
@@ -72,6 +80,11 @@ class TrackerParams(BaseModel):
     max_coast_frames: int = Field(3, ge=0)  # frames the last position is kept when missed
     max_jump_diameters: float = Field(12.0, gt=0)  # while coasting: no farther candidates
     refine: bool = True  # step 10: centroid of the foreground within a ball radius
+    circle_fit: bool = True  # step 10: then the centre of the circle the outline follows
+    circle_tol: float = Field(0.1, gt=0)  # outline points within this x r of it count
+    max_merged_frames: int = Field(10, ge=0)  # ball found merged with a blob: frames in a row
+    static_frames: int = Field(3, ge=1)  # an acquired "ball" still this many frames: masked
+    static_radius: float = Field(0.15, gt=0)  # still: within this x r of where it was found
 
 
 @dataclass
@@ -187,22 +200,32 @@ class DynamicMask:
         self.ttl = int(ttl)
         self.allowed = np.full(shape, 255, np.uint8)
         self.entries: list[tuple[Region, int]] = []  # (box, frame it was added)
+        # Boxes of ball-like parts of the table (BallTracker._check_static): rule 4(b) does
+        # not unmask them, only expiry does, or the whole-frame search would take them again.
+        self.sticky: list[tuple[Region, int]] = []
+        self.sticky_allowed = np.full(shape, 255, np.uint8)  # 255 outside the sticky boxes
 
     def __len__(self) -> int:
-        return len(self.entries)
+        return len(self.entries) + len(self.sticky)
 
     def _redraw(self) -> None:
         self.allowed.fill(255)
-        for (x, y, w, h), _ in self.entries:
+        self.sticky_allowed.fill(255)
+        for (x, y, w, h), _ in self.entries + self.sticky:
             self.allowed[y : y + h, x : x + w] = 0
+        for (x, y, w, h), _ in self.sticky:
+            self.sticky_allowed[y : y + h, x : x + w] = 0
 
-    def add(self, box: Region, frame: int) -> None:
-        """Rule 4(a): mask ``box`` (clipped to the image) from now on."""
+    def add(self, box: Region, frame: int, sticky: bool = False) -> None:
+        """Rule 4(a): mask ``box`` (clipped to the image) from now on; a ``sticky`` box
+        only expires."""
         box = steps.clip_region(box, self.shape)
         if box[2] and box[3]:
-            self.entries.append((box, frame))
+            (self.sticky if sticky else self.entries).append((box, frame))
             x, y, w, h = box
             self.allowed[y : y + h, x : x + w] = 0
+            if sticky:
+                self.sticky_allowed[y : y + h, x : x + w] = 0
 
     def remove_at(self, point: tuple[float, float]) -> int:
         """Rule 4(b): unmask every entry that holds ``point``; returns how many."""
@@ -229,8 +252,9 @@ class DynamicMask:
     def expire(self, frame: int) -> None:
         """Drop the entries older than ``ttl`` frames."""
         keep = [e for e in self.entries if frame - e[1] < self.ttl]
-        if len(keep) != len(self.entries):
-            self.entries = keep
+        sticky = [e for e in self.sticky if frame - e[1] < self.ttl]
+        if len(keep) != len(self.entries) or len(sticky) != len(self.sticky):
+            self.entries, self.sticky = keep, sticky
             self._redraw()
 
     def covers(self, region: Region) -> bool:
@@ -238,12 +262,14 @@ class DynamicMask:
         x, y, w, h = region
         return any(
             bx < x + w and x < bx + bw and by < y + h and y < by + bh
-            for (bx, by, bw, bh), _ in self.entries
+            for (bx, by, bw, bh), _ in self.entries + self.sticky
         )
 
     def clear(self) -> None:
         self.entries = []
+        self.sticky = []
         self.allowed.fill(255)
+        self.sticky_allowed.fill(255)
 
 
 class _Coarse:
@@ -319,6 +345,10 @@ class BallTracker:
         self.last_uv: tuple[float, float] | None = None
         self.velocity_uv: tuple[float, float] | None = None
         self.missed = 0
+        self.merged_run = 0  # detections in a row found merged with another blob
+        self.acquired: tuple[float, float] | None = None  # where an acquired track began
+        self.still = 0  # frames since then that it has not moved
+        self._merged = False
         self.dynamic.clear()
 
     @property
@@ -334,9 +364,13 @@ class BallTracker:
         return self._flipper_masks[key]
 
     # --- the pipeline --------------------------------------------------------------------
-    def _binary(self, image: np.ndarray, region: Region) -> np.ndarray:
-        """Steps 1-3 on ``region``: foreground, black and white, fixed mask."""
-        fg = steps.subtract_background(self.model, image, region)
+    def _binary(self, image: np.ndarray, region: Region, shadows: bool = True) -> np.ndarray:
+        """Steps 1-3 on ``region``: foreground, black and white, fixed mask. ``shadows``
+        False skips a GI-compensated model's shadow labelling."""
+        if not shadows and isinstance(self.model, GainCompensated):
+            fg = self.model.foreground(image, region, shadows=False)
+        else:
+            fg = steps.subtract_background(self.model, image, region)
         out = steps.threshold(fg, self.p.threshold, self.p.vote)
         return steps.apply_mask(out, self.geo.fixed_mask, region)
 
@@ -345,7 +379,9 @@ class BallTracker:
         up = {}
         for shape in self.geo.flippers:
             region = shape.region
-            binary = self._binary(image, region)
+            # No shadow test: a raised bat uncovers its whole zone, which a passing ball's
+            # shadow (a disc beside the ball) does not fill.
+            binary = self._binary(image, region, shadows=self.p.flipper_shadows)
             cv2.bitwise_and(binary, shape.zone, dst=binary)
             binary = steps.close_gaps(binary, self.p.kernel)
             blobs = steps.find_blobs(binary, region, self.p.min_blob_area)
@@ -355,9 +391,12 @@ class BallTracker:
         return up
 
     def _search(
-        self, image: np.ndarray, region: Region, fmask, near
+        self, image: np.ndarray, region: Region, fmask, near, allow_merged: bool = False
     ) -> tuple[Blob | None, list[Blob], Region]:
         """Steps 1-6, 4, 8 and 10 in ``region``; rule 4(b) when the ball is not there.
+        With ``allow_merged`` (a ball tracked up to the last frame) also a ball that touches
+        another blob (:func:`steps.ball_in_merged`): a bumper's cap is a disc too, so a
+        lost ball is never looked for that way.
 
         Returns (ball, the other blobs, region)."""
         p = self.p
@@ -365,6 +404,8 @@ class BallTracker:
         if fmask is not None:
             steps.apply_mask(binary, fmask, region)
         masked = self.dynamic.covers(region)
+        if masked and self.dynamic.sticky:
+            steps.apply_mask(binary, self.dynamic.sticky_allowed, region)  # never unmasked
         before = binary.copy() if masked else None
         if masked:
             steps.apply_mask(binary, self.dynamic.allowed, region)
@@ -392,11 +433,34 @@ class BallTracker:
                 binary = steps.close_gaps(binary, p.kernel)
                 blobs = steps.find_blobs(binary, region, p.min_blob_area)
                 ball = steps.pick_ball(blobs, self.radius, near, p.ball_area, p.ball_box)
-        others = [b for b in blobs if b is not ball]
+        tol = max(1.5, p.circle_tol * self.radius)
+        fitted = None
         if ball is not None and p.refine:
             grid = hidden if ball_from_hidden else binary
             uv = steps.refine_centroid(grid, region, ball.centroid, self.radius)
-            ball = dataclasses.replace(ball, centroid=uv)
+            if p.circle_fit:
+                fitted = steps.fit_circle(ball.contour, uv, self.radius, tol, min_arc=0.3)
+            ball = dataclasses.replace(ball, centroid=fitted or uv)
+        self._merged = False
+        if allow_merged and p.circle_fit and (ball is None or fitted is None):
+            # The ball touching a bat, a bumper or a lit halo: in one blob too big for a
+            # ball, or cut by the raised bat's mask (a ball rolling over the bat's rest
+            # place): look for its disc in the blobs, then without the flipper mask.
+            merged = steps.ball_in_merged(binary, region, blobs, self.radius, near, tol)
+            if merged is None and fmask is not None and steps.crop(fmask, region).min() == 0:
+                raw = self._binary(image, region)
+                if masked:
+                    steps.apply_mask(raw, self.dynamic.allowed, region)
+                raw = steps.close_gaps(raw, p.kernel)
+                merged = steps.ball_in_merged(
+                    raw, region, steps.find_blobs(raw, region, p.min_blob_area), self.radius,
+                    near, tol,
+                )  # fmt: skip
+            if merged is not None:
+                blobs = [b for b in blobs if not _overlaps(b.box, merged.box)]
+                ball = merged
+                self._merged = True
+        others = [b for b in blobs if b is not ball]
         return ball, others, region
 
     def _square(self, speed: float = 0.0) -> int:
@@ -494,17 +558,26 @@ class BallTracker:
         others: list[Blob] = []
         region = None
         near = None
+        self._merged = False
         if self.last_uv is not None:
             vel = self.velocity_uv or (0.0, 0.0)
             near = (self.last_uv[0] + vel[0], self.last_uv[1] + vel[1])
             side = self._square(math.hypot(*vel))
             region = steps.search_region(self.last_uv, side, self.shape, vel)
             if region is not None:
-                ball, others, region = self._search(image, region, fmask, near)
+                allow = self.missed == 0 and self.merged_run < self.p.max_merged_frames
+                ball, others, region = self._search(image, region, fmask, near, allow)
+        merged = self._merged and ball is not None
         if ball is None and (self.last_uv is None or self.p.reacquire_same_frame):
             ball, others, acq_region = self._acquire(image, fmask, near)
+            merged = False
             region = acq_region if ball is not None else None
+            if ball is not None:
+                self.acquired, self.still = ball.centroid, 0
+        elif ball is not None and self.acquired is not None:
+            ball = self._check_static(ball)
         self._mask_others(others, ball)
+        self.merged_run = self.merged_run + 1 if merged else 0
         det = self._result(ball, up, region)
         if self.debug_dir is not None:
             from pipeline.vision.debug import write_debug_frame
@@ -512,6 +585,26 @@ class BallTracker:
             write_debug_frame(self.debug_dir, self.frame_index, image, self, det, others)
         self.frame_index += 1
         return det
+
+    def _check_static(self, ball: Blob) -> Blob | None:
+        """A track found by the whole-frame search that has not moved for ``static_frames``
+        frames is a ball-like part of the table (a lamp insert, a bumper's cap seen while the
+        ball is in a ramp), not the ball: its box is masked until the entry expires (rule 4(b)
+        does not unmask it) and the track dropped. A track that moves is the
+        ball: it is not checked again until the next whole-frame search."""
+        if math.dist(ball.centroid, self.acquired) >= self.p.static_radius * self.radius:
+            self.acquired = None
+            return ball
+        self.still += 1
+        if self.still < self.p.static_frames:
+            return ball
+        x, y, w, h = ball.box
+        g = self.p.mask_grow
+        self.dynamic.add((x - g, y - g, w + 2 * g, h + 2 * g), self.frame_index, sticky=True)
+        self.acquired = None
+        self.last_uv = self.velocity_uv = None
+        self.missed = self.p.max_coast_frames
+        return None
 
     def _lose(self) -> None:
         self.missed += 1

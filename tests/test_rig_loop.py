@@ -294,7 +294,11 @@ def test_bench_runs_and_reports(tmp_path):
     r = bench.bench(seconds=0.5, frames=8, passes=1)
     assert r["image_shape"][:2] in ([1140, 2048], [0, 0])
     assert set(r["process_latency_us"]) == set(LATENCY_FIELDS)
-    assert r["threaded"]["frames"] == r["threaded"]["expected_frames"] == 59
+    th = r["threaded"]
+    # Whether a busy machine keeps up at 118 fps is the bench's figure, not this test's: here
+    # every replayed frame is either processed or counted as a queue overflow.
+    assert th["expected_frames"] == 59
+    assert th["frames"] + th["queue_overflow"] == th["expected_frames"]
 
 
 def test_sim_actuator_press_release_cancel_and_close():

@@ -11,7 +11,6 @@ Writes ``datasets/background/model.npz`` (the GMM), ``datasets/background/averag
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from collections.abc import Sequence
@@ -25,6 +24,7 @@ from pipeline.io import write_json
 from pipeline.params import load_section
 from pipeline.vision.background import AveragingBackground, GMMBackground
 from pipeline.vision.illumination import GainCompensated, normalise_frames
+from stages._cli import stage_main
 
 MODEL_PATH = Path("datasets/background/model.npz")
 AVERAGING_PATH = Path("datasets/background/averaging.npz")
@@ -101,22 +101,19 @@ def run(p: BackgroundParams, cam: SyntheticCameraParams, root: Path) -> dict:
     return metrics
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="stages.background", description=__doc__.splitlines()[0])
-    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--root", type=Path, default=Path("."))
-    args = ap.parse_args(argv)
-    try:
-        metrics = run(*load_params(args.params), args.root)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+def _print(metrics: dict) -> None:
     print(
         f"background: GMM of {metrics['frames']} frames {metrics['width']}x{metrics['height']} "
         f"in {metrics['fit_s']:.1f} s; empty-frame foreground "
         f"{metrics['empty_frame_foreground_fraction']['gmm']:.3%}"
     )
-    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: ``python -m stages.background [--params FILE] [--root DIR]``."""
+    return stage_main(
+        "background", __doc__, argv, lambda a: run(*load_params(a.params), a.root), _print
+    )
 
 
 if __name__ == "__main__":

@@ -18,7 +18,6 @@ every shot's seed derives from ``collect.seed``, its start, split and index.
 
 from __future__ import annotations
 
-import argparse
 import functools
 import math
 import sys
@@ -42,6 +41,7 @@ from pipeline.shots.schema import SHOTS, SPLITS, STARTS, TRACKS, table
 from pipeline.sim.parallel import run_parallel
 from rig.loop import LATENCY_FIELDS, latency_percentiles, run_sim_shot
 from rig.perception import build_tracker_path, reseed_renderer
+from stages._cli import stage_main
 
 SHOTS_PATH = Path("datasets/shots/shots.parquet")
 TRACKS_PATH = Path("datasets/shots/tracks.parquet")
@@ -262,26 +262,23 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: ``python -m stages.collect [--params FILE] [--root DIR] [-j N]``."""
-    ap = argparse.ArgumentParser(prog="stages.collect", description=__doc__.splitlines()[0])
-    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--root", type=Path, default=Path("."), help="where the outputs go")
-    ap.add_argument(
-        "-j", "--processes", type=int, default=None, help="worker processes (default: params)"
+    return stage_main(
+        "collect",
+        __doc__,
+        argv,
+        lambda a: run(a.params, a.root, a.processes, progress=not a.no_progress),
+        _print,
+        processes=True,
     )
-    ap.add_argument("--no-progress", action="store_true")
-    args = ap.parse_args(argv)
-    try:
-        m = run(args.params, args.root, args.processes, progress=not args.no_progress)
-    except ValueError as e:
-        print(f"collect: {e}", file=sys.stderr)
-        return 2
+
+
+def _print(m: dict) -> None:
     tot = m["latency_us"]["total_us"]
     print(
         f"collect: {m['shots']} shots ({sum(m['no_flip'].values())} without a flip), "
         f"{m['frames']} frames, {m['dropped_frames']} dropped, loop latency p50 "
         f"{tot['p50']:.0f} us p99 {tot['p99']:.0f} us, {m['wall_s']:.1f} s"
     )
-    return 0
 
 
 if __name__ == "__main__":

@@ -20,7 +20,6 @@ the worker count. Writes ``datasets/evaluation/shots.parquet`` (one row per shot
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
@@ -49,6 +48,7 @@ from pipeline.params import load_section
 from pipeline.shots.labels import LabelParams
 from pipeline.shots.schema import STARTS
 from pipeline.sim.parallel import run_parallel
+from stages._cli import stage_main
 from stages.collect import CollectParams
 from stages.train import TrainParams
 
@@ -238,19 +238,17 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: ``python -m stages.evaluate [--params FILE] [--root DIR] [-j N]``."""
-    ap = argparse.ArgumentParser(prog="stages.evaluate", description=__doc__.splitlines()[0])
-    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--root", type=Path, default=Path("."), help="where inputs and outputs are")
-    ap.add_argument(
-        "-j", "--processes", type=int, default=None, help="worker processes (default: params)"
+    return stage_main(
+        "evaluate",
+        __doc__,
+        argv,
+        lambda a: run(a.params, a.root, a.processes, progress=not a.no_progress),
+        _print,
+        processes=True,
     )
-    ap.add_argument("--no-progress", action="store_true")
-    args = ap.parse_args(argv)
-    try:
-        m = run(args.params, args.root, args.processes, progress=not args.no_progress)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"evaluate: {e}", file=sys.stderr)
-        return 2
+
+
+def _print(m: dict) -> None:
     for trial, cnt in m["counts"].items():
         rate = cnt["hit_rate"]
         print(
@@ -260,7 +258,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     lat = m["decision_latency_us"]
     if lat["p50"] is not None:
         print(f"evaluate: decision latency p50 {lat['p50']:.0f} us, p99 {lat['p99']:.0f} us")
-    return 0
 
 
 if __name__ == "__main__":

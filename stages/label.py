@@ -8,7 +8,6 @@ marked "launch") and ``reports/metrics/label.json`` (counts per flag reason).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections.abc import Sequence
@@ -22,6 +21,7 @@ from pipeline.params import load_section
 from pipeline.playfield import load_playfield
 from pipeline.shots.labels import LabelParams, label_shots
 from pipeline.shots.schema import SHOTS, TRACKS, table
+from stages._cli import stage_main
 
 SHOTS_IN = Path("datasets/shots/shots.parquet")
 TRACKS_IN = Path("datasets/shots/tracks.parquet")
@@ -55,18 +55,14 @@ def run(p: LabelParams, root: Path) -> dict:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="stages.label", description=__doc__.splitlines()[0])
-    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--root", type=Path, default=Path("."))
-    args = ap.parse_args(argv)
-    try:
-        p = load_section(args.params, "label", LabelParams)
-        metrics = run(p, args.root)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps({k: v for k, v in metrics.items() if k != "params"}, indent=1))
-    return 0
+    """Command line: ``python -m stages.label [--params FILE] [--root DIR]``."""
+    return stage_main(
+        "label",
+        __doc__,
+        argv,
+        lambda a: run(load_section(a.params, "label", LabelParams), a.root),
+        lambda m: print(json.dumps({k: v for k, v in m.items() if k != "params"}, indent=1)),
+    )
 
 
 if __name__ == "__main__":

@@ -10,7 +10,6 @@ from which the report draws the scatter coloured by beta1.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections.abc import Sequence
@@ -23,6 +22,7 @@ from pipeline.io import atomic_write, write_json
 from pipeline.models.pca import fit_pca, project
 from pipeline.params import load_section
 from pipeline.shots.labels import Z_COLUMNS, arrays, labelled
+from stages._cli import stage_main
 
 SHOTS_IN = Path("datasets/labels/shots.parquet")
 POINTS = Path("datasets/pca/points.parquet")
@@ -65,25 +65,15 @@ def run(p: PCAParams, root: Path) -> dict:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="stages.pca", description=__doc__.splitlines()[0])
-    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--root", type=Path, default=Path("."))
-    args = ap.parse_args(argv)
-    try:
-        metrics = run(load_section(args.params, "pca", PCAParams), args.root)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(
-        json.dumps(
-            {
-                k: metrics[k]
-                for k in ("shots", "explained_variance_ratio", "explained_variance_total")
-            },
-            indent=1,
-        )
+    """Command line: ``python -m stages.pca [--params FILE] [--root DIR]``."""
+    keys = ("shots", "explained_variance_ratio", "explained_variance_total")
+    return stage_main(
+        "pca",
+        __doc__,
+        argv,
+        lambda a: run(load_section(a.params, "pca", PCAParams), a.root),
+        lambda m: print(json.dumps({k: m[k] for k in keys}, indent=1)),
     )
-    return 0
 
 
 if __name__ == "__main__":

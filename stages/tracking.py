@@ -11,7 +11,6 @@ MOG2; a Kalman filter per method filters the positions. Reads params ``tracking`
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from collections.abc import Sequence
@@ -40,6 +39,7 @@ from pipeline.vision.evaluate import (
 from pipeline.vision.illumination import GainCompensated
 from pipeline.vision.peers import MOG2Background
 from pipeline.vision.tracker import TrackerParams
+from stages._cli import stage_main
 from stages.background import AVERAGING_PATH, MODEL_PATH, BackgroundParams
 
 FRAMES_PATH = Path("datasets/tracking/frames.parquet")
@@ -188,15 +188,13 @@ def _threads_for_mog2(runs: list[MethodRun], threads: int) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="stages.tracking", description=__doc__.splitlines()[0])
-    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--root", type=Path, default=Path("."))
-    args = ap.parse_args(argv)
-    try:
-        summary = run(*load_params(args.params), args.root)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    """Command line: ``python -m stages.tracking [--params FILE] [--root DIR]``."""
+    return stage_main(
+        "tracking", __doc__, argv, lambda a: run(*load_params(a.params), a.root), _print
+    )
+
+
+def _print(summary: dict) -> None:
     for name, m in summary.items():
         if name == "sequence":
             continue
@@ -205,7 +203,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{m['centroid_rms_px'] or float('nan'):.2f} px, false {m['false_detection_pct']:.2f}%,"
             f" flippers {m['flipper_accuracy']:.2%}"
         )
-    return 0
 
 
 if __name__ == "__main__":

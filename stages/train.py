@@ -13,7 +13,6 @@ training-set size; the evaluation calls it for hit rate versus 30, 60 and 120 sh
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections.abc import Sequence
@@ -26,6 +25,7 @@ from pipeline.io import write_json
 from pipeline.models.training import scores, subsample, train_all
 from pipeline.params import load_section
 from pipeline.shots.labels import labelled
+from stages._cli import stage_main
 
 SHOTS_IN = Path("datasets/labels/shots.parquet")
 BEST_IN = Path("datasets/tune/best.json")
@@ -71,17 +71,14 @@ def run(p: TrainParams, root: Path) -> dict:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="stages.train", description=__doc__.splitlines()[0])
-    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--root", type=Path, default=Path("."))
-    args = ap.parse_args(argv)
-    try:
-        metrics = run(load_section(args.params, "train", TrainParams), args.root)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps(metrics, indent=1, default=str))
-    return 0
+    """Command line: ``python -m stages.train [--params FILE] [--root DIR]``."""
+    return stage_main(
+        "train",
+        __doc__,
+        argv,
+        lambda a: run(load_section(a.params, "train", TrainParams), a.root),
+        lambda m: print(json.dumps(m, indent=1, default=str)),
+    )
 
 
 if __name__ == "__main__":

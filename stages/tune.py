@@ -15,7 +15,6 @@ polynomial: 5}`` with ``mlp_epochs: 1500``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections.abc import Sequence
@@ -28,6 +27,7 @@ from pipeline.io import write_json
 from pipeline.models.tuning import tune
 from pipeline.params import load_section
 from pipeline.shots.labels import arrays, labelled
+from stages._cli import stage_main
 
 SHOTS_IN = Path("datasets/labels/shots.parquet")
 BEST = Path("datasets/tune/best.json")
@@ -92,17 +92,14 @@ def run(p: TuneParams, root: Path) -> dict:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="stages.tune", description=__doc__.splitlines()[0])
-    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--root", type=Path, default=Path("."))
-    args = ap.parse_args(argv)
-    try:
-        metrics = run(load_section(args.params, "tune", TuneParams), args.root)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps(metrics, indent=1, default=str))
-    return 0
+    """Command line: ``python -m stages.tune [--params FILE] [--root DIR]``."""
+    return stage_main(
+        "tune",
+        __doc__,
+        argv,
+        lambda a: run(load_section(a.params, "tune", TuneParams), a.root),
+        lambda m: print(json.dumps(m, indent=1, default=str)),
+    )
 
 
 if __name__ == "__main__":

@@ -195,9 +195,27 @@ def _in_range(f: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 def _bounds(centre: np.ndarray, half_width: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """int16 [lower, upper] holding exactly the integers v with |v - centre| <= half_width."""
-    lower = np.clip(np.ceil(centre - half_width), 0, 255).astype(np.int16)
-    upper = np.clip(np.floor(centre + half_width), 0, 255).astype(np.int16)
+    return _integer_interval(centre - half_width, centre + half_width)
+
+
+def _integer_interval(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """int16 [lower, upper]: the uint8 values v with lo <= v <= hi."""
+    lower = np.clip(np.ceil(lo), 0, 255).astype(np.int16)
+    upper = np.clip(np.floor(hi), 0, 255).astype(np.int16)
     return lower, upper
+
+
+def _two_state_intervals(lo_a, hi_a, lo_b, hi_b, second):
+    """(lower, upper, gap_lower, gap_upper) of a pixel whose background is component a's
+    interval, or where ``second`` both components' (their hull less the integers strictly
+    between them when they are disjoint; gap 255 > 0 where there is none)."""
+    lower = np.where(second, np.minimum(lo_a, lo_b), lo_a)
+    upper = np.where(second, np.maximum(hi_a, hi_b), hi_a)
+    a_first = hi_a < lo_b
+    gap_lo = np.where(a_first, hi_a + 1, hi_b + 1)
+    gap_hi = np.where(a_first, lo_b - 1, lo_a - 1)
+    has_gap = second & (gap_lo <= gap_hi)
+    return lower, upper, np.where(has_gap, gap_lo, 255), np.where(has_gap, gap_hi, 0)
 
 
 class _IntervalBackground:
@@ -358,14 +376,7 @@ class GMMBackground(_IntervalBackground):
         lo_a, hi_a = _bounds(m.mean[0], self.k_sigma * m.sigma[0])
         lo_b, hi_b = _bounds(m.mean[1], self.k_sigma * m.sigma[1])
         second = m.weight[0] < self.background_ratio
-        lower = np.where(second, np.minimum(lo_a, lo_b), lo_a)
-        upper = np.where(second, np.maximum(hi_a, hi_b), hi_a)
-        # Integers strictly between two disjoint intervals; lower 255 > upper 0 where none.
-        a_first = hi_a < lo_b
-        gap_lo = np.where(a_first, hi_a + 1, hi_b + 1)
-        gap_hi = np.where(a_first, lo_b - 1, lo_a - 1)
-        has_gap = second & (gap_lo <= gap_hi)
-        super().__init__(lower, upper, np.where(has_gap, gap_lo, 255), np.where(has_gap, gap_hi, 0))
+        super().__init__(*_two_state_intervals(lo_a, hi_a, lo_b, hi_b, second))
 
     @property
     def mean(self) -> np.ndarray:

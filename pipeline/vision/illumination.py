@@ -16,6 +16,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from pipeline.vision.background import (
+    _integer_interval,
+    _IntervalBackground,
+    _two_state_intervals,
+)
 from pipeline.vision.steps import Region, clip_region, crop
 
 # Pixels darker than this carry too little signal for a ratio; brighter ones may clip.
@@ -113,8 +118,6 @@ class GainCompensated:
         shadow_spread: float = 0.12,
         max_shift: int = 2,
     ):
-        from pipeline.vision.background import _IntervalBackground
-
         mean = _model_mean(model)
         lower, upper = model.lower.astype(np.float32), model.upper.astype(np.float32)
         if hasattr(model, "mixture"):
@@ -259,28 +262,18 @@ def _lamp_intervals(gmm, slack: float):
     is divided out its lit state moves by up to that fraction of the lamp's brightness."""
     m = gmm.mixture
     k = gmm.k_sigma
-    lo_a, hi_a = m.mean[0] - k * m.sigma[0], m.mean[0] + k * m.sigma[0]
-    lo_b, hi_b = m.mean[1] - k * m.sigma[1], m.mean[1] + k * m.sigma[1]
     widen = slack * np.abs(m.mean[1] - m.mean[0])
     a_lit = m.mean[0] > m.mean[1]
-    lo_a, hi_a = np.where(a_lit, lo_a - widen, lo_a), np.where(a_lit, hi_a + widen, hi_a)
-    lo_b, hi_b = np.where(a_lit, lo_b, lo_b - widen), np.where(a_lit, hi_b, hi_b + widen)
-    rnd = lambda lo, hi: (np.clip(np.ceil(lo), 0, 255), np.clip(np.floor(hi), 0, 255))  # noqa: E731
-    lo_a, hi_a = rnd(lo_a, hi_a)
-    lo_b, hi_b = rnd(lo_b, hi_b)
-    second = m.weight[0] < gmm.background_ratio
-    lower = np.where(second, np.minimum(lo_a, lo_b), lo_a)
-    upper = np.where(second, np.maximum(hi_a, hi_b), hi_a)
-    a_first = hi_a < lo_b
-    gap_lo = np.where(a_first, hi_a + 1, hi_b + 1)
-    gap_hi = np.where(a_first, lo_b - 1, lo_a - 1)
-    has_gap = second & (gap_lo <= gap_hi)
-    return (
-        lower.astype(np.uint8),
-        upper.astype(np.uint8),
-        np.where(has_gap, gap_lo, 255).astype(np.uint8),
-        np.where(has_gap, gap_hi, 0).astype(np.uint8),
+    lo_a, hi_a = m.mean[0] - k * m.sigma[0], m.mean[0] + k * m.sigma[0]
+    lo_b, hi_b = m.mean[1] - k * m.sigma[1], m.mean[1] + k * m.sigma[1]
+    lo_a, hi_a = _integer_interval(
+        np.where(a_lit, lo_a - widen, lo_a), np.where(a_lit, hi_a + widen, hi_a)
     )
+    lo_b, hi_b = _integer_interval(
+        np.where(a_lit, lo_b, lo_b - widen), np.where(a_lit, hi_b, hi_b + widen)
+    )
+    second = m.weight[0] < gmm.background_ratio
+    return tuple(a.astype(np.uint8) for a in _two_state_intervals(lo_a, hi_a, lo_b, hi_b, second))
 
 
 def _state_means(model) -> list[np.ndarray]:

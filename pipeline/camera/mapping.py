@@ -147,15 +147,7 @@ class PlayfieldMapping:
         """OpenCV FileStorage YAML: the camera model's keys plus ``playfield_homography``."""
         flags = cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY | cv2.FILE_STORAGE_FORMAT_YAML
         fs = cv2.FileStorage("mapping.yml", flags)
-        cam = self.camera
-        fs.write("image_width", cam.image_width)
-        fs.write("image_height", cam.image_height)
-        fs.write("camera_matrix", cam.camera_matrix)
-        fs.write("distortion_coefficients", cam.distortion_coefficients.reshape(1, -1))
-        fs.write("rms", cam.rms)
-        if cam.rvec is not None:
-            fs.write("rvec", cam.rvec.reshape(3, 1))
-            fs.write("tvec", cam.tvec.reshape(3, 1))
+        self.camera.write(fs)
         fs.write(HOMOGRAPHY_KEY, self.homography)
         fs.write("fit_rms_m", self.fit_rms_m)
         return fs.releaseAndGetString()

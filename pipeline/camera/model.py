@@ -109,6 +109,11 @@ class CameraModel:
         """The model as OpenCV FileStorage YAML text, with OpenCV's own key names."""
         flags = cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY | cv2.FILE_STORAGE_FORMAT_YAML
         fs = cv2.FileStorage("camera.yml", flags)
+        self.write(fs)
+        return fs.releaseAndGetString()
+
+    def write(self, fs: cv2.FileStorage) -> None:
+        """Write the model's keys into an open FileStorage (files that extend the model)."""
         fs.write("image_width", self.image_width)
         fs.write("image_height", self.image_height)
         fs.write("camera_matrix", self.camera_matrix)
@@ -117,7 +122,6 @@ class CameraModel:
         if self.rvec is not None:
             fs.write("rvec", self.rvec.reshape(3, 1))
             fs.write("tvec", self.tvec.reshape(3, 1))
-        return fs.releaseAndGetString()
 
     def save(self, path: str | Path) -> None:
         """Write the YAML atomically: a reader sees the old model or the new one, never half."""

@@ -216,8 +216,6 @@ def test_rig_control_through_the_emulated_firmware(predictor, capsys):
     argv += ["--shots", "3", "--starts", START, "--predictor", str(path), "--seed", "50"]
     code = main(argv)
     out, err = capsys.readouterr()
-    if code != 0 and "not wired" in err:
-        pytest.skip("rig control --actuator simavr is not wired into rig/commands/shots.py yet")
     assert code == 0, err
     m = re.search(r"rig control: target A, 3 shots, (\d+) fired, (\d+) hits", out)
     assert m, out

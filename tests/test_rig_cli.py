@@ -313,18 +313,16 @@ def test_calibrate_capture_from_the_simulated_camera(tmp_path, capsys):
     assert fitted.rms < 0.5
 
 
-def _firmware_or_skip():
-    import shutil
+def _firmware_built():
+    """Builds the firmware and harness; a missing tool fails with how to install it (make debs),
+    never skips: CI installs the toolchain itself."""
+    from rig.actuators.simavr import build_firmware
 
-    from rig.actuators.simavr import FIRMWARE_ELF, HARNESS_BIN
-
-    built = FIRMWARE_ELF.exists() and HARNESS_BIN.exists()
-    if not built and shutil.which("avr-gcc") is None:
-        pytest.skip("no AVR toolchain and no built firmware (make debs; make -C firmware)")
+    build_firmware()
 
 
 def test_status_of_the_emulated_firmware(capsys):
-    _firmware_or_skip()
+    _firmware_built()
     assert main(["status", "--actuator", "simavr", "--json"]) == 0
     status = json.loads(capsys.readouterr().out)
     assert status["backend"] in ("simavr", "emulated")  # the firmware in simavr
@@ -335,7 +333,7 @@ def test_status_of_the_emulated_firmware(capsys):
 
 def test_status_over_a_serial_port(capsys):
     """The serial backend on the pty of the firmware running free in simavr."""
-    _firmware_or_skip()
+    _firmware_built()
     from rig.actuators.simavr import Harness
 
     harness = Harness(realtime=True)
@@ -374,7 +372,7 @@ def test_control_on_hardware_path_through_the_serial_firmware(session, tmp_path)
     line the firmware cannot know the camera's frames and refuses the fire ("frame gone"):
     the refusal comes back as an acknowledgement with its sequence number and MCU time, and
     the run ends with every output released."""
-    _firmware_or_skip()
+    _firmware_built()
     from rig.actuators.serial import SerialActuator
     from rig.actuators.simavr import Harness
 
@@ -417,7 +415,7 @@ def test_control_on_hardware_path_through_the_serial_firmware(session, tmp_path)
 def test_control_closed_loop_through_the_emulated_firmware(capsys):
     """`--actuator simavr`: the real firmware in simavr presses the simulated flipper; its
     flip lands where the simulated synchroniser's does (within the printed 0.1 ms)."""
-    _firmware_or_skip()
+    _firmware_built()
     argv = ["control", "--controller", "sweep", "--target", "A", "--shots", "1", "--seed", "5"]
     assert main([*argv, "--actuator", "simavr"]) == 0
     emulated = capsys.readouterr().out

@@ -139,12 +139,27 @@ stages:
       - rig/actuators/base.py
       - rig/actuators/sim.py
       - rig/cameras/sim.py
+      - rig/recorder.py
+      - rig/schemas.py
+      - rig/commands/shots.py
       - playfields
+      # perception: tracker (stages/_machine.py): the synthetic camera, the tracker and the
+      # background stage's model; unused, but declared, with truth_noise
+      - stages/_machine.py
+      - stages/background.py
+      - pipeline/camera
+      - pipeline/vision
+      - datasets/background/model.npz
     params:
       - collect
+      - camera
+      - tracker
+      - background.seed
+      - background.gi_normalise
     outs:
       - datasets/shots/shots.parquet
       - datasets/shots/tracks.parquet
+      - datasets/shots/recordings
     metrics:
       - reports/metrics/collect.json:
           cache: false
@@ -229,7 +244,6 @@ stages:
       - pipeline/estimation
       - pipeline/models
       - pipeline/playfield.py
-      - pipeline/camera/frame.py
       - rig/loop.py
       - rig/perception.py
       - rig/actuators
@@ -240,11 +254,22 @@ stages:
       - datasets/models/mlp.pkl
       - datasets/labels/shots.parquet
       - datasets/tune/best.json
+      # perception: tracker (stages/_machine.py): the synthetic camera, the tracker and the
+      # background stage's model; unused, but declared, with truth_noise
+      - stages/_machine.py
+      - stages/background.py
+      - pipeline/camera
+      - pipeline/vision
+      - datasets/background/model.npz
     params:
       - evaluate
       - collect
       - label
       - train
+      - camera
+      - tracker
+      - background.seed
+      - background.gi_normalise
     outs:
       - datasets/evaluation/shots.parquet
     metrics:

@@ -66,6 +66,8 @@ collect:
   timeout_s: 4.0
   max_attempts: 3
   processes: 2
+  record: true  # each shot's MCAP recording (rig recorder) in datasets/shots/recordings/<shot_id>
+  record_image_every: 10  # perception tracker: every 10th frame's image (each ~0.33 MB)
 
 # Synthetic overhead camera (pipeline/camera/synthetic.py, SyntheticCameraParams; every key
 # is optional). overhead: the thesis' wide-angle camera above the lower playfield, ~0.019
@@ -136,8 +138,9 @@ tune:
   trials: {mlp: 20, svr: 60, polynomial: 5}
   mlp_epochs: 500
 
-# Final predictors (stage train) with the tuned params on the train split; n_train: null
-# uses every usable training shot; mlp_epochs: null keeps the tuned epochs.
+# Final predictors (stage train) with the tuned params on the train split; n_train: shots
+# per start condition (as collect counts them), null uses every usable training shot;
+# mlp_epochs: null keeps the tuned epochs.
 train:
   seed: 3
   n_train: null
@@ -147,7 +150,8 @@ train:
 # the collect section (perception, noise, camera rate, jitter) and the launch judging of
 # label. shots: per target per start of each trial (0 skips it): sac_vs_asac (MLP, SAC vs
 # A-SAC, Fig 5.16), models (polynomial / SVR / MLP with A-SAC, Figs 5.17-5.19), oracle (the
-# floor: true state, exact timing), train_size (the MLP refitted on train_sizes shots).
+# floor: true state, exact timing), train_size (the MLP refitted on train_sizes training
+# shots per start condition, as collect counts them: 120 is the whole train split).
 # solver: sampling (samples N in one batched call) or secant. oracle_step_m: ball travel
 # between the oracle's coarse forks. The noise profile is collect's (see there): 1.5 mm
 # tracking noise, 2% coil strength spread, 1.5 mm ramp entry spread, +-0.5 us actuator jitter.
@@ -158,7 +162,7 @@ evaluate:
   models: [polynomial, svr, mlp]
   solver: sampling
   samples: 20
-  shots: {sac_vs_asac: 20, models: 30, oracle: 10, train_size: 10}
+  shots: {sac_vs_asac: 20, models: 30, oracle: 10, train_size: 20}
   train_sizes: [30, 40, 60, 120]
   oracle_step_m: 0.003
   processes: 2

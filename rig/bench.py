@@ -89,7 +89,10 @@ def bench(seconds: float = 60.0, frames: int = 64, passes: int = 5, seed: int = 
     of the threaded runner at 118 fps replaying them; returns the report."""
     path = "tracker"
     try:
-        renderer, perception = build_tracker_path("default", RATE_HZ, seed, background="averaging")
+        # The stages' path: the GMM on GI-normalised empty frames, GI compensation in front.
+        renderer, perception = build_tracker_path(
+            "default", RATE_HZ, seed, background="gmm", gi_compensation=True
+        )
     except Exception as e:  # noqa: BLE001 - any failure to build means: measure the other path
         path, renderer, perception = f"truth_noise (tracker unavailable: {e})", None, None
     shot = shot_frames(frames, RATE_HZ, renderer, seed)
@@ -106,6 +109,10 @@ def bench(seconds: float = 60.0, frames: int = 64, passes: int = 5, seed: int = 
             loop.process(dataclasses.replace(f, counter=k, t_ns=round(k * 1e9 / RATE_HZ)))
             k += 1
     lat = latency_percentiles(loop.latencies())
+    # A latency means little for a tracker that loses the ball: how often it has it.
+    perception.reset()
+    seen = [f for f in shot if f.truth is not None and f.truth.ball_visible]
+    found = sum(perception.measure(f).found for f in seen)
     # the loop without the tracker: truth-plus-noise on truth-only frames of the same shot
     bare = shot_frames(frames, RATE_HZ, None, seed)
     loop = _loop(TruthNoisePerception(0.0015, seed), every=frames)
@@ -134,6 +141,7 @@ def bench(seconds: float = 60.0, frames: int = 64, passes: int = 5, seed: int = 
     return {
         "perception": path,
         "image_shape": shape,
+        "ball_found": {"frames_with_ball": len(seen), "found": int(found)},
         "frames_per_pass": frames,
         "process_latency_us": lat,
         "process_latency_truth_noise_us": lat_truth,
@@ -162,7 +170,8 @@ def main(argv=None) -> int:
         f" frame-to-command p50 {tot['p50']:.0f} us, p99 {tot['p99']:.0f} us (goal <= "
         f"{GOAL_P99_US:.0f}: {'met' if r['goal_met'] else 'NOT met'}); {th['seconds']:.0f} s at "
         f"{th['rate_hz']:.0f} fps: {th['frames']}/{th['expected_frames']} frames, "
-        f"{th['dropped_frames']} dropped, {th['queue_overflow']} overflow "
+        f"{th['dropped_frames']} dropped, {th['queue_overflow']} overflow; ball found in "
+        f"{r['ball_found']['found']}/{r['ball_found']['frames_with_ball']} frames "
         f"({time.perf_counter() - t:.0f} s)"
     )
     return 0

@@ -12,6 +12,8 @@ Two paths, chosen by ONE param (``perception: truth_noise | tracker``):
 
 from __future__ import annotations
 
+import functools
+import json
 import math
 from dataclasses import dataclass, field
 
@@ -107,38 +109,62 @@ def build_tracker_path(
     camera: dict | None = None,
     background: str = "gmm",
     empty_frames: int = 30,
+    gi_compensation: bool = False,
+    tracker: dict | None = None,
 ):
     """The synthetic overhead camera of ``playfield`` and a :class:`TrackerPerception` on it:
     the full perception path of the simulator. Returns ``(renderer, perception)``.
 
-    ``camera`` overrides ``SyntheticCameraParams`` fields; the background model (``gmm``, the
-    thesis' eq 4.3, or ``averaging``, eq 4.2) is fitted to ``empty_frames`` empty-table frames.
-    Building it takes tens of seconds (the lens warp of the art, the per-pixel EM): build it
-    once and share it between shots.
+    ``camera`` sets ``SyntheticCameraParams`` fields (its ``fps`` is ``rate_hz``); ``seed``
+    is the machine's (lamp patterns, art). ``background`` is ``gmm`` (the thesis' eq 4.3)
+    or ``averaging`` (eq 4.2), fitted here to ``empty_frames`` empty-table frames, or the
+    path of a saved model (the background stage's, fitted to that same camera and seed).
+    ``gi_compensation`` puts the per-frame GI gain correction and shadow test in front of
+    the model (as the tracking stage does; a model fitted here is then fitted on
+    GI-normalised frames). ``tracker`` sets ``TrackerParams`` fields. Building takes tens of
+    seconds (the lens warp of the art, the per-pixel EM): build once, share between shots.
     """
-    from pipeline.vision.background import AveragingBackground, GMMBackground
+    from pipeline.vision.background import AveragingBackground, GMMBackground, load_background
     from pipeline.vision.evaluate import make_camera, tracker_for
+    from pipeline.vision.illumination import GainCompensated, normalise_frames
+    from pipeline.vision.tracker import TrackerParams
 
-    overrides = {"fps": float(rate_hz), **(camera or {})}
-    renderer = make_camera(playfield, overrides, seed)
-    empty = [f.image for f in renderer.empty_frames(empty_frames, seed=seed)]
-    if background == "gmm":
-        model = GMMBackground.fit(empty)
-    elif background == "averaging":
-        model = AveragingBackground.fit(empty)
+    renderer = make_camera(playfield, {**(camera or {}), "fps": float(rate_hz)}, seed)
+    if background in ("gmm", "averaging"):
+        empty = np.stack([f.image for f in renderer.empty_frames(empty_frames, seed=seed)])
+        if gi_compensation:
+            empty = normalise_frames(empty, seed=seed)
+        fit = GMMBackground.fit if background == "gmm" else AveragingBackground.fit
+        model = fit(empty)
     else:
-        raise ValueError(f"unknown background '{background}'; allowed: ['gmm', 'averaging']")
-    tracker = tracker_for(renderer, model)
-    return renderer, TrackerPerception(tracker, tracker.mapping)
+        try:
+            model = load_background(background)
+        except FileNotFoundError:
+            raise ValueError(
+                f"background model {background} is missing: run the background stage first "
+                "(or name 'gmm' / 'averaging' to fit one here)"
+            ) from None
+    if gi_compensation:
+        model = GainCompensated(model)
+    bt = tracker_for(renderer, model, TrackerParams.model_validate(tracker or {}))
+    return renderer, TrackerPerception(bt, bt.mapping)
+
+
+@functools.lru_cache(maxsize=1)
+def shared_tracker_path(playfield: str, rate_hz: float, machine: str):
+    """:func:`build_tracker_path` with the keyword arguments of the JSON string ``machine``,
+    built once per process and shared by its shots (reseed the renderer per shot)."""
+    return build_tracker_path(playfield, rate_hz, **json.loads(machine))
 
 
 def reseed_renderer(renderer, seed: int) -> None:
     """Restart the synthetic camera's noise and shake stream from ``seed``, so that a shot's
     frames depend on the shot alone, not on the shots a worker rendered before it."""
-    renderer.reset()
-    # SyntheticCamera draws its sensor noise and shake from this generator.
-    if hasattr(renderer, "_noise_rng"):
-        renderer._noise_rng = np.random.default_rng(seed)
+    reseed = getattr(renderer, "reseed", None)  # SyntheticCamera.reseed
+    if reseed is not None:
+        reseed(seed)
+    else:
+        renderer.reset()
 
 
 def make_perception(

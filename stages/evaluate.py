@@ -6,8 +6,9 @@ Trials, each over ``targets`` x ``starts`` (shots per cell in ``shots``):
 - ``models``: the polynomial, SVR and MLP predictors, each with A-SAC (Figures 5.17-5.19 and
   the hit-rate table; 30 shots per cell of 4 targets x 2 starts x 3 models = 720 shots);
 - ``oracle``: the oracle controller, the floor no learned controller can beat;
-- ``train_size``: the MLP refitted on ``train_sizes`` training shots (hit rate versus
-  training-set size), by :func:`pipeline.models.training.train_all` as the train stage.
+- ``train_size``: the MLP refitted on ``train_sizes`` training shots per start condition
+  (hit rate versus training-set size), by :func:`pipeline.models.training.train_all` as
+  the train stage.
 
 The rig (perception path, noise, camera rate, actuator jitter, hold time, shot end) is the
 ``collect`` section's, the launch segmentation and Deming fit the ``label`` section's, so
@@ -20,6 +21,7 @@ the worker count. Writes ``datasets/evaluation/shots.parquet`` (one row per shot
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import tempfile
@@ -49,6 +51,7 @@ from pipeline.shots.labels import LabelParams
 from pipeline.shots.schema import STARTS
 from pipeline.sim.parallel import run_parallel
 from stages._cli import stage_main
+from stages._machine import tracker_machine
 from stages.collect import CollectParams
 from stages.train import TrainParams
 
@@ -83,7 +86,7 @@ class EvaluateParams(BaseModel):
     solver: Literal["sampling", "secant"] = "sampling"
     samples: Annotated[int, Field(ge=2)] = 20  # N of the sampling solver
     shots: TrialShots = TrialShots()
-    train_sizes: list[Annotated[int, Field(ge=3)]] = [30, 60, 120]
+    train_sizes: list[Annotated[int, Field(ge=1)]] = [30, 60, 120]  # per start condition
     oracle_step_m: Annotated[float, Field(gt=0, le=0.02)] = 0.003
     processes: Annotated[int, Field(ge=1)] = 2
 
@@ -132,13 +135,15 @@ def _cells(p: EvaluateParams, trial: str, n: int):
 
 
 def full_train_size(root: Path, tp: TrainParams) -> int:
-    """Training shots the train stage's predictors learned from (-1: no labels here)."""
+    """Training shots per start condition the train stage's predictors learned from (-1: no
+    labels here)."""
+    from pipeline.models.training import per_start, subsample
     from pipeline.shots.labels import labelled
 
     if not (root / LABELS_IN).is_file():
         return -1
-    n = len(labelled(pd.read_parquet(root / LABELS_IN), "train"))
-    return n if tp.n_train is None else min(n, tp.n_train)
+    train = labelled(pd.read_parquet(root / LABELS_IN), "train")
+    return per_start(subsample(train, tp.n_train, tp.seed))
 
 
 def make_tasks(
@@ -175,8 +180,8 @@ def make_tasks(
 
 
 def _fit_sizes(p: EvaluateParams, tp: TrainParams, root: Path, tmp: Path) -> dict[int, Path]:
-    """The MLP fitted on each of ``train_sizes`` training shots (train_all, as the train
-    stage fits it), saved under ``tmp`` for the workers."""
+    """The MLP fitted on each of ``train_sizes`` training shots per start (train_all, as
+    the train stage fits it), saved under ``tmp`` for the workers."""
     if not p.shots.train_size or not p.train_sizes:
         return {}
     from pipeline.models.training import train_all
@@ -202,13 +207,9 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
     c = load_section(params_path, "collect", CollectParams)
     lp = load_section(params_path, "label", LabelParams)
     tp = load_section(params_path, "train", TrainParams)
-    if c.perception != "truth_noise":
-        raise ValueError(
-            f"{params_path}: collect.perception = {c.perception}: the evaluation's tracker path "
-            "needs the synthetic camera and tracker wired into rig.loop.run_sim_shot; use "
-            "truth_noise"
-        )
     cfg = shot_config(p, c, lp)
+    if c.perception == "tracker":
+        cfg = dataclasses.replace(cfg, machine=tracker_machine(params_path, root))
     models = {name: root / MODELS_IN / f"{name}.pkl" for name in MODEL_NAMES}
     needed = set(p.models) if p.shots.models else set()
     needed |= {"mlp"} if p.shots.sac_vs_asac else set()

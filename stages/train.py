@@ -22,7 +22,7 @@ import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.io import write_json
-from pipeline.models.training import scores, subsample, train_all
+from pipeline.models.training import per_start, scores, subsample, train_all
 from pipeline.params import load_section
 from pipeline.shots.labels import labelled
 from stages._cli import stage_main
@@ -40,7 +40,7 @@ class TrainParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     seed: int = 3
-    n_train: int | None = Field(None, ge=3)  # None: the whole train split
+    n_train: int | None = Field(None, ge=1)  # per start condition; None: the whole split
     mlp_epochs: int | None = Field(None, ge=1)  # None: the epochs the tuning scored
 
 
@@ -58,6 +58,7 @@ def run(p: TrainParams, root: Path) -> dict:
     train = subsample(labelled(shots, "train"), p.n_train, p.seed)  # what train_all fits
     metrics = {
         "train_shots": int(len(train)),
+        "train_shots_per_start": per_start(train),
         "validation_shots": int(len(val)),
     }
     for name, model in models.items():

@@ -85,6 +85,9 @@ def test_metrics_keys(result):
     assert {"shots", "fired", "hits", "sim_hits", "outliers", "flags"} <= set(m["counts"]["models"])
     assert set(m["train_size"]) == {"6", "12"}
     assert set(m["sac_vs_asac"]["hit_rate"]) == {"sac", "asac"}
+    df = pq.read_table(root / evaluate.SHOTS_OUT).to_pandas()
+    mlp = df[(df.trial == "models") & (df.model == "mlp") & (df.start == "cradled")]
+    assert m["mean_abs_error_in"]["mlp"]["cradled"] == pytest.approx(mlp.error_in.abs().mean())
     lat = m["decision_latency_us"]
     assert lat["p50"] > 0 and lat["p99"] >= lat["p50"]
 
@@ -147,3 +150,41 @@ def test_bad_params_are_refused_with_the_key(tmp_path):
     params.write_text(yaml.safe_dump({"evaluate": {}}))
     with pytest.raises(FileNotFoundError, match="run the train stage first"):
         evaluate.run(params, tmp_path, progress=False)
+
+
+@pytest.mark.slow
+def test_one_param_switches_to_the_tracker_path(result, tmp_path):
+    """collect.perception: tracker runs the same shots through the synthetic camera and the
+    tracker on the background stage's model (a half-size camera here: the full one takes tens
+    of seconds to build); the shots fire and are judged from the tracked launch."""
+    from stages import background
+
+    root, params, _, shots = result
+    over = yaml.safe_load(params.read_text())
+    over["collect"]["perception"] = "tracker"
+    over["camera"] = {"width": 1024, "height": 570, "overhead": {"in_per_px": 0.038}}
+    over["background"] = {"seed": 4, "frames": 20}
+    over["evaluate"]["models"] = ["mlp"]
+    over["evaluate"]["shots"] = {"sac_vs_asac": 0, "models": 1, "oracle": 1, "train_size": 0}
+    p2 = tmp_path / "tracker.yaml"
+    p2.write_text(yaml.safe_dump(over))
+    for name in ("datasets/models", "datasets/labels", "datasets/tune"):
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).symlink_to(root / name)
+    with pytest.raises(ValueError, match="background stage"):
+        evaluate.run(p2, tmp_path, progress=False)
+    assert background.main(["--params", str(p2), "--root", str(tmp_path)]) == 0
+    m = evaluate.run(p2, tmp_path, progress=False)
+    assert m["params"]["perception"] == "tracker"
+    df = pq.read_table(tmp_path / evaluate.SHOTS_OUT).to_pandas()
+    assert len(df) == 4 and df.fired.all()
+    # A tracker loses the odd launch (the ball at 3-5 m/s, merged with the rising bat): about
+    # 2% of the collect stage's tracked shots at full size; counted, never dropped.
+    judged = df["flags"] == ""
+    assert judged.sum() >= 3 and set(df["flags"]) <= {"", E.NO_LAUNCH, E.TOO_FEW}
+    assert np.isfinite(df.error_in[judged]).all()
+    # The same balls as the truth_noise run of the fixture, measured by another path.
+    truth = shots.to_pandas().set_index(["trial", "model", "start"])
+    both = df.merge(truth.reset_index(), on=["trial", "model", "start"], suffixes=("", "_truth"))
+    assert len(both) == 4 and (both.seed == both.seed_truth).all()
+    assert (both.error_in != both.error_in_truth).all()

@@ -8,7 +8,7 @@ import pytest
 from shotdata import shot_tables
 
 from pipeline.models import load_predictor
-from pipeline.models.training import subsample, train_all
+from pipeline.models.training import per_start, subsample, train_all
 from pipeline.shots.schema import SHOTS, STARTS, TRACKS
 from stages import label, pca, train, tune
 from stages.label import write_parquet
@@ -87,13 +87,17 @@ def test_train_saves_loadable_predictors_and_curves(root):
     assert len(curves["beta1"]["train"]) == 30 and len(curves["beta0"]["validation"]) == 30
 
 
-def test_train_all_on_a_subset_is_even_over_starts(root):
+def test_train_all_on_a_subset_counts_shots_per_start(root):
     shots = pd.read_parquet(root / label.SHOTS_OUT)
     best = _json(root / tune.BEST)
-    models = train_all(shots, best, n_train=8, seed=0, names=("polynomial", "svr"))
+    models = train_all(shots, best, n_train=2, seed=0, names=("polynomial", "svr"))
     assert set(models) == {"polynomial", "svr"}
-    sub = subsample(shots[(shots["flags"] == "") & (shots["split"] == "train")], 8, 0)
-    assert len(sub) == 8 and sub["start"].value_counts().max() <= 2
+    usable = shots[(shots["flags"] == "") & (shots["split"] == "train")]
+    sub = subsample(usable, 2, 0)
+    counts = sub["start"].value_counts()
+    assert set(counts.index) == set(usable["start"]) and (counts == 2).all()
+    assert per_start(sub) == 2 and subsample(usable, 2, 0).equals(sub)  # seeded
+    assert len(subsample(usable, 10_000, 0)) == len(usable) == len(subsample(usable, None, 0))
     with pytest.raises(ValueError, match="unknown predictor"):
         train_all(shots, best, names=("forest",))
 

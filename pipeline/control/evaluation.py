@@ -17,9 +17,11 @@ through the same loop with truth perception, no actuator jitter and the nominal 
 shoots with the same noise as every other controller. Its coarse forks step along the
 ball's path (:func:`flip_grid`), not in time: a cradled ball creeps for most of its window.
 
-``run_sim_shot`` keeps its game to itself; :class:`_GameTap`, a truth-only "renderer" for
-the simulated camera, makes the same frames as the truth-only path and keeps a handle on the
-game for its events (``SimShot`` carrying the game's events would make it unnecessary).
+Perception is the collect stage's (one param, ``collect.perception``): ``truth_noise``, or
+``tracker``, the full path of the synthetic overhead camera and the ball tracker on the
+background stage's model, built once per worker process and reseeded per shot. The oracle's
+forks always plan on truth (they are its model of the world); its final shot goes through
+the same perception as every other.
 """
 
 from __future__ import annotations
@@ -87,7 +89,10 @@ class ShotConfig:
     """What every shot of an evaluation shares (the rig, the scenario, the judging)."""
 
     playfield: str = "default"
-    perception: str = "truth_noise"
+    perception: str = "truth_noise"  # rig.perception.PERCEPTIONS
+    # perception tracker: the machine (stages._machine.tracker_machine, JSON of
+    # rig.perception.build_tracker_path's keyword arguments); "" for truth_noise
+    machine: str = ""
     sigma_m: float = 0.0015
     camera_hz: float = 118.0
     jitter_s: float = 0.5e-6
@@ -200,21 +205,6 @@ def nominal(pf: Playfield) -> Playfield:
     return pf.model_copy(update={"coil": pf.coil.model_copy(update={"strength_sigma": 0.0})})
 
 
-class _GameTap:
-    """A truth-only 'renderer' for the simulated camera that keeps a handle on the game, so
-    that a shot's simulator events (target_hit) can be read after the run."""
-
-    def __init__(self):
-        self.game = None
-
-    def capture(self, game):
-        from pipeline.camera.frame import Frame
-        from rig.cameras.sim import EMPTY_IMAGE, truth_of
-
-        self.game = game
-        return Frame(EMPTY_IMAGE, 0, 0, truth_of(game))
-
-
 @functools.lru_cache(maxsize=8)
 def _playfield(name: str) -> Playfield:
     return load_playfield(name)
@@ -231,15 +221,21 @@ def _predictor(path: str):
 FORK_AFTER_FLIP_S = 0.2
 
 
-def _run(pf, start: str, controller, seed: int, cfg: ShotConfig, truth: bool = False, tap=None):
+def _run(pf, start: str, controller, seed: int, cfg: ShotConfig, truth: bool = False):
     from pipeline.shots.scenario import ScenarioParams
     from rig.loop import run_sim_shot
+    from rig.perception import PERCEPTIONS, reseed_renderer, shared_tracker_path
 
-    if cfg.perception != "truth_noise":
+    if cfg.perception not in PERCEPTIONS:
         raise ValueError(
-            "evaluate: perception 'tracker' needs the synthetic camera and the tracker wired "
-            "into rig.loop.run_sim_shot; set collect.perception: truth_noise"
+            f"evaluate: perception {cfg.perception!r} unknown; allowed: {list(PERCEPTIONS)}"
         )
+    renderer = perception = None
+    if cfg.perception == "tracker" and not truth:
+        if not cfg.machine:
+            raise ValueError("evaluate: perception 'tracker' needs ShotConfig.machine")
+        renderer, perception = shared_tracker_path(cfg.playfield, cfg.camera_hz, cfg.machine)
+        reseed_renderer(renderer, seed)
     after = min(cfg.after_flip_s, FORK_AFTER_FLIP_S) if truth else cfg.after_flip_s
     scenario = ScenarioParams(after_flip_s=after, timeout_s=cfg.timeout_s)
     return run_sim_shot(
@@ -252,7 +248,8 @@ def _run(pf, start: str, controller, seed: int, cfg: ShotConfig, truth: bool = F
         jitter_s=0.0 if truth else cfg.jitter_s,
         scenario=scenario,
         kalman=cfg.kalman,
-        renderer=tap,
+        perception=perception,
+        renderer=renderer,
     )
 
 
@@ -308,8 +305,7 @@ def run_shot(task: ShotTask) -> dict:
     cfg = task.cfg
     pf = _playfield(cfg.playfield)
     ctl = make_controller(task, pf)
-    tap = _GameTap()
-    shot = _run(pf, task.start, ctl, task.seed, cfg, tap=tap)
+    shot = _run(pf, task.start, ctl, task.seed, cfg)
     target = pf.targets[task.target].center
     fire = shot.fire
     error_m, flag = math.nan, NO_FIRE
@@ -332,7 +328,7 @@ def run_shot(task: ShotTask) -> dict:
         "delay_s": fire.delay_s if fire is not None else math.nan,
         "error_in": error_in,
         "hit": bool(abs(error_in) <= tolerance_in(task.target)),
-        "sim_hit": fire is not None and sim_hit(tap.game.events, task.target, fire.t_s),
+        "sim_hit": fire is not None and sim_hit(shot.events, task.target, fire.t_s),
         "outlier": bool(abs(error_in) > OUTLIER_IN),
         "decision_latency_us": fired_lat[0] if fired_lat else math.nan,
         "flags": flag,
@@ -389,7 +385,8 @@ def trial_counts(rows: list[dict]) -> dict:
 
 def summarise(rows: list[dict], latencies: np.ndarray) -> dict:
     """The stage's metrics: hit_rate[model][start][target] of the ``models`` trial (the oracle
-    beside them), per-trial breakdowns, counts per trial and decision latency percentiles."""
+    beside them), mean |error| per model and start, per-trial breakdowns, counts per trial
+    and decision latency percentiles."""
     by_trial = defaultdict(list)
     for r in rows:
         by_trial[r["trial"]].append(r)
@@ -404,6 +401,14 @@ def summarise(rows: list[dict], latencies: np.ndarray) -> dict:
         "hit_rate": hit_rate,
         "sim_hit_rate": {
             k: _rate([r for r in judged if r["model"] == k], "sim_hit") for k in hit_rate
+        },
+        # Beside the hit rate, which saturates at 100%: how close each model aims.
+        "mean_abs_error_in": {
+            k: {
+                s: _mean_abs([r for r in judged if r["model"] == k and r["start"] == s])
+                for s in hit_rate[k]
+            }
+            for k in hit_rate
         },
         "sac_vs_asac": {
             "hit_rate": hit_rates(by_trial["sac_vs_asac"], by="controller"),

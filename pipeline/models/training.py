@@ -3,7 +3,7 @@
 Only usable shots (``flags == ""``) are fitted or scored; the train split fits, the
 validation split scores and gives the MLP's validation curve. ``train_all`` is what the
 ``train`` stage runs and what the evaluation calls for its hit rate versus training-set
-size (30, 60, 120 shots).
+size (30, 60, 120 shots per start condition).
 """
 
 from __future__ import annotations
@@ -19,22 +19,25 @@ from pipeline.shots.labels import arrays, labelled
 
 
 def subsample(shots: pd.DataFrame, n: int | None, seed: int) -> pd.DataFrame:
-    """``n`` shots drawn without replacement, as evenly over the start conditions as the
-    data allow (seeded); all of them when ``n`` is None or not smaller."""
-    if n is None or n >= len(shots):
+    """Up to ``n`` shots of each start condition, drawn without replacement (seeded); all of
+    them when ``n`` is None. Training-set sizes count shots per start condition, as the
+    collection does ("120 training + 80 validation shots for each start", thesis 5.1.2)."""
+    if n is None:
         return shots
-    if n < 3:
-        raise ValueError(f"n_train = {n}: a predictor needs at least 3 shots")
+    if n < 1:
+        raise ValueError(f"n_train = {n}: take at least one shot per start condition")
     rng = np.random.default_rng(seed)
-    pools = [
-        rng.permutation(idx).tolist() for _, idx in sorted(shots.groupby("start").indices.items())
+    picked = [
+        idx if len(idx) <= n else rng.choice(idx, n, replace=False)
+        for _, idx in sorted(shots.groupby("start").indices.items())
     ]
-    picked: list[int] = []
-    while len(picked) < n:  # round robin over the starts
-        for pool in pools:
-            if pool and len(picked) < n:
-                picked.append(pool.pop())
-    return shots.iloc[sorted(picked)]
+    return shots.iloc[np.sort(np.concatenate(picked))] if picked else shots
+
+
+def per_start(shots: pd.DataFrame) -> int:
+    """Shots per start condition of a training set (the largest count: a few shots of a
+    start may be flagged unusable)."""
+    return int(shots["start"].value_counts().max()) if len(shots) else 0
 
 
 def train_all(
@@ -45,7 +48,7 @@ def train_all(
     names: Sequence[str] = tuple(PREDICTORS),
 ) -> dict[str, Predictor]:
     """Fit each predictor in ``names`` with its ``best_params`` (missing: defaults) on the
-    train split (``n_train`` of its shots when given), seeded by ``seed``.
+    train split (``n_train`` shots per start condition when given), seeded by ``seed``.
 
     The MLP also gets the validation split, for its validation loss curve.
     """

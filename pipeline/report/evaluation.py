@@ -36,8 +36,10 @@ def _pct(v) -> str:
 
 
 def hit_rate_rows(m: dict) -> tuple[list[str], list[list]]:
-    """Header and rows of the hit-rate table (model x start; targets, min, thesis, goal)."""
+    """Header and rows of the hit-rate table (model x start; targets, lowest, mean |error|,
+    thesis, goal)."""
     hr = m["hit_rate"]
+    mae = m.get("mean_abs_error_in", {})
     targets = sorted({t for ss in hr.values() for ts in ss.values() for t in ts})
     rows = []
     for model in [k for k in MODEL_ORDER if k in hr] + sorted(set(hr) - set(MODEL_ORDER)):
@@ -46,11 +48,15 @@ def hit_rate_rows(m: dict) -> tuple[list[str], list[list]]:
             low = min((v for v in vals if v is not None), default=None)
             thesis = THESIS_HIT_RATE.get(model, {}).get(start)
             goal = "" if low is None or model == "oracle" else ("met" if low >= GOAL else "not met")
+            e = mae.get(model, {}).get(start)
             rows.append(
-                [model, start, *map(_pct, vals), _pct(low),
+                [model, start, *map(_pct, vals), _pct(low), "" if e is None else f"{e:.2f}",
                  f">= {_pct(thesis)}" if thesis else "", goal]
             )  # fmt: skip
-    header = ["model", "start", *targets, "lowest", "thesis (lowest)", f"goal {_pct(GOAL)}"]
+    header = [
+        "model", "start", *targets, "lowest", "mean |error| in", "thesis (lowest)",
+        f"goal {_pct(GOAL)}",
+    ]  # fmt: skip
     return header, rows
 
 

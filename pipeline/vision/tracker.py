@@ -303,9 +303,11 @@ class BallTracker:
     """The tracker of Figure 4.9 for one camera: ``track(frame) -> Detection``.
 
     ``model`` is the background (GMM, averaging, or the MOG2 peer), ``geometry`` where the
-    table, bats and ball are in the image, ``mapping`` (optional) maps pixels to the
-    playfield frame. With ``debug_dir`` every frame is also written there annotated (the
-    thesis' GUI mode), with its search-region mask.
+    table, bats and ball are in the image, ``mapping`` (optional) maps the ball's pixel
+    centroid to the playfield frame: give the mapping onto the plane of the ball's centre
+    (``PlayfieldMapping.at_height(ball radius)``), not the playfield's. With ``debug_dir``
+    every frame is also written there annotated (the thesis' GUI mode), with its
+    search-region mask.
     """
 
     def __init__(

@@ -280,7 +280,8 @@ def make_tracker(args, shape, playfield=None, renderer=None):
     pf = playfield or load_playfield(args.playfield)
     try:
         geometry = geometry_from_playfield(pf, mapping, tuple(shape))
-        return BallTracker(model, geometry, mapping=mapping)
+        # The ball's image centre is its centre's, one radius above the playfield.
+        return BallTracker(model, geometry, mapping=mapping.at_height(pf.ball.radius))
     except ValueError as e:
         raise CommandError(f"tracker: {e}") from e
 

@@ -69,6 +69,15 @@ def test_svr_kernels_all_run_and_poly_beats_linear_on_a_curved_map(kernel):
         assert err[0] < _rel_rmse(lin.predict(Zv), _truth(Zv))[0]
 
 
+def test_svr_iteration_cap_is_reported_not_raised():
+    Z = _states(150, 0)
+    full = SVRPredictor(kernel="poly", C=30, epsilon=0.01).fit(Z, _truth(Z))
+    capped = SVRPredictor(kernel="poly", C=30, epsilon=0.01, max_iter=5).fit(Z, _truth(Z))
+    assert full.converged_ and not capped.converged_
+    assert np.isfinite(capped.predict(Z)).all()
+    assert not np.allclose(capped.predict(Z), full.predict(Z))
+
+
 @pytest.mark.parametrize("name", list(PREDICTORS))
 def test_save_load_round_trip_and_clone(name, tmp_path):
     Z = _states(60, 2)

@@ -3,11 +3,19 @@
 Inputs are standardised (the SVR kernels are not scale-free, and x, y in m and speeds in
 m/s differ by an order of magnitude); each output is standardised too, so that one
 ``epsilon`` (the width of the loss-free tube) means the same for beta1 and beta0.
+
+libsvm stops after ``max_iter`` iterations: a poly kernel with a large gamma and C needs
+~7e7 of them on 467 shots (over a minute a fit, measured), which made such trials most of
+the tuning's time; at 1e6 (~6 s) they are scored as they are, a little worse (validation
+RMSE 0.34 against 0.29 of the standardised beta1), and ``converged_`` says so.
 """
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
+from sklearn.exceptions import ConvergenceWarning
 from sklearn.svm import SVR
 
 from pipeline.models.base import Predictor, check_targets, check_z
@@ -18,6 +26,7 @@ KERNELS = ("linear", "poly", "rbf", "sigmoid")
 class SVRPredictor(Predictor):
     """Two scikit-learn SVRs on standardised z; kernel linear, poly, rbf or sigmoid."""
 
+    # converged_ (whether libsvm stopped before max_iter) is a fit-time fact, not saved
     _state_names = ("z_mean_", "z_scale_", "y_mean_", "y_scale_", "gamma_", "svrs_")
 
     def __init__(
@@ -28,6 +37,7 @@ class SVRPredictor(Predictor):
         degree: int = 3,
         gamma: str | float = "scale",
         coef0: float = 1.0,
+        max_iter: int = 1_000_000,
     ):
         self.kernel = kernel
         self.C = C
@@ -35,6 +45,7 @@ class SVRPredictor(Predictor):
         self.degree = degree
         self.gamma = gamma
         self.coef0 = coef0
+        self.max_iter = max_iter
 
     def fit(self, Z, Y):
         if self.kernel not in KERNELS:
@@ -63,8 +74,13 @@ class SVRPredictor(Predictor):
                 degree=self.degree,
                 gamma=self.gamma,
                 coef0=self.coef0,
+                max_iter=self.max_iter,
             )
-            self.svrs_.append(m.fit(Zs, Ys[:, j]))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ConvergenceWarning)  # kept in converged_
+                self.svrs_.append(m.fit(Zs, Ys[:, j]))
+        cap = self.max_iter if self.max_iter > 0 else np.inf  # sklearn: -1 = no cap
+        self.converged_ = all(int(np.max(m.n_iter_)) < cap for m in self.svrs_)
         return self
 
     def predict(self, Z) -> np.ndarray:

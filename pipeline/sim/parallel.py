@@ -7,13 +7,19 @@ order, are the same as a serial run's.
 Worker processes are started with ``forkserver`` (or ``spawn`` where there is none), never
 with a plain ``fork``: a forked child inherits the parent's threads' locks in whatever
 state they were in (pygame, tqdm's monitor thread, BLAS pools) and can deadlock.
+
+A SIGTERM (``kill``, a CI timeout) stops the workers too: by default it would end only this
+process and leave them running their jobs, orphaned.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import multiprocessing as mp
 import os
+import signal
+import threading
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, TypeVar
@@ -60,17 +66,46 @@ def run_parallel(
                 bar.update()
             return results
         ctx = mp.get_context(start_method())
-        with ProcessPoolExecutor(max_workers=processes, mp_context=ctx) as pool:
-            futures = {pool.submit(call, task): i for i, task in enumerate(tasks)}
-            try:
+        pool = ProcessPoolExecutor(max_workers=processes, mp_context=ctx)
+        try:
+            with _sigterm_raises():
+                futures = {pool.submit(call, task): i for i, task in enumerate(tasks)}
                 for fut in as_completed(futures):
                     results[futures[fut]] = fut.result()
                     bar.update()
-            except BaseException:
-                # Do not wait for the rest of a failed or interrupted batch.
-                for fut in futures:
-                    fut.cancel()
-                raise
+        except BaseException:
+            # Do not wait for the rest of a failed or interrupted batch.
+            _stop(pool)
+            raise
+        pool.shutdown()
         return results
     finally:
         bar.close()
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and end the workers now (a running job may take minutes)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # no public API in 3.11
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        p.join(timeout=10)
+
+
+@contextlib.contextmanager
+def _sigterm_raises():
+    """Within: SIGTERM raises SystemExit(143) in the main thread, so that the caller's
+    cleanup (stopping the workers) runs; elsewhere nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def _raise(signum, _frame):
+        raise SystemExit(128 + signum)
+
+    old = signal.signal(signal.SIGTERM, _raise)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)

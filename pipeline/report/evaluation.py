@@ -147,10 +147,14 @@ def evaluation_section(root: Path) -> Section | None:
             ax.plot(rate.index, 100 * rate.values, marker="o", label=start)
         overall = ts.groupby("train_size").hit.mean()
         ax.plot(overall.index, 100 * overall.values, "k--", marker="s", label="all")
-        ax.set(xlabel="training shots", ylabel="hit rate (%)", ylim=(0, 102))
+        ax.set(xlabel="training shots per start condition", ylabel="hit rate (%)", ylim=(0, 102))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-        s.figure(fig, "Hit rate of the MLP with A-SAC versus the number of training shots.")
+        s.figure(
+            fig,
+            "Hit rate of the MLP with A-SAC versus the number of training shots per start "
+            "condition (collect takes 120 of each start by default).",
+        )
     lat = df.loc[df.controller != "oracle", "decision_latency_us"].dropna()
     if len(lat):
         fig, ax = plt.subplots(figsize=(5.5, 3.2))

@@ -45,8 +45,13 @@ calibrate:
 # camera_hz 50: the thesis ran its whole loop at 50 Hz (a 20 ms frame period, section 5.2.3);
 # keep the period a whole number of 1 ms physics steps, or rendered frames show the game up to
 # 1 ms before their sync edge (118 Hz works, with that caveat).
-# The default noise profile (collect and evaluate alike): tracking noise noise_sigma_m = 1.5 mm
-# per axis per frame (truth_noise); coil strength spread 2% per flip (playfield
+# The default noise profile (collect and evaluate alike): tracking noise noise_sigma_m = 0.5 mm
+# per axis per frame (truth_noise), the measured error of our tracker (perception: tracker) on
+# the collect shots: std 0.35 / 0.49 mm in x / y, bias -0.23 / -0.26 mm over the 97% of its
+# detections within 5 mm (its 2.8% gross false detections are not modelled; the loop's
+# Kalman gate drops them); the earlier, unmeasured 1.5 mm was 3-4x the tracker's error and
+# left cradled B at 29/30 (its z noise smooths a kink in the launch direction there); coil
+# strength spread 2% per flip (playfield
 # coil.strength_sigma 0.02); ball entry spread 1.5 mm std of the ramp drop point (playfield
 # ramps.left.spread 0.0015; a cradled ball settles where the held bat puts it); actuator
 # jitter uniform in +-actuator_jitter_s = +-0.5 us on every fire.
@@ -54,7 +59,7 @@ collect:
   seed: 20261214
   playfield: default
   perception: truth_noise
-  noise_sigma_m: 0.0015
+  noise_sigma_m: 0.0005
   camera_hz: 50
   actuator_jitter_s: 5.0e-7
   train_shots: 120
@@ -104,7 +109,8 @@ camera:
 # there with no velocity: 1.6 mm, 4.5 cm/s median z_F error for ramp starts at 50 Hz; at
 # sigma_a 0.005 a gate of 20 still does). decision_lead_frames 1: z_F from the frames up to
 # the one the flip was decided on (rig.loop fires on the next edge), the frames the MPC has.
-# Measured on 1.5 mm noise, share of MLP validation lines near the targets within 2.4 cm:
+# Measured with 1.5 mm tracking noise (the earlier profile), share of MLP validation lines near
+# the targets within 2.4 cm:
 # sigma_a 0.02, gate 5, lead 0: 91%; gate 20, lead 1: 97%; sigma_a 0.005, gate 50, lead 1:
 # 98%. Closed loop, MLP + A-SAC: 64% -> 97-98% of the models trial (with target D moved).
 label:
@@ -153,7 +159,7 @@ train:
 # floor: true state, exact timing), train_size (the MLP refitted on train_sizes training
 # shots per start condition, as collect counts them: 120 is the whole train split).
 # solver: sampling (samples N in one batched call) or secant. oracle_step_m: ball travel
-# between the oracle's coarse forks. The noise profile is collect's (see there): 1.5 mm
+# between the oracle's coarse forks. The noise profile is collect's (see there): 0.5 mm
 # tracking noise, 2% coil strength spread, 1.5 mm ramp entry spread, +-0.5 us actuator jitter.
 evaluate:
   seed: 20261215

@@ -29,7 +29,7 @@ from pipeline.sim.game import PinballGame
 from rig.actuators.sim import SimActuator
 from rig.cameras.sim import ReplayCamera, SimCamera
 from rig.loop import RigLoop, ThreadedRunner, latency_percentiles
-from rig.perception import TruthNoisePerception, build_tracker_path
+from rig.perception import DEFAULT_SIGMA_M, TruthNoisePerception, build_tracker_path
 
 OUT = Path("reports/bench/rig_loop.json")
 GOAL_P99_US = 2000.0
@@ -97,7 +97,7 @@ def bench(seconds: float = 60.0, frames: int = 64, passes: int = 5, seed: int = 
         path, renderer, perception = f"truth_noise (tracker unavailable: {e})", None, None
     shot = shot_frames(frames, RATE_HZ, renderer, seed)
     if perception is None:
-        perception = TruthNoisePerception(0.0015, seed)
+        perception = TruthNoisePerception(DEFAULT_SIGMA_M, seed)
     shape = list(shot[0].image.shape)
 
     # 1. one thread, frame after frame: the loop's own latency
@@ -115,7 +115,7 @@ def bench(seconds: float = 60.0, frames: int = 64, passes: int = 5, seed: int = 
     found = sum(perception.measure(f).found for f in seen)
     # the loop without the tracker: truth-plus-noise on truth-only frames of the same shot
     bare = shot_frames(frames, RATE_HZ, None, seed)
-    loop = _loop(TruthNoisePerception(0.0015, seed), every=frames)
+    loop = _loop(TruthNoisePerception(DEFAULT_SIGMA_M, seed), every=frames)
     for k in range(passes * frames):
         f = bare[k % frames]
         loop.process(dataclasses.replace(f, counter=k, t_ns=round(k * 1e9 / RATE_HZ)))

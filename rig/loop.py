@@ -547,7 +547,7 @@ def run_sim_shot(
     seed: int,
     *,
     perception=None,
-    sigma_m: float = 0.0015,
+    sigma_m: float = 0.0005,  # rig.perception.DEFAULT_SIGMA_M
     camera_hz: float = 118.0,
     jitter_s: float = 0.5e-6,
     scenario=None,

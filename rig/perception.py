@@ -3,9 +3,10 @@
 Two paths, chosen by ONE param (``perception: truth_noise | tracker``):
 
 - ``truth_noise``: the simulator's exact ball position (from the frame's truth) plus
-  Gaussian noise of ``sigma_m`` per axis, default 1.5 mm: the Kalman filter's sigma_b,
-  about three pixels of the 0.019 in/px overhead camera (thesis 4.1), i.e. a tracker a
-  little worse than the real one. Needs truth, so it only runs on simulated frames.
+  Gaussian noise of ``sigma_m`` per axis, default 0.5 mm: the measured error of the
+  ``tracker`` path on the collect stage's shots (std 0.35 / 0.49 mm in x / y over the 97%
+  of detections within 5 mm; its rare gross false detections are not modelled). Needs
+  truth, so it only runs on simulated frames.
 - ``tracker``: the ball tracker of thesis Figure 4.9 on the frame's pixels, its centroid
   mapped to the playfield by the camera's :class:`~pipeline.camera.mapping.PlayfieldMapping`.
 """
@@ -22,7 +23,7 @@ import numpy as np
 from pipeline.camera.frame import Frame
 
 PERCEPTIONS = ("truth_noise", "tracker")
-DEFAULT_SIGMA_M = 0.0015
+DEFAULT_SIGMA_M = 0.0005
 
 
 @dataclass(frozen=True)

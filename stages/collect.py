@@ -72,7 +72,7 @@ class CollectParams(BaseModel):
     seed: int = 20261214
     playfield: str = "default"
     perception: Literal["truth_noise", "tracker"] = "truth_noise"
-    noise_sigma_m: Annotated[float, Field(ge=0, le=0.05)] = 0.0015
+    noise_sigma_m: Annotated[float, Field(ge=0, le=0.05)] = 0.0005  # the tracker's, measured
     camera_hz: Annotated[float, Field(gt=0, le=1000)] = 50.0
     actuator_jitter_s: Annotated[float, Field(ge=0, lt=1e-3)] = 0.5e-6
     train_shots: Annotated[int, Field(ge=1)] = 120

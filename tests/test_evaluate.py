@@ -155,15 +155,15 @@ def test_bad_params_are_refused_with_the_key(tmp_path):
 @pytest.mark.slow
 def test_one_param_switches_to_the_tracker_path(result, tmp_path):
     """collect.perception: tracker runs the same shots through the synthetic camera and the
-    tracker on the background stage's model (a half-size camera here: the full one takes tens
-    of seconds to build); the shots fire and are judged from the tracked launch."""
+    tracker on the background stage's model (the stage's 2048x1140 camera: at half size the
+    tracker loses launches it keeps at full size); the shots fire and are judged from the
+    tracked launch."""
     from stages import background
 
     root, params, _, shots = result
     over = yaml.safe_load(params.read_text())
     over["collect"]["perception"] = "tracker"
-    over["camera"] = {"width": 1024, "height": 570, "overhead": {"in_per_px": 0.038}}
-    over["background"] = {"seed": 4, "frames": 20}
+    over["background"] = {"seed": 4, "frames": 10}
     over["evaluate"]["models"] = ["mlp"]
     over["evaluate"]["shots"] = {"sac_vs_asac": 0, "models": 1, "oracle": 1, "train_size": 0}
     p2 = tmp_path / "tracker.yaml"

@@ -151,7 +151,7 @@ def test_replay_writes_tracks(session, tmp_path, capsys):
     xy = np.array([t["ball_xy"] for t, s in zip(truth, seen, strict=True) if s])
     found = tracks[tracks["detected"]]
     err = np.hypot(found["x"] - xy[:, 0], found["y"] - xy[:, 1])
-    assert err.max() < 0.01  # truth + 1.5 mm noise
+    assert err.max() < 0.01  # truth + 0.5 mm noise
     assert found["kx"].notna().all()  # and the Kalman state
 
 

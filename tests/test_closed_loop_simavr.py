@@ -28,7 +28,7 @@ from rig.actuators.emulated import COUPLING_QUANTUM_S, FIRE_TOLERANCE_S, Emulate
 from rig.actuators.emulated_bench import fire_errors_ticks, fire_schedule
 from rig.actuators.factory import make_actuator
 from rig.actuators.sim import TICK_S, SimActuator
-from rig.actuators.simavr import CPU_HZ, build_firmware
+from rig.actuators.simavr import CPU_HZ
 from rig.cameras.sim import SimCamera
 from rig.loop import run_sim_shot
 from rig.protocol import MIN_DELAY_S
@@ -37,12 +37,7 @@ PF = load_playfield("default")
 START = "ramp_middle"
 
 
-@pytest.fixture(scope="module", autouse=True)
-def built():
-    try:
-        return build_firmware()
-    except ActuatorError as exc:
-        pytest.fail(str(exc))
+pytestmark = pytest.mark.usefixtures("firmware")  # tests/conftest.py
 
 
 # --- (a) timing, release, factory ------------------------------------------------------------

@@ -22,19 +22,12 @@ from rig.actuators.simavr import (
     CYCLES_PER_TICK,
     Harness,
     SimavrActuator,
-    build_firmware,
 )
 
 TICK_S = 1 / P.TICKS_PER_S
-EMULATOR_LAG = 9  # cycles: the longest instruction (4) plus an interrupt entry (5)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def built():
-    try:
-        return build_firmware()
-    except ActuatorError as exc:
-        pytest.fail(str(exc))
+pytestmark = pytest.mark.usefixtures("firmware")  # tests/conftest.py
 
 
 def rising(edges, name):

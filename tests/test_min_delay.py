@@ -17,22 +17,15 @@ import pytest
 from pipeline.playfield import load_playfield
 from pipeline.sim.game import PinballGame
 from rig import protocol as P
-from rig.actuators.base import ActuatorError
 from rig.actuators.emulated import FIRE_TOLERANCE_S, EmulatedActuator
 from rig.actuators.sim import SimActuator
-from rig.actuators.simavr import CPU_HZ, CYCLES_PER_TICK, SimavrActuator, build_firmware
+from rig.actuators.simavr import CPU_HZ, CYCLES_PER_TICK, EDGE_LAG_CYCLES, SimavrActuator
 from rig.cameras.sim import SimCamera
 
-EMULATOR_LAG = 9  # cycles: an edge is reported up to an instruction + interrupt entry late
 MIN = P.MIN_DELAY_TICKS
 
 
-@pytest.fixture(scope="module", autouse=True)
-def built():
-    try:
-        return build_firmware()
-    except ActuatorError as exc:
-        pytest.fail(str(exc))
+pytestmark = pytest.mark.usefixtures("firmware")  # tests/conftest.py
 
 
 def test_short_delays_on_the_next_frame_fire_at_the_minimum():
@@ -59,7 +52,7 @@ def test_short_delays_on_the_next_frame_fire_at_the_minimum():
     assert all(err is not None for _, err in results), results  # nothing dropped
     assert counters["late_drops"] == 0 and counters["errors"] == 0
     assert counters["delay_clamped"] == 4 * 3 == act.delay_clamped
-    tol = 1 + EMULATOR_LAG / CYCLES_PER_TICK
+    tol = 1 + EDGE_LAG_CYCLES / CYCLES_PER_TICK
     late = [(d, e) for d, e in results if abs(e) > tol]
     # Only an "as soon as possible" fire may go later (another interrupt held the capture
     # interrupt back), by at most that interrupt's length, and the firmware counts it.

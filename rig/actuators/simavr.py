@@ -32,6 +32,9 @@ FIRMWARE_ELF = FIRMWARE_DIR / "build" / "firmware.elf"
 HARNESS_BIN = FIRMWARE_DIR / "build" / "sim" / "harness"
 CPU_HZ = 16_000_000
 CYCLES_PER_TICK = 8  # Timer1 at clk/8
+# How late the emulator reports an output edge: the longest instruction (4 cycles) plus an
+# interrupt entry (5).
+EDGE_LAG_CYCLES = 9
 # Wire bytes of an acknowledgement without a body: 13 + CRC 2, COBS +1, delimiter +1.
 ACK_WIRE_BYTES = 17
 PULSE_WIDTH_S = 1e-3

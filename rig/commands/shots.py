@@ -14,8 +14,6 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-
 from rig.commands.common import (
     CommandError,
     make_perception,
@@ -48,29 +46,21 @@ class ShotResult:
 
 def launch_error(shot, playfield, target: str) -> float | None:
     """e_d (eq 5.9, m) of ``shot``'s measured launch line to ``target``; None when the shot
-    has no usable launch (never fired, too few launch frames)."""
-    import pandas as pd
-
-    from pipeline.control.engine import aim_error
+    has no usable launch (never fired, too few launch frames). Judged as the evaluate
+    stage judges (:func:`pipeline.control.evaluation.launch_error`, the label stage's
+    segmentation and Deming fit)."""
+    from pipeline.control.evaluation import launch_error as judge
     from pipeline.control.mpc import target_point
-    from pipeline.shots.labels import LabelParams, label_shot
+    from pipeline.shots.labels import LabelParams
 
     if shot.fire is None:
         return None
-    rec = shot.records
-    track = pd.DataFrame(
-        {
-            "t": [r.t for r in rec],
-            "x": [r.x if r.found else math.nan for r in rec],
-            "y": [r.y if r.found else math.nan for r in rec],
-            "phase": ["approach"] * len(rec),
-        }
-    )
-    row, _ = label_shot({"flip_time": shot.fire.t_s}, track, playfield, LabelParams())
-    if not (math.isfinite(row["beta1"]) and math.isfinite(row["beta0"])):
-        return None
-    line = np.array([[row["beta1"], row["beta0"]]])
-    return float(aim_error(target_point(target, playfield), line)[0])
+    lp = LabelParams()
+    error, flag = judge(
+        shot.records, shot.fire.t_s, target_point(target, playfield), playfield, lp.launch(),
+        lp.delta,
+    )  # fmt: skip
+    return None if flag else error
 
 
 def run_sim_shots(

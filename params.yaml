@@ -198,8 +198,10 @@ tracker:
   flipper_grow: 3
   search_diameters: 3.5
   search_speed_gain: 2.0
+  search_stride: 4  # step 9a: the square at every 4th px, the ball then at full res around it
   acquire_stride: 4
-  ball_area: [0.4, 1.8]
+  ball_area: [0.55, 1.8]  # the ball's blob is ~0.9 (its mirrored rim reads as table); a
+  # flashed lamp insert the size of a ball ~0.45 (0.4 let 3/4 of the false detections in)
   ball_box: [0.6, 1.6]
   mask_min_area: 40.0
   mask_ttl_frames: 250
@@ -207,6 +209,7 @@ tracker:
   circle_tol: 0.1  # outline points within this x r of the circle count
   max_merged_frames: 10  # a ball touching a bat/bumper is found by its disc this many frames
   static_frames: 3  # a "ball" the whole-frame search found that stays put this long: masked
+  static_shadow: 0.1  # ...unless this much of the ring around it is shadow (a ball at rest)
 
 # Tracking evaluation (stage tracking): duration_s of scripted play tracked by each method;
 # MOG2 (OpenCV's, ~75 ms a 2048x1140 frame) tracks every mog2.every-th frame to keep the

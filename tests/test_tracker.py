@@ -544,3 +544,94 @@ def test_the_mog2_peer_runs_in_the_same_tracker(empty_frames):
     for k in range(3):
         det = tr.track(scene(rng, ball=(150.0 + 4 * k, 110.0)))
         assert det.found and det.uv == pytest.approx((150.0 + 4 * k, 110.0), abs=1.0)
+
+
+# --- the fast paths: strided search, zone pixels, precomputed shadow intervals ----------
+
+
+def test_strided_blobs_are_in_full_frame_pixels():
+    binary = _disc((120, 160), (70.3, 50.6), 14.0)
+    region = (40, 24, 160, 120)  # where this crop sits in the frame
+    (full,) = steps.find_blobs(binary, region, 12)
+    (grid,) = steps.find_blobs(np.ascontiguousarray(binary[::2, ::2]), region, 12, stride=2)
+    assert grid.centroid == pytest.approx(full.centroid, abs=0.3)
+    assert grid.area == pytest.approx(full.area, rel=0.1)
+    assert grid.size == pytest.approx(full.size, abs=1.5)  # outline through pixel centres
+    assert abs(grid.box[0] - full.box[0]) <= 2 and abs(grid.box[2] - full.box[2]) <= 3
+    assert grid.contour[:, 0, 0].min() >= region[0] and grid.contour.max() < 300
+
+
+def test_regions_snap_onto_the_stride_grid():
+    assert steps.snap_region((13, 7, 30, 20), 4, (100, 100)) == (12, 4, 31, 23)
+    assert steps.snap_region((-3, 90, 30, 20), 4, (100, 100)) == (0, 88, 27, 12)
+
+
+def test_shadow_intervals_are_exactly_the_ratio_test():
+    from pipeline.vision.illumination import shadow_bounds
+
+    rng = np.random.default_rng(30)
+    mean = rng.uniform(0, 255, (64, 64, 3)).astype(np.float32)
+    mean[:8, :8] = 10.0  # no well-lit channel: no shadow can be told
+    ((ref, lo, hi, _),) = shadow_bounds(mean, (0.2, 0.98))
+    assert ref.dtype == np.uint8
+    for value in (0, 3, 30, 60, 117, 200, 250):
+        v = np.full(mean.shape, value, np.uint8)
+        got = cv2.inRange(v, lo, hi) > 0
+        lit = mean >= 25.0
+        q = value / np.maximum(mean, 1.0)
+        ok = np.where(lit, (q >= 0.2) & (q <= 0.98), value <= mean + 8.0).all(axis=2)
+        assert np.array_equal(got, ok & lit.any(axis=2)), value
+
+
+def test_zone_pixels_and_strided_squares_read_as_the_dense_test(gmm):
+    from pipeline.vision.illumination import GainCompensated
+
+    model = GainCompensated(gmm)
+    frame = np.roll(_gi(scene(np.random.default_rng(31), ball=(200.0, 120.0)), (0.9, 1, 1.1)),
+                    (1, -1), axis=(0, 1))  # fmt: skip
+    model.begin_frame(frame)
+    assert model.shift == (-1, 1)
+    dense = model.foreground(frame, (0, 0, W, H), shadows=False)
+    ys, xs = np.nonzero(np.random.default_rng(32).random((H, W)) < 0.05)
+    sampled = model.sampler(xs, ys).foreground(frame)
+    assert np.array_equal(sampled, dense[ys, xs])
+    region = (100, 60, 150, 120)  # on the stride-4 grid
+    strided = model.coarse(4).region_foreground(frame, region)
+    full = model.foreground(frame, region)
+    agree = strided == full[::4, ::4]
+    assert agree.mean() > 0.995  # (shadow labels only differ where a 2nd state is skipped)
+
+
+@pytest.mark.parametrize("covered, up", [(1.0, True), (0.8, True), (0.3, False), (0.0, False)])
+def test_a_flipper_is_up_when_its_zone_is_foreground_along_its_length(covered, up):
+    shape = geometry().flippers[0]
+    ys, xs = np.nonzero(shape.zone)
+    along = np.sort(ys if shape.box[1] > shape.box[0] else xs)
+    fg = along[: int(covered * along.size)]  # a ball covers one end of the zone
+    noise = along[:: max(1, along.size // 5)]  # and a few noise pixels all along it
+    on = np.sort(np.concatenate([fg, noise])) if covered < 1 else fg
+    assert steps.flipper_zone_is_up(on, shape) is up
+
+
+def test_a_still_ball_that_casts_a_shadow_is_kept_a_ball_like_lamp_is_masked(gmm):
+    from pipeline.vision.illumination import GainCompensated
+
+    tr = BallTracker(GainCompensated(gmm), geometry(),
+                     TrackerParams(kernel=3, acquire_stride=2, static_frames=2))  # fmt: skip
+    rng = np.random.default_rng(33)
+
+    def shadowed(ball):
+        frame = scene(rng, ball=ball).astype(np.float32)
+        yy, xx = np.mgrid[0:H, 0:W]
+        d = np.hypot(xx - ball[0] - 6, yy - ball[1] - 4)
+        ring = (d < 1.5 * RADIUS) & (np.hypot(xx - ball[0], yy - ball[1]) > RADIUS + 0.5)
+        frame[ring] *= 0.5  # the ball's shadow, beside it
+        return np.clip(frame, 0, 255).astype(np.uint8)
+
+    for _ in range(5):  # a ball served onto the table, at rest: still the ball
+        assert tr.track(shadowed((200.0, 120.0))).found
+    assert not tr.dynamic.sticky
+    tr.reset()
+    lamp = (150.0, 80.0, RADIUS)  # a disc of the ball's size that casts no shadow
+    found = [tr.track(scene(rng, extra=lamp)).found for _ in range(5)]
+    assert found[:2] == [True, True] and not any(found[3:]) and tr.dynamic.sticky

@@ -280,13 +280,19 @@ class _IntervalBackground:
         """
         frame = _check_frame(frame, self.shape)
         rows, cols = self._crop(region)
-        f = frame[rows, cols]
+        return self.test_crop(frame[rows, cols], rows, cols, frame)
+
+    def test_crop(
+        self, f: np.ndarray, rows: slice, cols: slice, frame: np.ndarray | None = None
+    ) -> np.ndarray:
+        """:meth:`foreground` of ``f``, the crop ``[rows, cols]`` of a frame already checked
+        (``frame``, where given, is that whole frame: it allows the sparse lamp test)."""
         h, w, c = f.shape
         if f.size == 0:
             return np.zeros((h, w), np.uint8)
         lo, hi = self.lower[rows, cols], self.upper[rows, cols]
         gap = self.gap_lower is not None and self._gaps_in(rows, cols)
-        if gap and self._sparse and f.shape == frame.shape:
+        if gap and self._sparse and frame is not None and f.shape == frame.shape:
             bg = _in_range(f, lo, hi)
             v = np.take(np.ascontiguousarray(frame).reshape(-1), self._gap_idx)
             in_gap = (v >= self._gap_lo) & (v <= self._gap_hi)

@@ -4,7 +4,7 @@ A commercial machine's GI changes colour during play (thesis 4.2.2: "frequent li
 colour changes"); the synthetic camera drifts each channel's gain by up to ~12% over
 seconds. A background model fitted once, as the thesis' is, then calls most of the table
 foreground. GI acts on the playfield as a per-channel gain, so it is measured on each frame
-as the median ratio of a few thousand steady pixels to the model's mean, and divided out
+as the median ratio of a few hundred steady pixels to the model's mean, and divided out
 before the background test: a crop costs one ``cv2.transform`` of its own pixels.
 
 The same estimate normalises the N training frames to a common GI before the model is
@@ -29,6 +29,8 @@ _DIM, _BRIGHT = 40.0, 225.0
 _STEADY_WIDTH = 30
 # Shadow test: channels darker than this carry no usable ratio; they must only not brighten.
 _SHADOW_LIT, _SHADOW_DARK_SLACK = 25.0, 8.0
+# Background states closer than this (grey levels) are one colour for the shadow test.
+_STATE_GAP = 4.0
 # Median grey difference on the print's edges below which the camera has not moved.
 _STILL_COST = 4.0
 
@@ -41,9 +43,19 @@ def steady_pixels(
 ) -> list[np.ndarray]:
     """Per channel, flat indices (into an (H*W*C,) view) of up to ``n`` values to measure
     that channel's GI gain on: ``mean`` (H, W, C) within a well-lit range there, and
-    ``usable`` (H, W bool, e.g. unimodal pixels) where given. Drawn with ``seed``."""
+    ``usable`` (H, W bool, e.g. unimodal pixels) where given. Drawn with ``seed``.
+
+    The same pixels serve every channel where enough are well lit in all of them: a frame
+    is then read at ``n`` places, not ``n`` per channel (each a cache miss on a fresh frame).
+    """
     rng = np.random.default_rng(seed)
     h, w, c = mean.shape
+    lit = (mean >= _DIM) & (mean <= _BRIGHT)
+    shared = lit.all(axis=2) if usable is None else lit.all(axis=2) & usable
+    pix = np.flatnonzero(shared)
+    if pix.size >= n:
+        pix = np.sort(rng.choice(pix, n, replace=False))
+        return [pix * c + ch for ch in range(c)]
     out = []
     for ch in range(c):
         ok = (mean[..., ch] >= _DIM) & (mean[..., ch] <= _BRIGHT)
@@ -110,7 +122,7 @@ class GainCompensated:
     def __init__(
         self,
         model,
-        n: int = 1024,
+        n: int = 256,
         seed: int = 0,
         lamp_slack: float = 0.2,
         shadows: bool = True,
@@ -145,7 +157,7 @@ class GainCompensated:
         self.mean = np.ascontiguousarray(mean)
         # A shadow darkens the table in whatever state its lamps are: the references are the
         # darker and the brighter background state per value (the same where one state).
-        self.shadow_refs = _state_means(model)
+        self.shadow_bounds = shadow_bounds(_state_means(model), shadow_ratio)
         self.shape = model.shape
         self.max_shift = int(max_shift)
         self.shift = (0, 0)
@@ -154,7 +166,6 @@ class GainCompensated:
                 mean, steady, self.max_shift, n, seed
             )
         self.shadows = shadows
-        self.shadow_ratio = shadow_ratio
         self.shadow_spread = shadow_spread
         self._scratch = np.zeros(model.shape, np.uint8)
         self.gain = np.ones(model.shape[2], np.float32)
@@ -187,6 +198,12 @@ class GainCompensated:
         best = min((cost(dx, dy), (dx, dy)) for dx in range(-s, s + 1) for dy in range(-s, s + 1))
         return best[1] if best[0] < still else (0, 0)
 
+    def sampler(self, xs: np.ndarray, ys: np.ndarray) -> _Samples:
+        """The foreground test of just the pixels (``xs``, ``ys``), with the model's values
+        there copied out once: a few hundred pixels tested each frame (a flipper's zone)
+        then read only those pixels of the frame."""
+        return _Samples(self, xs, ys)
+
     def corrected(self, image: np.ndarray, region: Region | None) -> np.ndarray:
         """A full-size image whose ``region`` holds ``image``'s pixels with the gain undone
         and the shake taken out (pixel (x, y) of the region is image (x + dx, y + dy));
@@ -212,16 +229,43 @@ class GainCompensated:
         fg = self.model.foreground(fixed, region)
         if self.shadows and shadows:
             r = clip_region(region, image.shape)
-            label_shadows(fg, fixed, self.shadow_refs, self.shadow_ratio, self.shadow_spread,
-                          origin=(r[0], r[1]))  # fmt: skip
+            label_shadows(fg, fixed, self.shadow_bounds, self.shadow_spread, origin=(r[0], r[1]))
         return fg
 
     def coarse(self, stride: int) -> _CoarseGain:
         from pipeline.vision.tracker import _Coarse
 
-        s = np.s_[::stride, ::stride]
-        refs = [np.ascontiguousarray(m[s]) for m in self.shadow_refs]
-        return _CoarseGain(self, _Coarse(self.model, stride).model, refs)
+        bounds = strided_bounds(self.shadow_bounds, stride)
+        return _CoarseGain(self, _Coarse(self.model, stride).model, bounds, stride)
+
+
+class _Samples:
+    """:meth:`GainCompensated.sampler`'s test: ``foreground(image)`` is 0 / 255 per pixel
+    (no shadow labels), as :meth:`GainCompensated.foreground` would give there."""
+
+    def __init__(self, parent: GainCompensated, xs: np.ndarray, ys: np.ndarray):
+        self.parent = parent
+        self.xs, self.ys = np.asarray(xs, np.intp), np.asarray(ys, np.intp)
+        m = parent.model
+        pix = self.ys * m.shape[1] + self.xs
+        c = m.shape[2]
+
+        def column(a):  # the model's values at the pixels, as an (N, 1, C) "image"
+            return None if a is None else np.ascontiguousarray(a.reshape(-1, c)[pix][:, None])
+
+        self.model = _IntervalBackground(
+            column(m.lower), column(m.upper), column(m.gap_lower), column(m.gap_upper)
+        )
+        self._rows, self._cols = slice(0, pix.size), slice(0, 1)
+
+    def foreground(self, image: np.ndarray) -> np.ndarray:
+        p = self.parent
+        h, w, c = image.shape
+        dx, dy = p.shift
+        xs, ys = np.clip(self.xs + dx, 0, w - 1), np.clip(self.ys + dy, 0, h - 1)
+        v = np.ascontiguousarray(image).reshape(-1, c).take(ys * w + xs, axis=0)[:, None]
+        fixed = cv2.transform(v, p._inverse)
+        return self.model.test_crop(fixed, self._rows, self._cols).reshape(-1)
 
 
 def _edge_samples(mean: np.ndarray, steady: np.ndarray, margin: int, n: int, seed: int):
@@ -284,7 +328,9 @@ def _state_means(model) -> list[np.ndarray]:
     m = getattr(model, "mixture", None)
     if m is None:
         return [mean]
-    second = m.weight[0] < model.background_ratio
+    # Two states a few grey levels apart are one colour's noise split in two, not a lamp:
+    # testing a shadow against both would cost a second pass nearly everywhere.
+    second = (m.weight[0] < model.background_ratio) & (np.abs(m.mean[1] - m.mean[0]) > _STATE_GAP)
     if not second.any():
         return [mean]
     other = np.where(second, m.mean[1], m.mean[0]).astype(np.float32)
@@ -292,72 +338,153 @@ def _state_means(model) -> list[np.ndarray]:
             np.ascontiguousarray(np.maximum(mean, other))]  # fmt: skip
 
 
+def shadow_bounds(mean, ratio: tuple[float, float] = (0.2, 0.98)) -> list[tuple]:
+    """Per reference colour in ``mean`` (an (H, W, C) array or a list of them: a lamp's
+    states), (reference float32, lower uint8, upper uint8): the interval per pixel and
+    channel that a shadow over it falls in, ``ratio`` times the reference in each well-lit
+    channel and no brighter than it (plus slack) in a dark one, whose ratio is noise. A pixel
+    without a well-lit channel gets an empty interval: nothing tells its shadow from its
+    colour. For integer values this is exactly the ratio test, precomputed once: the shadow
+    test of a crop is then one ``cv2.inRange`` per reference, and only the pixels that pass
+    it need their ratios compared."""
+    refs = mean if isinstance(mean, list | tuple) else [mean]
+    out = []
+    for ref in refs:
+        m = np.asarray(ref, np.float32)
+        lit = m >= _SHADOW_LIT
+        lo = np.where(lit, np.ceil(ratio[0] * m), 0.0)
+        hi = np.where(lit, np.floor(ratio[1] * m), np.floor(m + _SHADOW_DARK_SLACK))
+        lo[..., 0] = np.where(lit.any(axis=-1), lo[..., 0], 255.0)  # no lit channel: empty
+        lo8 = np.clip(lo, 0, 255).astype(np.uint8)
+        # uint8 references: a quarter of the bytes to read per pixel, ratios good to ~1%.
+        m8 = np.clip(np.rint(m), 0, 255).astype(np.uint8)
+        out.append((m8, lo8, np.clip(hi, 0, 255).astype(np.uint8)))
+    return _with_extents(out)
+
+
+def _with_extents(bounds: list[tuple]) -> list[tuple]:
+    """``bounds`` entries (reference, lower, upper) with a 4th: None for the first, and for
+    each further reference the summed-area table of the pixels where it differs from the
+    first (a lamp's other state), so a crop with none of them skips it in O(1)."""
+    first = bounds[0][0]
+    out = [(*bounds[0][:3], None)]
+    for m, lo, hi, *_ in bounds[1:]:
+        differs = (m != first).any(axis=-1)
+        sat = np.zeros((differs.shape[0] + 1, differs.shape[1] + 1), np.int32)
+        np.cumsum(np.cumsum(differs, axis=0, dtype=np.int32), axis=1, out=sat[1:, 1:])
+        out.append((m, lo, hi, sat))
+    return out
+
+
+def strided_bounds(bounds: list[tuple], stride: int) -> list[tuple]:
+    """:func:`shadow_bounds`' list read at every ``stride``-th pixel."""
+    s = np.s_[::stride, ::stride]
+    return _with_extents([tuple(np.ascontiguousarray(a[s]) for a in b[:3]) for b in bounds])
+
+
 def label_shadows(
     fg: np.ndarray,
     image: np.ndarray,
-    mean,
-    ratio: tuple[float, float] = (0.2, 0.98),
+    bounds,
     spread: float = 0.12,
     origin: tuple[int, int] = (0, 0),
+    ratio: tuple[float, float] = (0.2, 0.98),
+    image_origin: tuple[int, int] | None = None,
 ) -> np.ndarray:
-    """Relabel 127 the foreground pixels of ``fg`` (in place) where ``image`` is ``mean``
-    uniformly darkened: each well-lit channel's ratio in ``ratio``, all within ``spread``
-    of each other, and no dark channel (whose ratio is noise) brighter than its mean.
+    """Relabel 127 the foreground pixels of ``fg`` (in place) where ``image`` is a reference
+    uniformly darkened: each well-lit channel's ratio in ``ratio``, all within ``spread`` of
+    each other, and no dark channel brighter than its reference.
 
-    ``mean`` may be a list of references (a lamp's states): darkened like any one counts.
-    ``image`` and the references may be whole frames of which ``fg`` is the crop at
-    ``origin`` (x, y): only ``fg``'s foreground pixels are then read from them."""
-    refs = mean if isinstance(mean, list | tuple) else [mean]
-    pts = cv2.findNonZero(cv2.compare(fg, 255, cv2.CMP_EQ))
-    if pts is None:
-        return fg
-    pts = pts.reshape(-1, 2)
-    xs, ys = pts[:, 0], pts[:, 1]
+    ``bounds`` is :func:`shadow_bounds`' list, or the reference colours to compute it from
+    (an (H, W, C) array or a list of them, a lamp's states: darkened like any one counts).
+    The references may be whole frames of which ``fg`` is the crop at ``origin`` (x, y);
+    ``image`` too, with ``fg`` at ``image_origin`` in it (default: ``origin``)."""
+    if not (isinstance(bounds, list) and bounds and isinstance(bounds[0], tuple)):
+        bounds = shadow_bounds(bounds, ratio)
+    h, w = fg.shape[:2]
+    region = (origin[0], origin[1], w, h)
+    io = origin if image_origin is None else image_origin
+    v = crop(image, (io[0], io[1], w, h))
+    if not fg.flags.c_contiguous:  # labelled through its flat view below
+        raise ValueError("label_shadows needs a C-contiguous fg (np.ascontiguousarray)")
+    todo = cv2.compare(fg, 255, cv2.CMP_EQ)
     c = image.shape[2]
-    # Flat pixel indices into the whole arrays: a gather of rows, far cheaper than 2-D
-    # fancy indexing of (H, W, C) views.
-    idx = (ys + origin[1]) * image.shape[1] + (xs + origin[0])
-    v = np.ascontiguousarray(image).reshape(-1, c).take(idx, axis=0).astype(np.float32)
-    shadow = np.zeros(idx.size, bool)
-    for ref in refs:
-        todo = np.flatnonzero(~shadow)
-        if todo.size == 0:
-            break
-        m = np.ascontiguousarray(ref).reshape(-1, c).take(idx[todo], axis=0)
-        shadow[todo] = _is_shadow(v[todo], m, ratio, spread)
-    fg[ys[shadow], xs[shadow]] = 127
+    x, y = origin
+    for ref, lo, hi, extent in bounds:
+        if extent is not None:
+            inside = extent[y + h, x + w] - extent[y, x + w] - extent[y + h, x] + extent[y, x]
+            if inside == 0:
+                continue  # no pixel of the crop has this second background state
+        # The ratio test for all pixels at once; the spread only where it passes (the
+        # shadow and the rim, not the ball's bright core).
+        cand = cv2.bitwise_and(cv2.inRange(v, crop(lo, region), crop(hi, region)), todo)
+        pts = cv2.findNonZero(cand)
+        if pts is None:
+            continue
+        pts = pts.reshape(-1, 2)
+        xs, ys = pts[:, 0], pts[:, 1]
+        # Flat pixel indices into the whole arrays: a gather of rows, far cheaper than 2-D
+        # fancy indexing of (H, W, C) views.
+        idx = (ys + io[1]) * image.shape[1] + (xs + io[0])
+        vals = np.ascontiguousarray(image).reshape(-1, c).take(idx, axis=0)
+        ref_idx = (ys + origin[1]) * ref.shape[1] + (xs + origin[0])
+        uniform = _uniform(vals, ref.reshape(-1, c).take(ref_idx, axis=0), spread)
+        at = (ys * w + xs)[uniform]  # fg and todo are fresh contiguous crops
+        fg.reshape(-1)[at] = 127
+        todo.reshape(-1)[at] = 0
     return fg
 
 
-def _is_shadow(v: np.ndarray, m: np.ndarray, ratio, spread) -> np.ndarray:
-    """Per row of ``v`` (N, C) float32: whether it is ``m`` (N, C) uniformly darkened."""
-    n = v.shape[0]
-    # Channel by channel on 1-D columns: numpy reduces (n, 3) arrays along axis 1 slowly.
-    shadow = np.ones(n, bool)
-    any_lit = np.zeros(n, bool)
-    hi = np.full(n, -np.inf, np.float32)
-    lo = np.full(n, np.inf, np.float32)
-    for c in range(v.shape[1]):
-        vc, mc = v[:, c], m[:, c]
-        lit = mc >= _SHADOW_LIT
-        q = vc / np.maximum(mc, 1.0)
-        shadow &= np.where(lit, (q >= ratio[0]) & (q <= ratio[1]), vc <= mc + _SHADOW_DARK_SLACK)
-        any_lit |= lit
-        hi = np.where(lit, np.maximum(hi, q), hi)
-        lo = np.where(lit, np.minimum(lo, q), lo)
-    return shadow & any_lit & (hi - lo <= spread)
+def _uniform(v: np.ndarray, m: np.ndarray, spread: float) -> np.ndarray:
+    """Per row of ``v`` (N, C): whether the ratios to ``m`` of its well-lit channels lie
+    within ``spread`` of each other. (Column by column: numpy reduces a short last axis
+    ten times slower than it compares whole columns.)"""
+    q = v / np.maximum(m, np.float32(1.0))  # float32 from uint8
+    lit = m >= _SHADOW_LIT
+    top = np.where(lit, q, np.float32(0.0))  # a dark channel is never the largest ratio...
+    low = np.where(lit, q, np.float32(np.inf))  # ...nor the smallest
+    hi, lo = top[:, 0], low[:, 0]
+    for c in range(1, v.shape[1]):
+        hi, lo = np.maximum(hi, top[:, c]), np.minimum(lo, low[:, c])
+    return hi - lo <= spread
 
 
 class _CoarseGain:
-    def __init__(self, parent: GainCompensated, coarse_model, refs: list[np.ndarray]):
-        self.parent, self.model, self.refs = parent, coarse_model, refs
+    """``GainCompensated`` read at every ``stride``-th pixel: a whole strided frame
+    (:meth:`foreground`, the tracker's coarse whole-frame pass) or a crop of the full frame
+    (:meth:`region_foreground`, its strided search square)."""
+
+    def __init__(self, parent: GainCompensated, coarse_model, bounds: list, stride: int):
+        self.parent, self.model, self.bounds, self.stride = parent, coarse_model, bounds, stride
+
+    def region_foreground(self, image: np.ndarray, region: Region) -> np.ndarray | None:
+        """0 / 127 shadow / 255 at the pixels (x + i s, y + j s) of ``region`` = (x, y, w, h)
+        of the full frame ``image``, x and y multiples of the stride (shake taken out, as
+        :meth:`GainCompensated.foreground`); None when the shake moves it off the frame."""
+        p, s = self.parent, self.stride
+        x, y, w, h = region
+        if x % s or y % s:
+            raise ValueError(f"region {region} does not start on the stride-{s} grid")
+        dx, dy = p.shift
+        ih, iw = image.shape[:2]
+        if x + dx < 0 or y + dy < 0 or x + w + dx > iw or y + h + dy > ih:
+            return None
+        src = np.ascontiguousarray(image[y + dy : y + h + dy : s, x + dx : x + w + dx : s])
+        fixed = cv2.transform(src, p._inverse)
+        gy, gx = y // s, x // s
+        rows, cols = slice(gy, gy + src.shape[0]), slice(gx, gx + src.shape[1])
+        fg = self.model.test_crop(fixed, rows, cols)
+        if p.shadows:
+            label_shadows(fg, fixed, self.bounds, p.shadow_spread, origin=(gx, gy),
+                          image_origin=(0, 0))  # fmt: skip
+        return fg
 
     def foreground(self, image: np.ndarray, region: Region | None = None) -> np.ndarray:
         p = self.parent
         out = cv2.transform(image, p._inverse)
         fg = self.model.foreground(out, region)
         if p.shadows:
-            label_shadows(fg, out, self.refs, p.shadow_ratio, p.shadow_spread)
+            label_shadows(fg, out, self.bounds, p.shadow_spread)
         return fg
 
 

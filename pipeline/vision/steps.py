@@ -129,23 +129,46 @@ class Blob:
     size: tuple[float, float] = (0.0, 0.0)
 
 
-def find_blobs(binary: np.ndarray, region: Region, min_area: float = 0.0) -> list[Blob]:
+def find_blobs(
+    binary: np.ndarray, region: Region, min_area: float = 0.0, stride: int = 1
+) -> list[Blob]:
     """Step 6: the outer contours of ``binary`` (a ``region`` crop), by Suzuki's method
-    (``cv2.findContours``), as full-frame blobs of at least ``min_area`` px^2."""
+    (``cv2.findContours``), as full-frame blobs of at least ``min_area`` px^2.
+
+    With ``stride`` s, ``binary`` holds every s-th pixel of the region (its pixel (i, j) is
+    the frame's (x + i s, y + j s)): areas, boxes, centroids and outlines come back in
+    full-frame pixels all the same."""
+    x0, y0 = region[0], region[1]
     contours, _ = cv2.findContours(
-        binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(region[0], region[1])
+        binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(0, 0) if stride > 1 else (x0, y0)
     )
     blobs = []
+    s2 = stride * stride
     for c in contours:
         m = cv2.moments(c)
-        area = m["m00"]
+        area = m["m00"] * s2
         if area < max(min_area, 1e-9):
             continue
-        size = (4.0 * math.sqrt(max(m["mu20"], 0.0) / area),
-                4.0 * math.sqrt(max(m["mu02"], 0.0) / area))  # fmt: skip
-        centroid = (m["m10"] / area, m["m01"] / area)
-        blobs.append(Blob(area, tuple(cv2.boundingRect(c)), centroid, c, size))
+        size = (4.0 * stride * math.sqrt(max(m["mu20"], 0.0) / m["m00"]),
+                4.0 * stride * math.sqrt(max(m["mu02"], 0.0) / m["m00"]))  # fmt: skip
+        bx, by, bw, bh = cv2.boundingRect(c)
+        if stride > 1:
+            centroid = (x0 + stride * m["m10"] / m["m00"], y0 + stride * m["m01"] / m["m00"])
+            box = (x0 + stride * bx, y0 + stride * by, stride * bw, stride * bh)
+            c = c * stride + np.array([x0, y0], np.int32)
+        else:
+            centroid = (m["m10"] / m["m00"], m["m01"] / m["m00"])
+            box = (bx, by, bw, bh)
+        blobs.append(Blob(area, box, centroid, c, size))
     return blobs
+
+
+def snap_region(region: Region, stride: int, shape: tuple[int, ...]) -> Region:
+    """``region`` grown to start on the ``stride`` grid (x and y multiples of it), clipped to
+    an image of ``shape``: the rectangle a strided step samples."""
+    x, y, w, h = region
+    sx, sy = (x // stride) * stride, (y // stride) * stride
+    return clip_region((sx, sy, w + x - sx, h + y - sy), shape)
 
 
 # --------------------------------------------------------------------------------------------
@@ -208,30 +231,31 @@ def flipper_shape(
     return FlipperShape(side, region, zone, area, (bw, bh), up, rest)
 
 
-def flipper_is_up(
-    blobs: list[Blob],
+def flipper_zone_is_up(
+    along: np.ndarray,
     shape: FlipperShape,
     area_range: tuple[float, float] = (0.5, 1.4),
     box_range: tuple[float, float] = (0.7, 1.3),
+    trim: float = 0.02,
 ) -> bool:
-    """Step 7: whether a blob found in the flipper's zone shows its bat raised.
+    """Step 7: whether the foreground found in the flipper's zone shows its bat raised,
+    given as the sorted coordinates ``along`` the zone's long side of its foreground pixels.
 
-    It does when its area lies within ``area_range`` times the zone's area and its box's
-    long side within ``box_range`` times the zone's: the zone is a thin wedge along the bat,
-    so a ball rolling over it covers a short piece, and a bat only starting to move uncovers
-    too little. (The short side is a few pixels, which anti-aliasing alone changes.)
+    It does when their count (the area of the blob they form) lies within ``area_range``
+    times the zone's area and the span they cover within ``box_range`` times the zone's
+    long side: the zone is a thin wedge along the bat, so a ball rolling over it covers a
+    short piece, and a bat only starting to move uncovers too little. (The short side is a
+    few pixels, which anti-aliasing alone changes.) The ``trim`` fraction of the pixels at
+    each end is left out of the span: single noise pixels, which step 5 drops from a blob.
+    Reading only the zone's pixels costs a few hundred pixels a frame instead of the box.
     """
-    lo_a, hi_a = area_range[0] * shape.area, area_range[1] * shape.area
+    n = along.size
+    if n < area_range[0] * shape.area or n > area_range[1] * shape.area:
+        return False
+    k = int(trim * n)
+    span = float(along[n - 1 - k] - along[k] + 1)
     long_side = max(shape.box)
-    for b in blobs:
-        if lo_a <= b.area <= hi_a:
-            if (
-                box_range[0] * long_side - 2
-                <= max(b.box[2], b.box[3])
-                <= box_range[1] * long_side + 2
-            ):
-                return True
-    return False
+    return box_range[0] * long_side - 2 <= span <= box_range[1] * long_side + 2
 
 
 def flipper_mask(
@@ -334,22 +358,25 @@ def refine_centroid(
     reach = int(math.ceil(radius * 1.5)) + 1
     r0, c0 = max(int(cv) - reach, 0), max(int(cu) - reach, 0)
     window = binary[r0 : int(cv) + reach + 1, c0 : int(cu) + reach + 1]
-    ys, xs = np.nonzero(window)
-    if xs.size == 0:
+    pts = cv2.findNonZero(window)
+    if pts is None:
         return centre
-    xs = xs.astype(np.float64) + c0
-    ys = ys.astype(np.float64) + r0
+    # Relative to the start; one (N, 2) array, so each step is a few whole-array operations.
+    rel = pts.reshape(-1, 2).astype(np.float64) + (c0 - cu, r0 - cv)
+    du = dv = 0.0
     r2 = (radius * 1.05) ** 2
     for _ in range(iterations):
-        inside = (xs - cu) ** 2 + (ys - cv) ** 2 <= r2
-        if not inside.any():
+        q = rel - (du, dv)
+        inside = np.einsum("ij,ij->i", q, q) <= r2
+        n = int(np.count_nonzero(inside))
+        if n == 0:
             break
-        nu, nv = xs[inside].mean(), ys[inside].mean()
-        done = abs(nu - cu) + abs(nv - cv) < 0.01
-        cu, cv = nu, nv
+        nu, nv = (inside.astype(np.float64) @ rel / n).tolist()
+        done = abs(nu - du) + abs(nv - dv) < 0.01
+        du, dv = nu, nv
         if done:
             break
-    return cu + x0, cv + y0
+    return cu + du + x0, cv + dv + y0
 
 
 def fit_circle(
@@ -381,34 +408,54 @@ def _fit_circle(points, centre, radius, tol, radius_range=(0.8, 1.25), iteration
     pts = np.asarray(points, np.float64).reshape(-1, 2)
     if len(pts) < 8:
         return None
-    cu, cv = centre
+    # Relative to the start, which keeps the normal equations well conditioned. Kasa's fit
+    # is linear in (2 ou, 2 ov, r^2 - ou^2 - ov^2): x^2 + y^2 = [x y 1] . sol.
+    x, y = pts[:, 0] - centre[0], pts[:, 1] - centre[1]
+    design = np.stack([x, y, np.ones_like(x)])  # (3, N)
+    z = x * x + y * y
+    ou = ov = 0.0
     r = radius
-    x, y = pts[:, 0] - cu, pts[:, 1] - cv  # relative to the start: well conditioned
     keep = None
     for k in range(iterations):
-        d = np.hypot(x - (cu - centre[0]), y - (cv - centre[1])) - r
+        d = np.sqrt((x - ou) ** 2 + (y - ov) ** 2) - r
         # Wide first, to reach the circle from a start pixels off; then tight, so that the
         # ends of a bent stretch of the outline near the circle do not pull it.
         new = np.abs(d) <= (tol if k < 2 else max(0.5 * tol, 1.0))
-        if new.sum() < 8:
+        n = int(np.count_nonzero(new))
+        if n < 8:
             return None
         if k > 2 and np.array_equal(new, keep):
             break
         keep = new
-        xs, ys = x[keep], y[keep]
-        a = np.column_stack([xs, ys, np.ones(xs.size)])
-        try:  # the normal equations: 3x3, well conditioned around the start
-            sol = np.linalg.solve(a.T @ a, a.T @ (xs * xs + ys * ys))
-        except np.linalg.LinAlgError:
+        sub = design[:, keep]
+        sol = _solve3(sub @ sub.T, sub @ z[keep])
+        if sol is None:
             return None
         ou, ov = 0.5 * sol[0], 0.5 * sol[1]
         r = math.sqrt(max(sol[2] + ou * ou + ov * ov, 0.0))
-        cu, cv = centre[0] + ou, centre[1] + ov
     if not radius_range[0] * radius <= r <= radius_range[1] * radius:
         return None
-    if keep.sum() < min_arc * 2.0 * math.pi * radius:
+    support = int(np.count_nonzero(keep))
+    if support < min_arc * 2.0 * math.pi * radius:
         return None
-    return cu, cv, int(keep.sum())
+    return centre[0] + ou, centre[1] + ov, support
+
+
+def _solve3(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float] | None:
+    """The solution of the 3x3 system ``a`` x = ``b`` by Cramer's rule (numpy's solver costs
+    more in call overhead than this does in arithmetic), None when singular."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a.tolist()
+    b0, b1, b2 = b.tolist()
+    c0 = a11 * a22 - a12 * a21
+    c1 = a10 * a22 - a12 * a20
+    c2 = a10 * a21 - a11 * a20
+    det = a00 * c0 - a01 * c1 + a02 * c2
+    if abs(det) < 1e-12 * (abs(a00 * a11 * a22) + 1e-300):
+        return None
+    x0 = (b0 * c0 - a01 * (b1 * a22 - a12 * b2) + a02 * (b1 * a21 - a11 * b2)) / det
+    x1 = (a00 * (b1 * a22 - a12 * b2) - b0 * c1 + a02 * (a10 * b2 - b1 * a20)) / det
+    x2 = (a00 * (a11 * b2 - b1 * a21) - a01 * (a10 * b2 - b1 * a20) + b0 * c2) / det
+    return x0, x1, x2
 
 
 def ball_in_merged(

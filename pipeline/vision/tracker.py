@@ -2,20 +2,24 @@
 
 Per frame (steps in :mod:`pipeline.vision.steps`):
 
-1-6 in each flipper's zone: background subtraction, threshold, fixed mask, dilation then
-    erosion, contours; 7: a blob of the raised bat's area and box means that flipper is up;
+1-7 in each flipper's zone (the rest place a raising bat uncovers), read pixel by pixel:
+    background subtraction and threshold there; foreground of the zone's area and length
+    means that flipper is up;
 8   the raised bats (and the playfield they uncovered) are masked;
 9   the ball is searched for in a square around where it should be (9a) or, when it is lost,
     in the whole frame (9b): a coarse pass over every ``acquire_stride``-th pixel finds the
-    candidates, each is then confirmed at full resolution in a square around it;
-1-6, 4 and 10 in the search square: the same steps with the dynamic mask too, then the ball
-    blob by area and box, its centre (the circle its outline follows: a chrome rim that
-    mirrors the table reads as shadow and bites the blob) undistorted and mapped to the
-    playfield. A ball touching a bat, a bumper or a lamp's halo is found by its disc in the
-    merged blob, while it is being tracked.
+    candidates, each is then confirmed by the search of 9a in a square around it;
+1-6, 4 and 10 in the search square: the same steps with the dynamic mask too on every
+    ``search_stride``-th pixel, then the ball blob by area and box; where it should be, the
+    same steps at full resolution in a window around that blob, and its centre (the circle
+    its outline follows: a chrome rim that mirrors the table reads as shadow and bites the
+    blob) undistorted and mapped to the playfield. When the strided pass finds no ball, the
+    whole square is searched at full resolution: a ball touching a bat, a bumper or a lamp's
+    halo is then found by its disc in the merged blob, while it is being tracked.
 
-A "ball" that the whole-frame search found and that then does not move is a ball-like part
-of the table (seen while the ball is in a ramp): it is masked until its entry expires.
+A "ball" that the whole-frame search found and that then neither moves nor casts a shadow
+is a ball-like part of the table (a flashed lamp, seen while the ball is in a ramp): it is
+masked until its entry expires.
 
 The dynamic mask (step 4) follows the thesis' rules: (a) blobs found beside the ball (not
 the ball, not a flipper) are masked from the next frame on; (b) when the ball is not found
@@ -23,9 +27,9 @@ and a masked blob looks like the ball, that mask entry is removed (and the ball 
 entry also expires after ``mask_ttl_frames``, so that a mask made by a passing disturbance
 (a bumper's skirt, a blink the model missed) does not stay for the whole game.
 
-Only crops are touched on a tracked frame (the flipper zones and one square), so a frame
-costs a fraction of a millisecond at 2048x1140; a bad frame yields ``found=False`` with the
-reason, never an exception.
+Only crops are touched on a tracked frame (a few hundred zone pixels, a sixteenth of the
+square, one window), ~2 ms at 2048x1140 on one core here (``make bench``); a bad frame
+yields ``found=False`` with the reason, never an exception.
 """
 
 from __future__ import annotations
@@ -42,7 +46,6 @@ from pydantic import BaseModel, ConfigDict, Field
 from pipeline.camera.frame import Frame
 from pipeline.vision import steps
 from pipeline.vision.background import FrameError, _check_frame, _IntervalBackground
-from pipeline.vision.illumination import GainCompensated
 from pipeline.vision.steps import Blob, FlipperShape, Region
 
 Range = tuple[float, float]
@@ -61,15 +64,16 @@ class TrackerParams(BaseModel):
     kernel: int = Field(5, ge=1, le=51)  # step 5: dilation/erosion square side, px
     min_blob_area: float = Field(12.0, ge=0)  # step 6: smaller blobs are noise, px^2
     flipper_area: Range = (0.5, 1.4)  # step 7: x the area the raised bat uncovers
-    flipper_box: Range = (0.7, 1.3)  # step 7: x its box's long side
+    flipper_box: Range = (0.7, 1.3)  # step 7: x its long side (the span its pixels cover)
     flipper_grow: int = Field(3, ge=0)  # step 8: px masked around each bat for blur
-    flipper_shadows: bool = False  # steps 1-2 in the flipper zones: label shadows too
     search_diameters: float = Field(3.5, gt=1)  # step 9a: square side in ball diameters
     search_speed_gain: float = Field(2.0, ge=0)  # and + this x the px moved per frame
+    search_stride: int = Field(4, ge=1, le=8)  # step 9a: square searched at every n-th px,
+    # the ball then measured (step 10) at full resolution in a window around its blob
     acquire_stride: int = Field(4, ge=1, le=16)  # step 9b: coarse pass over every n-th px
     acquire_candidates: int = Field(4, ge=1)  # step 9b: candidates confirmed at full res
     reacquire_same_frame: bool = True  # a miss in the square searches the frame at once
-    ball_area: Range = (0.4, 1.8)  # step 10: x pi r^2
+    ball_area: Range = (0.55, 1.8)  # step 10: x pi r^2 (a lit lamp insert: ~0.45)
     ball_box: Range = (0.6, 1.6)  # step 10: x 2r, width and height
     mask_min_area: float = Field(40.0, ge=0)  # rule 4(a): blobs this big are masked, px^2
     mask_grow: int = Field(4, ge=0)  # rule 4(a): px added around a masked blob's box
@@ -85,6 +89,8 @@ class TrackerParams(BaseModel):
     max_merged_frames: int = Field(10, ge=0)  # ball found merged with a blob: frames in a row
     static_frames: int = Field(3, ge=1)  # an acquired "ball" still this many frames: masked
     static_radius: float = Field(0.15, gt=0)  # still: within this x r of where it was found
+    static_shadow: float = Field(0.1, ge=0, le=1)  # unless this much of the ring around is
+    # shadow: a ball at rest (a ball-like lamp casts none)
 
 
 @dataclass
@@ -335,6 +341,22 @@ class BallTracker:
         s = self.p.acquire_stride
         self._fixed_coarse = np.ascontiguousarray(geometry.fixed_mask[::s, ::s])
         self._flipper_masks: dict[tuple[str, ...], np.ndarray | None] = {}
+        # Step 9a's strided pass: the model and the fixed mask read at every n-th pixel.
+        g = self.p.search_stride
+        self._grid = model.coarse(g) if g > 1 and hasattr(model, "coarse") else None
+        if not hasattr(self._grid, "region_foreground"):
+            self._grid = None  # (MOG2: a whole-frame mask, read strided below)
+        self._fixed_grid = np.ascontiguousarray(geometry.fixed_mask[::g, ::g])
+        # Steps 1-7 read only the pixels of each flipper's zone (a few hundred).
+        self._zones = []
+        for shape in geometry.flippers:
+            ys, xs = np.nonzero(shape.zone)
+            xs, ys = xs + shape.region[0], ys + shape.region[1]
+            along = xs if shape.box[0] >= shape.box[1] else ys  # the zone's long side
+            order = np.argsort(along, kind="stable")
+            xs, ys, along = xs[order], ys[order], along[order]
+            sampler = model.sampler(xs, ys) if hasattr(model, "sampler") else None
+            self._zones.append((shape, xs, ys, along, sampler))
         self.debug_dir = Path(debug_dir) if debug_dir is not None else None
         if self.debug_dir is not None:
             self.debug_dir.mkdir(parents=True, exist_ok=True)
@@ -366,33 +388,93 @@ class BallTracker:
         return self._flipper_masks[key]
 
     # --- the pipeline --------------------------------------------------------------------
-    def _binary(self, image: np.ndarray, region: Region, shadows: bool = True) -> np.ndarray:
-        """Steps 1-3 on ``region``: foreground, black and white, fixed mask. ``shadows``
-        False skips a GI-compensated model's shadow labelling."""
-        if not shadows and isinstance(self.model, GainCompensated):
-            fg = self.model.foreground(image, region, shadows=False)
-        else:
-            fg = steps.subtract_background(self.model, image, region)
+    def _binary(self, image: np.ndarray, region: Region) -> np.ndarray:
+        """Steps 1-3 on ``region``: foreground, black and white, fixed mask."""
+        fg = steps.subtract_background(self.model, image, region)
         out = steps.threshold(fg, self.p.threshold, self.p.vote)
         return steps.apply_mask(out, self.geo.fixed_mask, region)
 
     def flippers(self, image: np.ndarray) -> dict[str, bool]:
         """Steps 1-7 in each flipper's zone: which flippers are up."""
         up = {}
-        for shape in self.geo.flippers:
-            region = shape.region
+        for shape, xs, ys, along, sampler in self._zones:
             # No shadow test: a raised bat uncovers its whole zone, which a passing ball's
             # shadow (a disc beside the ball) does not fill.
-            binary = self._binary(image, region, shadows=self.p.flipper_shadows)
-            cv2.bitwise_and(binary, shape.zone, dst=binary)
-            binary = steps.close_gaps(binary, self.p.kernel)
-            blobs = steps.find_blobs(binary, region, self.p.min_blob_area)
-            up[shape.side] = steps.flipper_is_up(
-                blobs, shape, self.p.flipper_area, self.p.flipper_box
+            if sampler is not None:
+                fg = sampler.foreground(image)
+            else:  # a model that answers crops only (MOG2's mask: shadows are 127)
+                fg = steps.subtract_background(self.model, image, shape.region)
+                fg = fg[ys - shape.region[1], xs - shape.region[0]]
+            on = fg > self.p.threshold
+            up[shape.side] = steps.flipper_zone_is_up(
+                along[on], shape, self.p.flipper_area, self.p.flipper_box
             )
         return up
 
     def _search(
+        self, image: np.ndarray, region: Region, fmask, near, allow_merged: bool = False
+    ) -> tuple[Blob | None, list[Blob], Region]:
+        """Step 9a's search of ``region``: at every ``search_stride``-th pixel first, and
+        steps 1-6 and 10 at full resolution only in a window around the ball-like blob that
+        pass finds where the ball should be (a sixteenth of the square's pixels at stride 4,
+        plus the window). When the strided pass finds no ball there (hidden by the dynamic
+        mask, touching another blob, too blurred), the full-resolution search of ``region``
+        decides.
+
+        Returns (ball, the other blobs, region)."""
+        g = self.p.search_stride
+        if g > 1:
+            found = self._search_strided(image, region, fmask, near, g)
+            if found is not None and near is not None:
+                # Only a ball where it should be (a diameter plus half a frame's travel):
+                # a ball-like lamp the strided pass saw while the ball itself, blurred or
+                # touching its shadow, did not pass there, is for the full search to reject.
+                speed = math.hypot(*(self.velocity_uv or (0.0, 0.0)))
+                if math.dist(found[0].centroid, near) > 2 * self.radius + 0.5 * speed:
+                    found = None
+            if found is not None:
+                coarse, others = found
+                m = self.p.kernel + 2 * g
+                x, y, w, h = coarse.box
+                window = steps.clip_region((x - m, y - m, w + 2 * m, h + 2 * m), self.shape)
+                ball, near_others, _ = self._search_full(
+                    image, window, fmask, coarse.centroid, allow_merged
+                )
+                if ball is not None:
+                    others = [b for b in others if not _overlaps(b.box, window)] + near_others
+                    return ball, others, region
+        return self._search_full(image, region, fmask, near, allow_merged)
+
+    def _search_strided(self, image, region: Region, fmask, near, g: int):
+        """Steps 1-6, 4, 8 and 10's blob test on every ``g``-th pixel of ``region``:
+        (ball blob, other blobs) in full-frame pixels, or None without a ball-like blob."""
+        p = self.p
+        region = steps.snap_region(region, g, self.shape)
+        x, y, w, h = region
+        fg = self._grid.region_foreground(image, region) if self._grid is not None else None
+        if fg is None:
+            full = steps.subtract_background(self.model, image, region)
+            fg = np.ascontiguousarray(full[::g, ::g])
+        binary = steps.threshold(fg, p.threshold, p.vote)
+        gy, gx = y // g, x // g
+        grid = (gx, gy, binary.shape[1], binary.shape[0])
+        cv2.bitwise_and(binary, steps.crop(self._fixed_grid, grid), dst=binary)
+        for mask in (fmask, self.dynamic.allowed if self.dynamic.covers(region) else None):
+            if mask is not None:
+                sub = np.ascontiguousarray(mask[y : y + h : g, x : x + w : g])
+                cv2.bitwise_and(binary, sub, dst=binary)
+        binary = steps.close_gaps(binary, max(1, 2 * (p.kernel // (2 * g)) + 1))
+        blobs = steps.find_blobs(binary, region, p.min_blob_area, stride=g)
+        r = self.radius
+        # Strided areas and boxes are quantised to the stride: widen the ranges by a pixel.
+        area = (p.ball_area[0] * (1 - 1.5 * g / r), p.ball_area[1] * (1 + 1.5 * g / r))
+        box = (p.ball_box[0] - g / (2 * r), p.ball_box[1] + g / (2 * r))
+        ball = steps.pick_ball(blobs, r, near, area, box)
+        if ball is None:
+            return None
+        return ball, [b for b in blobs if b is not ball]
+
+    def _search_full(
         self, image: np.ndarray, region: Region, fmask, near, allow_merged: bool = False
     ) -> tuple[Blob | None, list[Blob], Region]:
         """Steps 1-6, 4, 8 and 10 in ``region``; rule 4(b) when the ball is not there.
@@ -577,7 +659,7 @@ class BallTracker:
             if ball is not None:
                 self.acquired, self.still = ball.centroid, 0
         elif ball is not None and self.acquired is not None:
-            ball = self._check_static(ball)
+            ball = self._check_static(image, ball)
         self._mask_others(others, ball)
         self.merged_run = self.merged_run + 1 if merged else 0
         det = self._result(ball, up, region)
@@ -588,17 +670,22 @@ class BallTracker:
         self.frame_index += 1
         return det
 
-    def _check_static(self, ball: Blob) -> Blob | None:
+    def _check_static(self, image: np.ndarray, ball: Blob) -> Blob | None:
         """A track found by the whole-frame search that has not moved for ``static_frames``
-        frames is a ball-like part of the table (a lamp insert, a bumper's cap seen while the
-        ball is in a ramp), not the ball: its box is masked until the entry expires (rule 4(b)
-        does not unmask it) and the track dropped. A track that moves is the
-        ball: it is not checked again until the next whole-frame search."""
+        frames and casts no shadow is a ball-like part of the table (a flashed lamp insert, a
+        bumper's cap seen while the ball is in a ramp), not the ball: its box is masked until
+        the entry expires (rule 4(b) does not unmask it) and the track dropped. A track that
+        moves, or that darkens the table around it as the ball does (a ball served onto a
+        ramp, waiting there), is the ball: it is not checked again until the next
+        whole-frame search."""
         if math.dist(ball.centroid, self.acquired) >= self.p.static_radius * self.radius:
             self.acquired = None
             return ball
         self.still += 1
         if self.still < self.p.static_frames:
+            return ball
+        if self._shadow_fraction(image, ball.centroid) >= self.p.static_shadow:
+            self.acquired = None
             return ball
         x, y, w, h = ball.box
         g = self.p.mask_grow
@@ -607,6 +694,20 @@ class BallTracker:
         self.last_uv = self.velocity_uv = None
         self.missed = self.p.max_coast_frames
         return None
+
+    def _shadow_fraction(self, image: np.ndarray, centre: tuple[float, float]) -> float:
+        """The fraction of the ring from 1 to 1.6 ball radii around ``centre`` that the
+        background labels shadow (127; 0 for a model that labels none)."""
+        r = self.radius
+        reach = int(math.ceil(1.6 * r))
+        u, v = int(round(centre[0])), int(round(centre[1]))
+        region = steps.clip_region((u - reach, v - reach, 2 * reach + 1, 2 * reach + 1), self.shape)
+        fg = steps.subtract_background(self.model, image, region)
+        ys, xs = np.mgrid[region[1] : region[1] + region[3], region[0] : region[0] + region[2]]
+        d2 = (xs - centre[0]) ** 2 + (ys - centre[1]) ** 2
+        ring = (d2 >= r * r) & (d2 <= (1.6 * r) ** 2)
+        n = int(np.count_nonzero(ring))
+        return float(np.count_nonzero(fg[ring] == 127)) / n if n else 0.0
 
     def _lose(self) -> None:
         self.missed += 1

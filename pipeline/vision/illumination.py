@@ -29,6 +29,8 @@ _DIM, _BRIGHT = 40.0, 225.0
 _STEADY_WIDTH = 30
 # Shadow test: channels darker than this carry no usable ratio; they must only not brighten.
 _SHADOW_LIT, _SHADOW_DARK_SLACK = 25.0, 8.0
+# GI and shake are measured on every this-many-th row (see GainCompensated).
+_SAMPLE_ROWS = 32
 # Background states closer than this (grey levels) are one colour for the shadow test.
 _STATE_GAP = 4.0
 # Median grey difference on the print's edges below which the camera has not moved.
@@ -140,9 +142,20 @@ class GainCompensated:
             # An average's interval is its threshold everywhere: no telling lamps apart;
             # the median of the ratios is robust to them.
             steady = np.ones(model.shape[:2], bool)
-        self.idx = steady_pixels(mean, steady, n, seed)
+        # Samples on a few rows only: a fresh frame is read at n places each frame, and
+        # places on the same rows share memory pages (a page miss costs more than a pixel).
+        rows = np.zeros(model.shape[:2], bool)
+        rows[_SAMPLE_ROWS // 2 :: _SAMPLE_ROWS] = True
+        self.idx = steady_pixels(mean, steady & rows, n, seed)
         flat = mean.reshape(-1)
         self.reference = [np.maximum(flat[i], 1.0) for i in self.idx]
+        # The same pixels for every channel (steady_pixels' usual answer): one gather of
+        # whole pixels and one median along the samples, instead of one per channel.
+        c = mean.shape[2]
+        pix = self.idx[0] // c
+        self._pixels = pix if all(np.array_equal(i // c, pix) for i in self.idx) else None
+        if self._pixels is not None:
+            self._pixel_ref = np.ascontiguousarray(np.stack(self.reference, axis=1), np.float32)
         if hasattr(model, "mixture"):
             self.model = _IntervalBackground(*_lamp_intervals(model, lamp_slack))
         else:
@@ -162,8 +175,9 @@ class GainCompensated:
         self.max_shift = int(max_shift)
         self.shift = (0, 0)
         if self.max_shift:
+            near_rows = cv2.dilate(rows.astype(np.uint8), np.ones((5, 1), np.uint8)) > 0
             self._edge_x, self._edge_y, self._edge_ref = _edge_samples(
-                mean, steady, self.max_shift, n, seed
+                mean, steady & near_rows, self.max_shift, n, seed
             )
         self.shadows = shadows
         self.shadow_spread = shadow_spread
@@ -173,7 +187,13 @@ class GainCompensated:
 
     def begin_frame(self, image: np.ndarray) -> None:
         """Measure ``image``'s GI gain and camera shake (the tracker calls this once per frame)."""
-        self.gain = estimate_gain(image, self.reference, self.idx)
+        if self._pixels is not None:
+            v = np.ascontiguousarray(image).reshape(-1, image.shape[2]).take(self._pixels, axis=0)
+            # The upper median (one partition: np.median's overhead is most of its cost).
+            k = self._pixels.size // 2
+            self.gain = np.partition(v / self._pixel_ref, k, axis=0)[k].astype(np.float32)
+        else:
+            self.gain = estimate_gain(image, self.reference, self.idx)
         self._inverse = np.diag(1.0 / np.maximum(self.gain, 1e-3)).astype(np.float32)
         self.shift = self._estimate_shift(image) if self.max_shift else (0, 0)
 

@@ -635,3 +635,20 @@ def test_a_still_ball_that_casts_a_shadow_is_kept_a_ball_like_lamp_is_masked(gmm
     lamp = (150.0, 80.0, RADIUS)  # a disc of the ball's size that casts no shadow
     found = [tr.track(scene(rng, extra=lamp)).found for _ in range(5)]
     assert found[:2] == [True, True] and not any(found[3:]) and tr.dynamic.sticky
+
+
+def test_the_sparse_shadow_test_labels_as_the_dense_one(monkeypatch):
+    from pipeline.vision import illumination
+
+    rng = np.random.default_rng(34)
+    off = rng.uniform(0, 255, (60, 80, 3)).astype(np.float32)
+    lit = np.maximum(off, rng.uniform(0, 255, (60, 80, 3))).astype(np.float32)
+    bounds = illumination.shadow_bounds([off, lit])
+    image = (off * rng.uniform(0.1, 1.2, (60, 80, 1))).clip(0, 255).astype(np.uint8)
+    for fraction in (0.05, 0.5):
+        fg = np.where(rng.random((60, 80)) < fraction, np.uint8(255), np.uint8(0))
+        monkeypatch.setattr(illumination, "_SPARSE_SHADOWS", 10**9)  # always dense
+        dense = illumination.label_shadows(fg.copy(), image, bounds)
+        monkeypatch.setattr(illumination, "_SPARSE_SHADOWS", 0)  # always sparse
+        sparse = illumination.label_shadows(fg.copy(), image, bounds)
+        assert (dense == 127).sum() > 20 and np.array_equal(dense, sparse)

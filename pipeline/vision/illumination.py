@@ -21,7 +21,7 @@ from pipeline.vision.background import (
     _IntervalBackground,
     _two_state_intervals,
 )
-from pipeline.vision.steps import Region, clip_region, crop
+from pipeline.vision.steps import Region, clip_region, crop, sample
 
 # Pixels darker than this carry too little signal for a ratio; brighter ones may clip.
 _DIM, _BRIGHT = 40.0, 225.0
@@ -29,6 +29,8 @@ _DIM, _BRIGHT = 40.0, 225.0
 _STEADY_WIDTH = 30
 # Shadow test: channels darker than this carry no usable ratio; they must only not brighten.
 _SHADOW_LIT, _SHADOW_DARK_SLACK = 25.0, 8.0
+# Under one in this many foreground pixels, the shadow test reads just those pixels.
+_SPARSE_SHADOWS = 8
 # GI and shake are measured on every this-many-th row (see GainCompensated).
 _SAMPLE_ROWS = 32
 # Background states closer than this (grey levels) are one colour for the shadow test.
@@ -430,6 +432,8 @@ def label_shadows(
     todo = cv2.compare(fg, 255, cv2.CMP_EQ)
     c = image.shape[2]
     x, y = origin
+    if cv2.countNonZero(todo) * _SPARSE_SHADOWS < todo.size:
+        return _label_sparse(fg, todo, image, bounds, spread, origin, io)
     for ref, lo, hi, extent in bounds:
         if extent is not None:
             inside = extent[y + h, x + w] - extent[y, x + w] - extent[y + h, x] + extent[y, x]
@@ -452,6 +456,40 @@ def label_shadows(
         at = (ys * w + xs)[uniform]  # fg and todo are fresh contiguous crops
         fg.reshape(-1)[at] = 127
         todo.reshape(-1)[at] = 0
+    return fg
+
+
+def _label_sparse(fg, todo, image, bounds, spread, origin, io) -> np.ndarray:
+    """:func:`label_shadows` for a crop with few foreground pixels (a whole table after the
+    noise is voted away): the intervals are read at those pixels only, not tested densely."""
+    h, w = fg.shape[:2]
+    c = image.shape[2]
+    pts = cv2.findNonZero(todo)
+    if pts is None:
+        return fg
+    pts = pts.reshape(-1, 2)
+    xs, ys = pts[:, 0], pts[:, 1]
+    vals = (
+        np.ascontiguousarray(image)
+        .reshape(-1, c)
+        .take((ys + io[1]) * image.shape[1] + (xs + io[0]), axis=0)
+    )
+    at = ys * w + xs
+    left = np.ones(at.size, bool)  # not yet a shadow
+    for ref, lo, hi, _ in bounds:
+        ref_idx = (ys + origin[1]) * ref.shape[1] + (xs + origin[0])
+        lo_v = lo.reshape(-1, c).take(ref_idx, axis=0)
+        hi_v = hi.reshape(-1, c).take(ref_idx, axis=0)
+        ok = left.copy()
+        for ch in range(c):
+            ok &= (vals[:, ch] >= lo_v[:, ch]) & (vals[:, ch] <= hi_v[:, ch])
+        sel = np.flatnonzero(ok)
+        if sel.size == 0:
+            continue
+        m = ref.reshape(-1, c).take(ref_idx[sel], axis=0)
+        shadow = sel[_uniform(vals[sel], m, spread)]
+        fg.reshape(-1)[at[shadow]] = 127
+        left[shadow] = False
     return fg
 
 
@@ -489,7 +527,7 @@ class _CoarseGain:
         ih, iw = image.shape[:2]
         if x + dx < 0 or y + dy < 0 or x + w + dx > iw or y + h + dy > ih:
             return None
-        src = np.ascontiguousarray(image[y + dy : y + h + dy : s, x + dx : x + w + dx : s])
+        src = sample(image, (x + dx, y + dy, w, h), s)
         fixed = cv2.transform(src, p._inverse)
         gy, gx = y // s, x // s
         rows, cols = slice(gy, gy + src.shape[0]), slice(gx, gx + src.shape[1])
@@ -504,6 +542,9 @@ class _CoarseGain:
         out = cv2.transform(image, p._inverse)
         fg = self.model.foreground(out, region)
         if p.shadows:
+            # The whole table: first drop the isolated pixels (sensor noise, ~4% of them at
+            # 2.5 sigma) as step 2's 3x3 vote would, so only objects and shadows are tested.
+            fg = cv2.medianBlur(fg, 3)
             label_shadows(fg, out, self.bounds, p.shadow_spread)
         return fg
 

@@ -163,6 +163,21 @@ def find_blobs(
     return blobs
 
 
+def sample(image: np.ndarray, region: Region | None, stride: int) -> np.ndarray:
+    """Every ``stride``-th pixel of ``image`` inside ``region`` (None: all of it), from the
+    region's corner on: ``image[y:y+h:s, x:x+w:s]`` as a contiguous array. Read by OpenCV's
+    nearest-neighbour resize when the samples' grid fits in the image (exactly those pixels
+    for a whole-number ratio, four times faster than numpy's strided copy of 3-byte pixels)."""
+    x, y, w, h = clip_region(region, image.shape)
+    gw, gh = -(-w // stride), -(-h // stride)
+    if stride == 1 or gw == 0 or gh == 0:
+        return np.ascontiguousarray(image[y : y + h, x : x + w])
+    if y + gh * stride <= image.shape[0] and x + gw * stride <= image.shape[1]:
+        block = image[y : y + gh * stride, x : x + gw * stride]
+        return cv2.resize(block, (gw, gh), interpolation=cv2.INTER_NEAREST)
+    return np.ascontiguousarray(image[y : y + h : stride, x : x + w : stride])
+
+
 def snap_region(region: Region, stride: int, shape: tuple[int, ...]) -> Region:
     """``region`` grown to start on the ``stride`` grid (x and y multiples of it), clipped to
     an image of ``shape``: the rectangle a strided step samples."""

@@ -302,7 +302,7 @@ class _Coarse:
 
     def foreground(self, image: np.ndarray) -> np.ndarray:
         s = self.stride
-        return self.model.foreground(np.ascontiguousarray(image[::s, ::s]))
+        return self.model.foreground(steps.sample(image, None, s))
 
 
 class BallTracker:
@@ -461,7 +461,7 @@ class BallTracker:
         cv2.bitwise_and(binary, steps.crop(self._fixed_grid, grid), dst=binary)
         for mask in (fmask, self.dynamic.allowed if self.dynamic.covers(region) else None):
             if mask is not None:
-                sub = np.ascontiguousarray(mask[y : y + h : g, x : x + w : g])
+                sub = steps.sample(mask, region, g)
                 cv2.bitwise_and(binary, sub, dst=binary)
         binary = steps.close_gaps(binary, max(1, 2 * (p.kernel // (2 * g)) + 1))
         blobs = steps.find_blobs(binary, region, p.min_blob_area, stride=g)
@@ -565,7 +565,7 @@ class BallTracker:
         binary = steps.threshold(fg, p.threshold, p.vote)
         cv2.bitwise_and(binary, self._fixed_coarse, dst=binary)
         if fmask is not None:
-            cv2.bitwise_and(binary, np.ascontiguousarray(fmask[::s, ::s]), dst=binary)
+            cv2.bitwise_and(binary, steps.sample(fmask, None, s), dst=binary)
         # The dynamic mask is not applied here: every ball-like blob is confirmed below, where
         # rules 4(a)/(b) apply; a coarse pass that skipped masked blobs would lose rule 4(b).
         binary = steps.close_gaps(binary, max(1, round(p.kernel / s)))

@@ -38,6 +38,7 @@ import numpy as np
 from pipeline.control.base import Controller, Decision
 from pipeline.estimation.kalman import BallKalman, KalmanParams
 from rig.actuators.base import Actuator, ActuatorError
+from rig.perception import DEFAULT_SIGMA_M
 
 NAN = math.nan
 LATENCY_FIELDS = ("capture_us", "track_us", "estimate_us", "decide_us", "send_us", "total_us")
@@ -547,7 +548,7 @@ def run_sim_shot(
     seed: int,
     *,
     perception=None,
-    sigma_m: float = 0.0005,  # rig.perception.DEFAULT_SIGMA_M
+    sigma_m: float = DEFAULT_SIGMA_M,
     camera_hz: float = 118.0,
     jitter_s: float = 0.5e-6,
     scenario=None,

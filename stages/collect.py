@@ -51,7 +51,12 @@ from pipeline.shots.scenario import ScenarioParams, SweepController, sweep_posit
 from pipeline.shots.schema import SHOTS, SPLITS, STARTS, TRACKS, table
 from pipeline.sim.parallel import run_parallel
 from rig.loop import LATENCY_FIELDS, latency_percentiles, run_sim_shot, shot_seeds
-from rig.perception import TruthNoisePerception, reseed_renderer, shared_tracker_path
+from rig.perception import (
+    DEFAULT_SIGMA_M,
+    TruthNoisePerception,
+    reseed_renderer,
+    shared_tracker_path,
+)
 from rig.recorder import Recorder, RecorderParams, RecordingTap
 from stages._cli import stage_main
 from stages._machine import tracker_machine
@@ -72,7 +77,8 @@ class CollectParams(BaseModel):
     seed: int = 20261214
     playfield: str = "default"
     perception: Literal["truth_noise", "tracker"] = "truth_noise"
-    noise_sigma_m: Annotated[float, Field(ge=0, le=0.05)] = 0.0005  # the tracker's, measured
+    # the tracker's measured error (rig.perception.DEFAULT_SIGMA_M)
+    noise_sigma_m: Annotated[float, Field(ge=0, le=0.05)] = DEFAULT_SIGMA_M
     camera_hz: Annotated[float, Field(gt=0, le=1000)] = 50.0
     actuator_jitter_s: Annotated[float, Field(ge=0, lt=1e-3)] = 0.5e-6
     train_shots: Annotated[int, Field(ge=1)] = 120

@@ -598,8 +598,11 @@ def test_zone_pixels_and_strided_squares_read_as_the_dense_test(gmm):
     region = (100, 60, 150, 120)  # on the stride-4 grid
     strided = model.coarse(4).region_foreground(frame, region)
     full = model.foreground(frame, region)
-    agree = strided == full[::4, ::4]
-    assert agree.mean() > 0.995  # (shadow labels only differ where a 2nd state is skipped)
+    assert np.array_equal(strided, full[::4, ::4])
+    # The bare model (no GI compensation, as `rig` builds it from a saved background) too.
+    assert np.array_equal(gmm.sampler(xs, ys).foreground(frame), gmm.foreground(frame)[ys, xs])
+    full = gmm.foreground(frame, region)
+    assert np.array_equal(gmm.coarse(4).region_foreground(frame, region), full[::4, ::4])
 
 
 @pytest.mark.parametrize("covered, up", [(1.0, True), (0.8, True), (0.3, False), (0.0, False)])

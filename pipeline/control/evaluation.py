@@ -93,7 +93,7 @@ class ShotConfig:
     # perception tracker: the machine (stages._machine.tracker_machine, JSON of
     # rig.perception.build_tracker_path's keyword arguments); "" for truth_noise
     machine: str = ""
-    sigma_m: float = 0.0005  # collect.noise_sigma_m
+    sigma_m: float = 0.0005  # collect.noise_sigma_m (rig.perception.DEFAULT_SIGMA_M)
     camera_hz: float = 118.0
     jitter_s: float = 0.5e-6
     hold_s: float = 0.3

@@ -318,6 +318,24 @@ class _IntervalBackground:
             cv2.bitwise_and(bg, none, dst=bg)
         return cv2.bitwise_not(bg, dst=bg)
 
+    def _subset(self, index) -> _IntervalBackground:
+        """The model at the pixels ``index`` selects (a numpy index into (H, W))."""
+        gap = self.gap_lower is not None
+        return _IntervalBackground(
+            self.lower[index],
+            self.upper[index],
+            self.gap_lower[index] if gap else None,
+            self.gap_upper[index] if gap else None,
+        )
+
+    def coarse(self, stride: int) -> _CoarseInterval:
+        """The model read at every ``stride``-th pixel (the tracker's strided passes)."""
+        return _CoarseInterval(self._subset(np.s_[::stride, ::stride]), stride)
+
+    def sampler(self, xs: np.ndarray, ys: np.ndarray) -> PixelSamples:
+        """The foreground test of just the pixels (``xs``, ``ys``) (a flipper's zone)."""
+        return PixelSamples(self, xs, ys)
+
     def _arrays(self) -> dict[str, np.ndarray]:
         raise NotImplementedError
 
@@ -331,6 +349,63 @@ class _IntervalBackground:
                 np.savez(f, **arrays)
 
         atomic_write(Path(path), write)
+
+
+class _CoarseInterval:
+    """An interval model at every ``stride``-th pixel: ``foreground`` of a whole strided frame,
+    ``region_foreground`` of a region of the full frame (starting on the stride grid)."""
+
+    def __init__(self, model: _IntervalBackground, stride: int):
+        self.model, self.stride = model, stride
+
+    def foreground(self, image: np.ndarray, region: Region | None = None) -> np.ndarray:
+        return self.model.foreground(image, region)
+
+    def region_foreground(self, image: np.ndarray, region: Region) -> np.ndarray:
+        """0 / 255 at the pixels (x + i s, y + j s) of ``region`` = (x, y, w, h)."""
+        return self.model.test_crop(*grid_crop(image, region, self.stride))
+
+
+def grid_crop(image: np.ndarray, region: Region, stride: int, shift: tuple[int, int] = (0, 0)):
+    """(samples, rows, cols): every ``stride``-th pixel of ``region`` = (x, y, w, h) of
+    ``image``, read from ``shift`` (dx, dy) away (a shaken camera), and where they sit in a
+    model read at that stride (x, y multiples of it)."""
+    from pipeline.vision.steps import sample
+
+    x, y, w, h = region
+    if x % stride or y % stride:
+        raise ValueError(f"region {region} does not start on the stride-{stride} grid")
+    src = sample(image, (x + shift[0], y + shift[1], w, h), stride)
+    gy, gx = y // stride, x // stride
+    return src, slice(gy, gy + src.shape[0]), slice(gx, gx + src.shape[1])
+
+
+class PixelSamples:
+    """A model's foreground test of a fixed set of pixels, with the model's values there
+    copied out once: a few hundred pixels tested each frame read only those pixels."""
+
+    def __init__(self, model: _IntervalBackground, xs: np.ndarray, ys: np.ndarray):
+        self.xs, self.ys = np.asarray(xs, np.intp), np.asarray(ys, np.intp)
+        # The model at the pixels, as an (N, 1, C) "image" its own test reads.
+        self.model = _IntervalBackground(
+            *(None if a is None else np.ascontiguousarray(a[self.ys, self.xs][:, None])
+              for a in (model.lower, model.upper, model.gap_lower, model.gap_upper))
+        )  # fmt: skip
+        self._rows, self._cols = slice(0, self.xs.size), slice(0, 1)
+
+    def read(self, image: np.ndarray, shift: tuple[int, int] = (0, 0)) -> np.ndarray:
+        """The pixels' values (N, 1, C), each from ``shift`` (dx, dy) away (clipped)."""
+        h, w, c = image.shape
+        xs = np.clip(self.xs + shift[0], 0, w - 1)
+        ys = np.clip(self.ys + shift[1], 0, h - 1)
+        return np.ascontiguousarray(image).reshape(-1, c).take(ys * w + xs, axis=0)[:, None]
+
+    def test(self, values: np.ndarray) -> np.ndarray:
+        """0 / 255 per pixel for ``values`` (N, 1, C)."""
+        return self.model.test_crop(values, self._rows, self._cols).reshape(-1)
+
+    def foreground(self, image: np.ndarray) -> np.ndarray:
+        return self.test(self.read(image))
 
 
 class AveragingBackground(_IntervalBackground):

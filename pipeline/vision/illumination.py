@@ -17,11 +17,13 @@ import cv2
 import numpy as np
 
 from pipeline.vision.background import (
+    PixelSamples,
     _integer_interval,
     _IntervalBackground,
     _two_state_intervals,
+    grid_crop,
 )
-from pipeline.vision.steps import Region, clip_region, crop, sample
+from pipeline.vision.steps import Region, clip_region, crop
 
 # Pixels darker than this carry too little signal for a ratio; brighter ones may clip.
 _DIM, _BRIGHT = 40.0, 225.0
@@ -221,10 +223,9 @@ class GainCompensated:
         return best[1] if best[0] < still else (0, 0)
 
     def sampler(self, xs: np.ndarray, ys: np.ndarray) -> _Samples:
-        """The foreground test of just the pixels (``xs``, ``ys``), with the model's values
-        there copied out once: a few hundred pixels tested each frame (a flipper's zone)
-        then read only those pixels of the frame."""
-        return _Samples(self, xs, ys)
+        """The foreground test of just the pixels (``xs``, ``ys``) (a flipper's zone), GI
+        and shake taken out as :meth:`foreground` does, without shadow labels."""
+        return _Samples(self, self.model.sampler(xs, ys))
 
     def corrected(self, image: np.ndarray, region: Region | None) -> np.ndarray:
         """A full-size image whose ``region`` holds ``image``'s pixels with the gain undone
@@ -255,39 +256,20 @@ class GainCompensated:
         return fg
 
     def coarse(self, stride: int) -> _CoarseGain:
-        from pipeline.vision.tracker import _Coarse
-
+        """The same test at every ``stride``-th pixel (the tracker's strided passes)."""
         bounds = strided_bounds(self.shadow_bounds, stride)
-        return _CoarseGain(self, _Coarse(self.model, stride).model, bounds, stride)
+        return _CoarseGain(self, self.model.coarse(stride).model, bounds, stride)
 
 
 class _Samples:
-    """:meth:`GainCompensated.sampler`'s test: ``foreground(image)`` is 0 / 255 per pixel
-    (no shadow labels), as :meth:`GainCompensated.foreground` would give there."""
+    """:meth:`GainCompensated.sampler`'s test: 0 / 255 per pixel."""
 
-    def __init__(self, parent: GainCompensated, xs: np.ndarray, ys: np.ndarray):
-        self.parent = parent
-        self.xs, self.ys = np.asarray(xs, np.intp), np.asarray(ys, np.intp)
-        m = parent.model
-        pix = self.ys * m.shape[1] + self.xs
-        c = m.shape[2]
-
-        def column(a):  # the model's values at the pixels, as an (N, 1, C) "image"
-            return None if a is None else np.ascontiguousarray(a.reshape(-1, c)[pix][:, None])
-
-        self.model = _IntervalBackground(
-            column(m.lower), column(m.upper), column(m.gap_lower), column(m.gap_upper)
-        )
-        self._rows, self._cols = slice(0, pix.size), slice(0, 1)
+    def __init__(self, parent: GainCompensated, pixels: PixelSamples):
+        self.parent, self.pixels = parent, pixels
 
     def foreground(self, image: np.ndarray) -> np.ndarray:
         p = self.parent
-        h, w, c = image.shape
-        dx, dy = p.shift
-        xs, ys = np.clip(self.xs + dx, 0, w - 1), np.clip(self.ys + dy, 0, h - 1)
-        v = np.ascontiguousarray(image).reshape(-1, c).take(ys * w + xs, axis=0)[:, None]
-        fixed = cv2.transform(v, p._inverse)
-        return self.model.test_crop(fixed, self._rows, self._cols).reshape(-1)
+        return self.pixels.test(cv2.transform(self.pixels.read(image, p.shift), p._inverse))
 
 
 def _edge_samples(mean: np.ndarray, steady: np.ndarray, margin: int, n: int, seed: int):
@@ -378,7 +360,8 @@ def shadow_bounds(mean, ratio: tuple[float, float] = (0.2, 0.98)) -> list[tuple]
         hi = np.where(lit, np.floor(ratio[1] * m), np.floor(m + _SHADOW_DARK_SLACK))
         lo[..., 0] = np.where(lit.any(axis=-1), lo[..., 0], 255.0)  # no lit channel: empty
         lo8 = np.clip(lo, 0, 255).astype(np.uint8)
-        # uint8 references: a quarter of the bytes to read per pixel, ratios good to ~1%.
+        # uint8 references: a quarter of the bytes to read per pixel; the rounding moves a
+        # ratio by at most 2% (0.5 of a well-lit channel's >= 25 grey levels).
         m8 = np.clip(np.rint(m), 0, 255).astype(np.uint8)
         out.append((m8, lo8, np.clip(hi, 0, 255).astype(np.uint8)))
     return _with_extents(out)
@@ -420,83 +403,77 @@ def label_shadows(
     ``bounds`` is :func:`shadow_bounds`' list, or the reference colours to compute it from
     (an (H, W, C) array or a list of them, a lamp's states: darkened like any one counts).
     The references may be whole frames of which ``fg`` is the crop at ``origin`` (x, y);
-    ``image`` too, with ``fg`` at ``image_origin`` in it (default: ``origin``)."""
+    ``image`` too, with ``fg`` at ``image_origin`` in it (default: ``origin``).
+
+    The ratio test runs on the whole crop (one ``cv2.inRange`` a reference) or, where under
+    one pixel in ``_SPARSE_SHADOWS`` is foreground (a whole table after its noise is voted
+    away), on the foreground pixels alone; the spread only where the ratios pass (the
+    shadow and the ball's rim, not its bright core). Both give the same labels."""
     if not (isinstance(bounds, list) and bounds and isinstance(bounds[0], tuple)):
         bounds = shadow_bounds(bounds, ratio)
-    h, w = fg.shape[:2]
-    region = (origin[0], origin[1], w, h)
-    io = origin if image_origin is None else image_origin
-    v = crop(image, (io[0], io[1], w, h))
     if not fg.flags.c_contiguous:  # labelled through its flat view below
         raise ValueError("label_shadows needs a C-contiguous fg (np.ascontiguousarray)")
-    todo = cv2.compare(fg, 255, cv2.CMP_EQ)
-    c = image.shape[2]
+    h, w = fg.shape[:2]
     x, y = origin
-    if cv2.countNonZero(todo) * _SPARSE_SHADOWS < todo.size:
-        return _label_sparse(fg, todo, image, bounds, spread, origin, io)
+    io = origin if image_origin is None else image_origin
+    todo = cv2.compare(fg, 255, cv2.CMP_EQ)
+    sparse = cv2.countNonZero(todo) * _SPARSE_SHADOWS < todo.size
+    if sparse:
+        pts = cv2.findNonZero(todo)
+        if pts is None:
+            return fg
+        pts = pts.reshape(-1, 2)
+        values = _gather(image, pts, io)
+        left = np.ones(len(pts), bool)  # not yet a shadow
+    else:
+        crop_v = crop(image, (io[0], io[1], w, h))
     for ref, lo, hi, extent in bounds:
         if extent is not None:
             inside = extent[y + h, x + w] - extent[y, x + w] - extent[y + h, x] + extent[y, x]
             if inside == 0:
                 continue  # no pixel of the crop has this second background state
-        # The ratio test for all pixels at once; the spread only where it passes (the
-        # shadow and the rim, not the ball's bright core).
-        cand = cv2.bitwise_and(cv2.inRange(v, crop(lo, region), crop(hi, region)), todo)
-        pts = cv2.findNonZero(cand)
-        if pts is None:
-            continue
-        pts = pts.reshape(-1, 2)
-        xs, ys = pts[:, 0], pts[:, 1]
-        # Flat pixel indices into the whole arrays: a gather of rows, far cheaper than 2-D
-        # fancy indexing of (H, W, C) views.
-        idx = (ys + io[1]) * image.shape[1] + (xs + io[0])
-        vals = np.ascontiguousarray(image).reshape(-1, c).take(idx, axis=0)
-        ref_idx = (ys + origin[1]) * ref.shape[1] + (xs + origin[0])
-        uniform = _uniform(vals, ref.reshape(-1, c).take(ref_idx, axis=0), spread)
-        at = (ys * w + xs)[uniform]  # fg and todo are fresh contiguous crops
+        if sparse:
+            sel = np.flatnonzero(
+                left & _within(values, _gather(lo, pts, origin), _gather(hi, pts, origin))
+            )
+            xy, v = pts[sel], values[sel]
+        else:
+            region = (x, y, w, h)
+            cand = cv2.inRange(crop_v, crop(lo, region), crop(hi, region))
+            found = cv2.findNonZero(cv2.bitwise_and(cand, todo, dst=cand))
+            if found is None:
+                continue
+            xy = found.reshape(-1, 2)
+            v = _gather(image, xy, io)
+        uniform = _uniform(v, _gather(ref, xy, origin), spread)
+        at = (xy[:, 1] * w + xy[:, 0])[uniform]  # fg is a contiguous crop
         fg.reshape(-1)[at] = 127
-        todo.reshape(-1)[at] = 0
+        if sparse:
+            left[sel[uniform]] = False
+        else:
+            todo.reshape(-1)[at] = 0
     return fg
 
 
-def _label_sparse(fg, todo, image, bounds, spread, origin, io) -> np.ndarray:
-    """:func:`label_shadows` for a crop with few foreground pixels (a whole table after the
-    noise is voted away): the intervals are read at those pixels only, not tested densely."""
-    h, w = fg.shape[:2]
-    c = image.shape[2]
-    pts = cv2.findNonZero(todo)
-    if pts is None:
-        return fg
-    pts = pts.reshape(-1, 2)
-    xs, ys = pts[:, 0], pts[:, 1]
-    vals = (
-        np.ascontiguousarray(image)
-        .reshape(-1, c)
-        .take((ys + io[1]) * image.shape[1] + (xs + io[0]), axis=0)
-    )
-    at = ys * w + xs
-    left = np.ones(at.size, bool)  # not yet a shadow
-    for ref, lo, hi, _ in bounds:
-        ref_idx = (ys + origin[1]) * ref.shape[1] + (xs + origin[0])
-        lo_v = lo.reshape(-1, c).take(ref_idx, axis=0)
-        hi_v = hi.reshape(-1, c).take(ref_idx, axis=0)
-        ok = left.copy()
-        for ch in range(c):
-            ok &= (vals[:, ch] >= lo_v[:, ch]) & (vals[:, ch] <= hi_v[:, ch])
-        sel = np.flatnonzero(ok)
-        if sel.size == 0:
-            continue
-        m = ref.reshape(-1, c).take(ref_idx[sel], axis=0)
-        shadow = sel[_uniform(vals[sel], m, spread)]
-        fg.reshape(-1)[at[shadow]] = 127
-        left[shadow] = False
-    return fg
+def _gather(a: np.ndarray, pts: np.ndarray, origin: tuple[int, int]) -> np.ndarray:
+    """``a`` (H, W, C) at the points ``pts`` (N, 2: x, y) of a crop at ``origin`` in it, (N, C):
+    a gather of rows by flat index, far cheaper than 2-D fancy indexing of (H, W, C) views."""
+    flat = (pts[:, 1] + origin[1]) * a.shape[1] + (pts[:, 0] + origin[0])
+    return np.ascontiguousarray(a).reshape(-1, a.shape[2]).take(flat, axis=0)
+
+
+def _within(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Per row of ``v`` (N, C): every channel in [lo, hi] (column by column, see _uniform)."""
+    ok = (v[:, 0] >= lo[:, 0]) & (v[:, 0] <= hi[:, 0])
+    for c in range(1, v.shape[1]):
+        ok &= (v[:, c] >= lo[:, c]) & (v[:, c] <= hi[:, c])
+    return ok
 
 
 def _uniform(v: np.ndarray, m: np.ndarray, spread: float) -> np.ndarray:
     """Per row of ``v`` (N, C): whether the ratios to ``m`` of its well-lit channels lie
     within ``spread`` of each other. (Column by column: numpy reduces a short last axis
-    ten times slower than it compares whole columns.)"""
+    eight times slower than it compares whole columns.)"""
     q = v / np.maximum(m, np.float32(1.0))  # float32 from uint8
     lit = m >= _SHADOW_LIT
     top = np.where(lit, q, np.float32(0.0))  # a dark channel is never the largest ratio...
@@ -519,21 +496,17 @@ class _CoarseGain:
         """0 / 127 shadow / 255 at the pixels (x + i s, y + j s) of ``region`` = (x, y, w, h)
         of the full frame ``image``, x and y multiples of the stride (shake taken out, as
         :meth:`GainCompensated.foreground`); None when the shake moves it off the frame."""
-        p, s = self.parent, self.stride
+        p = self.parent
         x, y, w, h = region
-        if x % s or y % s:
-            raise ValueError(f"region {region} does not start on the stride-{s} grid")
         dx, dy = p.shift
         ih, iw = image.shape[:2]
         if x + dx < 0 or y + dy < 0 or x + w + dx > iw or y + h + dy > ih:
             return None
-        src = sample(image, (x + dx, y + dy, w, h), s)
+        src, rows, cols = grid_crop(image, region, self.stride, p.shift)
         fixed = cv2.transform(src, p._inverse)
-        gy, gx = y // s, x // s
-        rows, cols = slice(gy, gy + src.shape[0]), slice(gx, gx + src.shape[1])
         fg = self.model.test_crop(fixed, rows, cols)
         if p.shadows:
-            label_shadows(fg, fixed, self.bounds, p.shadow_spread, origin=(gx, gy),
+            label_shadows(fg, fixed, self.bounds, p.shadow_spread, origin=(cols.start, rows.start),
                           image_origin=(0, 0))  # fmt: skip
         return fg
 

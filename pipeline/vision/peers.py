@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from pipeline.vision.background import _check_frame
-from pipeline.vision.steps import Region, clip_region, crop
+from pipeline.vision.steps import Region, clip_region, crop, sample
 
 
 class MOG2Background:
@@ -74,5 +74,8 @@ class _CoarseMOG2:
         mask = self.parent._mask
         if mask is None:
             raise RuntimeError("MOG2Background.begin_frame must run before the coarse pass")
-        s = self.stride
-        return np.ascontiguousarray(mask[::s, ::s])
+        return sample(mask, None, self.stride)
+
+    def region_foreground(self, image: np.ndarray, region: Region) -> np.ndarray:
+        """MOG2's mask of ``image`` at every ``stride``-th pixel of ``region``."""
+        return sample(self.parent.foreground(image), region, self.stride)

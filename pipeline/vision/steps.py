@@ -138,28 +138,25 @@ def find_blobs(
     With ``stride`` s, ``binary`` holds every s-th pixel of the region (its pixel (i, j) is
     the frame's (x + i s, y + j s)): areas, boxes, centroids and outlines come back in
     full-frame pixels all the same."""
-    x0, y0 = region[0], region[1]
-    contours, _ = cv2.findContours(
-        binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=(0, 0) if stride > 1 else (x0, y0)
-    )
+    s = stride
+    # At stride 1 OpenCV adds the region's corner to the outlines itself.
+    off = (region[0], region[1]) if s == 1 else (0, 0)
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=off)
+    x0, y0 = region[0] - off[0], region[1] - off[1]  # what the outlines still lack
     blobs = []
-    s2 = stride * stride
     for c in contours:
         m = cv2.moments(c)
-        area = m["m00"] * s2
-        if area < max(min_area, 1e-9):
+        n = m["m00"]
+        if n * s * s < max(min_area, 1e-9):
             continue
-        size = (4.0 * stride * math.sqrt(max(m["mu20"], 0.0) / m["m00"]),
-                4.0 * stride * math.sqrt(max(m["mu02"], 0.0) / m["m00"]))  # fmt: skip
+        size = (4.0 * s * math.sqrt(max(m["mu20"], 0.0) / n),
+                4.0 * s * math.sqrt(max(m["mu02"], 0.0) / n))  # fmt: skip
         bx, by, bw, bh = cv2.boundingRect(c)
-        if stride > 1:
-            centroid = (x0 + stride * m["m10"] / m["m00"], y0 + stride * m["m01"] / m["m00"])
-            box = (x0 + stride * bx, y0 + stride * by, stride * bw, stride * bh)
-            c = c * stride + np.array([x0, y0], np.int32)
-        else:
-            centroid = (m["m10"] / m["m00"], m["m01"] / m["m00"])
-            box = (bx, by, bw, bh)
-        blobs.append(Blob(area, box, centroid, c, size))
+        centroid = (x0 + s * m["m10"] / n, y0 + s * m["m01"] / n)
+        box = (x0 + s * bx, y0 + s * by, s * bw, s * bh)
+        if s > 1:
+            c = c * s + np.array([x0, y0], np.int32)
+        blobs.append(Blob(n * s * s, box, centroid, c, size))
     return blobs
 
 
@@ -443,8 +440,9 @@ def _fit_circle(points, centre, radius, tol, radius_range=(0.8, 1.25), iteration
             break
         keep = new
         sub = design[:, keep]
-        sol = _solve3(sub @ sub.T, sub @ z[keep])
-        if sol is None:
+        try:  # the normal equations: 3x3, well conditioned around the start
+            sol = np.linalg.solve(sub @ sub.T, sub @ z[keep])
+        except np.linalg.LinAlgError:
             return None
         ou, ov = 0.5 * sol[0], 0.5 * sol[1]
         r = math.sqrt(max(sol[2] + ou * ou + ov * ov, 0.0))
@@ -454,23 +452,6 @@ def _fit_circle(points, centre, radius, tol, radius_range=(0.8, 1.25), iteration
     if support < min_arc * 2.0 * math.pi * radius:
         return None
     return centre[0] + ou, centre[1] + ov, support
-
-
-def _solve3(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float] | None:
-    """The solution of the 3x3 system ``a`` x = ``b`` by Cramer's rule (numpy's solver costs
-    more in call overhead than this does in arithmetic), None when singular."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a.tolist()
-    b0, b1, b2 = b.tolist()
-    c0 = a11 * a22 - a12 * a21
-    c1 = a10 * a22 - a12 * a20
-    c2 = a10 * a21 - a11 * a20
-    det = a00 * c0 - a01 * c1 + a02 * c2
-    if abs(det) < 1e-12 * (abs(a00 * a11 * a22) + 1e-300):
-        return None
-    x0 = (b0 * c0 - a01 * (b1 * a22 - a12 * b2) + a02 * (b1 * a21 - a11 * b2)) / det
-    x1 = (a00 * (b1 * a22 - a12 * b2) - b0 * c1 + a02 * (a10 * b2 - b1 * a20)) / det
-    x2 = (a00 * (a11 * b2 - b1 * a21) - a01 * (a10 * b2 - b1 * a20) + b0 * c2) / det
-    return x0, x1, x2
 
 
 def ball_in_merged(

@@ -45,7 +45,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.camera.frame import Frame
 from pipeline.vision import steps
-from pipeline.vision.background import FrameError, _check_frame, _IntervalBackground
+from pipeline.vision.background import FrameError, _check_frame
 from pipeline.vision.steps import Blob, FlipperShape, Region
 
 Range = tuple[float, float]
@@ -279,30 +279,26 @@ class DynamicMask:
 
 
 class _Coarse:
-    """A background model tested on every ``stride``-th pixel, for step 9b's coarse pass."""
+    """A background model tested on every ``stride``-th pixel (its ``coarse(stride)``), and
+    the fixed mask read so: steps 9a's strided pass and 9b's whole-frame pass."""
 
-    def __init__(self, model, stride: int):
-        self.stride = stride
-        if isinstance(model, _IntervalBackground):
-            s = np.s_[::stride, ::stride]
-            gap = model.gap_lower is not None
-            self.model = _IntervalBackground(
-                model.lower[s],
-                model.upper[s],
-                model.gap_lower[s] if gap else None,
-                model.gap_upper[s] if gap else None,
-            )
-        elif hasattr(model, "coarse"):
-            self.model = model.coarse(stride)
-        else:
+    def __init__(self, model, fixed_mask: np.ndarray, stride: int):
+        if not hasattr(model, "coarse"):
             raise TypeError(
-                f"{type(model).__name__} has no interval bounds and no coarse(stride): "
-                "use GMMBackground, AveragingBackground or a peer wrapper"
+                f"{type(model).__name__} has no coarse(stride): use GMMBackground, "
+                "AveragingBackground, GainCompensated or a peer wrapper"
             )
+        self.stride = stride
+        self.model = model.coarse(stride)
+        self.fixed = np.ascontiguousarray(fixed_mask[::stride, ::stride])
 
     def foreground(self, image: np.ndarray) -> np.ndarray:
-        s = self.stride
-        return self.model.foreground(steps.sample(image, None, s))
+        """The whole frame's strided foreground."""
+        return self.model.foreground(steps.sample(image, None, self.stride))
+
+    def region_foreground(self, image: np.ndarray, region: Region) -> np.ndarray | None:
+        """``region``'s strided foreground (None where the model cannot read it so)."""
+        return self.model.region_foreground(image, region)
 
 
 class BallTracker:
@@ -337,16 +333,14 @@ class BallTracker:
             )
         self.channels = int(model_shape[2]) if model_shape is not None else 3
         self.dynamic = DynamicMask(self.shape, self.p.mask_ttl_frames)
-        self._coarse = _Coarse(model, self.p.acquire_stride)
-        s = self.p.acquire_stride
-        self._fixed_coarse = np.ascontiguousarray(geometry.fixed_mask[::s, ::s])
+        # Steps 9b's and 9a's strided passes (one model copy when their strides agree).
+        s, g = self.p.acquire_stride, self.p.search_stride
+        self._coarse = _Coarse(model, geometry.fixed_mask, s)
+        if g == 1:
+            self._grid = None  # no strided pass: the square at full resolution
+        else:
+            self._grid = self._coarse if g == s else _Coarse(model, geometry.fixed_mask, g)
         self._flipper_masks: dict[tuple[str, ...], np.ndarray | None] = {}
-        # Step 9a's strided pass: the model and the fixed mask read at every n-th pixel.
-        g = self.p.search_stride
-        self._grid = model.coarse(g) if g > 1 and hasattr(model, "coarse") else None
-        if not hasattr(self._grid, "region_foreground"):
-            self._grid = None  # (MOG2: a whole-frame mask, read strided below)
-        self._fixed_grid = np.ascontiguousarray(geometry.fixed_mask[::g, ::g])
         # Steps 1-7 read only the pixels of each flipper's zone (a few hundred).
         self._zones = []
         for shape in geometry.flippers:
@@ -451,14 +445,12 @@ class BallTracker:
         p = self.p
         region = steps.snap_region(region, g, self.shape)
         x, y, w, h = region
-        fg = self._grid.region_foreground(image, region) if self._grid is not None else None
-        if fg is None:
-            full = steps.subtract_background(self.model, image, region)
-            fg = np.ascontiguousarray(full[::g, ::g])
+        fg = self._grid.region_foreground(image, region)
+        if fg is None:  # the shaken camera's pixels run off the frame: read in full
+            fg = steps.sample(steps.subtract_background(self.model, image, region), None, g)
         binary = steps.threshold(fg, p.threshold, p.vote)
-        gy, gx = y // g, x // g
-        grid = (gx, gy, binary.shape[1], binary.shape[0])
-        cv2.bitwise_and(binary, steps.crop(self._fixed_grid, grid), dst=binary)
+        grid = (x // g, y // g, binary.shape[1], binary.shape[0])
+        cv2.bitwise_and(binary, steps.crop(self._grid.fixed, grid), dst=binary)
         for mask in (fmask, self.dynamic.allowed if self.dynamic.covers(region) else None):
             if mask is not None:
                 sub = steps.sample(mask, region, g)
@@ -563,7 +555,7 @@ class BallTracker:
         p, s = self.p, self.p.acquire_stride
         fg = self._coarse.foreground(image)
         binary = steps.threshold(fg, p.threshold, p.vote)
-        cv2.bitwise_and(binary, self._fixed_coarse, dst=binary)
+        cv2.bitwise_and(binary, self._coarse.fixed, dst=binary)
         if fmask is not None:
             cv2.bitwise_and(binary, steps.sample(fmask, None, s), dst=binary)
         # The dynamic mask is not applied here: every ball-like blob is confirmed below, where

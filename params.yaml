@@ -199,7 +199,7 @@ tracker:
   search_diameters: 3.5
   search_speed_gain: 2.0
   search_stride: 4  # step 9a: the square at every 4th px, the ball then at full res around it
-  acquire_stride: 4
+  acquire_stride: 8  # step 9b: the whole frame at every 8th px (a ball is ~3.5 cells in radius)
   ball_area: [0.55, 1.8]  # the ball's blob is ~0.9 (its mirrored rim reads as table); a
   # flashed lamp insert the size of a ball ~0.45 (0.4 let 3/4 of the false detections in)
   ball_box: [0.6, 1.6]

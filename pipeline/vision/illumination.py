@@ -16,6 +16,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from pipeline.vision import kernel
 from pipeline.vision.background import (
     PixelSamples,
     _integer_interval,
@@ -188,9 +189,24 @@ class GainCompensated:
         self._scratch = np.zeros(model.shape, np.uint8)
         self.gain = np.ones(model.shape[2], np.float32)
         self._inverse = np.eye(model.shape[2], dtype=np.float32)
+        # The C kernel's copy of the model (None: the numpy path), and the frame's gain as
+        # a look-up table of corrected values, which it reads.
+        self.compiled = None
+        if kernel.COMPILED and model.shape[2] == 3:
+            m = self.model
+            self.compiled = kernel.CompiledModel(
+                m.lower, m.upper, m.gap_lower, m.gap_upper, self.shadow_bounds, shadow_spread,
+                _SHADOW_LIT,
+            )  # fmt: skip
+        self._lut = kernel.IDENTITY_LUT
 
     def begin_frame(self, image: np.ndarray) -> None:
         """Measure ``image``'s GI gain and camera shake (the tracker calls this once per frame)."""
+        if self.compiled is not None and self._pixels is not None:
+            self.gain, self._lut = kernel.gain(image, self._pixels, self._pixel_ref)
+            self._inverse = np.diag(1.0 / np.maximum(self.gain, 1e-3))
+            self.shift = self._estimate_shift(image) if self.max_shift else (0, 0)
+            return
         if self._pixels is not None:
             v = np.ascontiguousarray(image).reshape(-1, image.shape[2]).take(self._pixels, axis=0)
             # The upper median (one partition: np.median's overhead is most of its cost).
@@ -198,7 +214,10 @@ class GainCompensated:
             self.gain = np.partition(v / self._pixel_ref, k, axis=0)[k].astype(np.float32)
         else:
             self.gain = estimate_gain(image, self.reference, self.idx)
-        self._inverse = np.diag(1.0 / np.maximum(self.gain, 1e-3)).astype(np.float32)
+        inv = (1.0 / np.maximum(self.gain, 1e-3)).astype(np.float32)
+        self._inverse = np.diag(inv)
+        if self.compiled is not None:
+            self._lut = kernel.gain_lut(inv)
         self.shift = self._estimate_shift(image) if self.max_shift else (0, 0)
 
     def _estimate_shift(self, image: np.ndarray) -> tuple[int, int]:
@@ -209,6 +228,9 @@ class GainCompensated:
         inv = (1.0 / np.maximum(self.gain, 1e-3)).astype(np.float32)
 
         def cost(dx: int, dy: int) -> float:
+            if self.compiled is not None:
+                return kernel.edge_cost(image, self._edge_x, self._edge_y, (dx, dy), inv,
+                                        self._edge_ref)  # fmt: skip
             idx = (self._edge_y + dy) * w + (self._edge_x + dx)
             v = image.reshape(-1, c)[idx].astype(np.float32) @ inv / c
             # The mean, not the median: a shift along an edge changes nothing there, so
@@ -225,6 +247,8 @@ class GainCompensated:
     def sampler(self, xs: np.ndarray, ys: np.ndarray) -> _Samples:
         """The foreground test of just the pixels (``xs``, ``ys``) (a flipper's zone), GI
         and shake taken out as :meth:`foreground` does, without shadow labels."""
+        if self.compiled is not None:
+            return _CompiledSamples(self, self.compiled.samples(xs, ys))
         return _Samples(self, self.model.sampler(xs, ys))
 
     def corrected(self, image: np.ndarray, region: Region | None) -> np.ndarray:
@@ -248,6 +272,10 @@ class GainCompensated:
         """0 background, 255 foreground, 127 shadow (unless ``shadows`` is False: the
         shadow test is most of the cost, and a flipper zone's test does not need it),
         inside ``region``."""
+        if self.compiled is not None:
+            r = clip_region(region, image.shape)
+            return self.compiled.foreground(image, r, 1, self.shift, self._lut,
+                                            self.shadows and shadows)  # fmt: skip
         fixed = self.corrected(image, region)
         fg = self.model.foreground(fixed, region)
         if self.shadows and shadows:
@@ -255,10 +283,21 @@ class GainCompensated:
             label_shadows(fg, fixed, self.shadow_bounds, self.shadow_spread, origin=(r[0], r[1]))
         return fg
 
+    def binary(self, image, region, level: int, vote: int, masks) -> np.ndarray | None:
+        """Steps 1-3 in ``region`` in one pass (None without the C kernel): the foreground
+        (with shadows) above ``level``, ``vote`` of its 3x3 too, inside every full-frame mask
+        of ``masks``."""
+        if self.compiled is None:
+            return None
+        r = clip_region(region, image.shape)
+        return self.compiled.binary(image, r, 1, self.shift, self._lut, self.shadows, level,
+                                    vote, masks)  # fmt: skip
+
     def coarse(self, stride: int) -> _CoarseGain:
         """The same test at every ``stride``-th pixel (the tracker's strided passes)."""
         bounds = strided_bounds(self.shadow_bounds, stride)
-        return _CoarseGain(self, self.model.coarse(stride).model, bounds, stride)
+        compiled = None if self.compiled is None else self.compiled.coarse(stride)
+        return _CoarseGain(self, self.model.coarse(stride).model, bounds, stride, compiled)
 
 
 class _Samples:
@@ -270,6 +309,16 @@ class _Samples:
     def foreground(self, image: np.ndarray) -> np.ndarray:
         p = self.parent
         return self.pixels.test(cv2.transform(self.pixels.read(image, p.shift), p._inverse))
+
+
+class _CompiledSamples:
+    """:class:`_Samples`' test in the C kernel."""
+
+    def __init__(self, parent: GainCompensated, model: kernel.CompiledModel):
+        self.parent, self.model = parent, model
+
+    def foreground(self, image: np.ndarray) -> np.ndarray:
+        return self.model.test_pixels(image, self.parent.shift, self.parent._lut)
 
 
 def _edge_samples(mean: np.ndarray, steady: np.ndarray, margin: int, n: int, seed: int):
@@ -489,14 +538,18 @@ class _CoarseGain:
     (:meth:`foreground`, the tracker's coarse whole-frame pass) or a crop of the full frame
     (:meth:`region_foreground`, its strided search square)."""
 
-    def __init__(self, parent: GainCompensated, coarse_model, bounds: list, stride: int):
+    def __init__(self, parent: GainCompensated, coarse_model, bounds: list, stride: int,
+                 compiled: kernel.CompiledModel | None = None):  # fmt: skip
         self.parent, self.model, self.bounds, self.stride = parent, coarse_model, bounds, stride
+        self.compiled = compiled
 
     def region_foreground(self, image: np.ndarray, region: Region) -> np.ndarray | None:
         """0 / 127 shadow / 255 at the pixels (x + i s, y + j s) of ``region`` = (x, y, w, h)
         of the full frame ``image``, x and y multiples of the stride (shake taken out, as
         :meth:`GainCompensated.foreground`); None when the shake moves it off the frame."""
         p = self.parent
+        if self.compiled is not None:  # clamped at the frame's edge: always readable
+            return self.compiled.foreground(image, region, self.stride, p.shift, p._lut, p.shadows)
         x, y, w, h = region
         dx, dy = p.shift
         ih, iw = image.shape[:2]
@@ -510,8 +563,33 @@ class _CoarseGain:
                           image_origin=(0, 0))  # fmt: skip
         return fg
 
+    def binary(self, image, region: Region, level: int, vote: int, masks) -> np.ndarray | None:
+        """:meth:`GainCompensated.binary` at every ``stride``-th pixel of ``region`` (on the
+        stride grid), the masks full-frame; None without the C kernel."""
+        if self.compiled is None:
+            return None
+        p = self.parent
+        return self.compiled.binary(image, region, self.stride, p.shift, p._lut, p.shadows,
+                                    level, vote, masks)  # fmt: skip
+
+    def acquire(self, image: np.ndarray, level: int, vote: int, masks) -> np.ndarray | None:
+        """Step 9b's whole-frame pass (the full frame ``image`` read at the stride, no
+        shift) in one C call: :meth:`foreground`, then steps 2 and 3 as :meth:`binary`;
+        None without the C kernel."""
+        if self.compiled is None:
+            return None
+        p = self.parent
+        return self.compiled.acquire(image, self.stride, p._lut, p.shadows, level, vote, masks)
+
     def foreground(self, image: np.ndarray, region: Region | None = None) -> np.ndarray:
         p = self.parent
+        if self.compiled is not None:
+            r = clip_region(region, image.shape)
+            fg = self.compiled.foreground(image, r, 1, (0, 0), p._lut, shadows=False)
+            if p.shadows:  # as below
+                fg = cv2.medianBlur(fg, 3)
+                self.compiled.foreground(image, r, 1, (0, 0), p._lut, label_only=fg)
+            return fg
         out = cv2.transform(image, p._inverse)
         fg = self.model.foreground(out, region)
         if p.shadows:

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from pipeline.vision import kernel
+
 Region = tuple[int, int, int, int]  # (x, y, width, height), OpenCV's Rect convention
 
 
@@ -370,6 +372,10 @@ def refine_centroid(
     reach = int(math.ceil(radius * 1.5)) + 1
     r0, c0 = max(int(cv) - reach, 0), max(int(cu) - reach, 0)
     window = binary[r0 : int(cv) + reach + 1, c0 : int(cu) + reach + 1]
+    if kernel.COMPILED and window.size:
+        box = (c0, r0, window.shape[1], window.shape[0])
+        wu, wv = kernel.refine_centroid(binary, box, cu - c0, cv - r0, radius, iterations)
+        return wu + c0 + x0, wv + r0 + y0
     pts = cv2.findNonZero(window)
     if pts is None:
         return centre
@@ -417,6 +423,11 @@ def fit_circle(
 
 def _fit_circle(points, centre, radius, tol, radius_range=(0.8, 1.25), iterations=6, min_arc=0.0):
     """:func:`fit_circle`'s fit as (u, v, outline points on the circle), or None."""
+    if kernel.COMPILED:
+        fit = kernel.fit_circle(points, centre, radius, tol, iterations)
+        if fit is None or not radius_range[0] * radius <= fit[2] <= radius_range[1] * radius:
+            return None
+        return None if fit[3] < min_arc * 2.0 * math.pi * radius else (fit[0], fit[1], fit[3])
     pts = np.asarray(points, np.float64).reshape(-1, 2)
     if len(pts) < 8:
         return None

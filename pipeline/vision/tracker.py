@@ -70,7 +70,8 @@ class TrackerParams(BaseModel):
     search_speed_gain: float = Field(2.0, ge=0)  # and + this x the px moved per frame
     search_stride: int = Field(4, ge=1, le=8)  # step 9a: square searched at every n-th px,
     # the ball then measured (step 10) at full resolution in a window around its blob
-    acquire_stride: int = Field(4, ge=1, le=16)  # step 9b: coarse pass over every n-th px
+    acquire_stride: int = Field(8, ge=1, le=16)  # step 9b: coarse pass over every n-th px
+    # (at most: a ball of radius r is read at r / 2 at the finest)
     acquire_candidates: int = Field(4, ge=1)  # step 9b: candidates confirmed at full res
     reacquire_same_frame: bool = True  # a miss in the square searches the frame at once
     ball_area: Range = (0.55, 1.8)  # step 10: x pi r^2 (a lit lamp insert: ~0.45)
@@ -300,6 +301,18 @@ class _Coarse:
         """``region``'s strided foreground (None where the model cannot read it so)."""
         return self.model.region_foreground(image, region)
 
+    def binary(self, image, region: Region, level: int, vote: int, masks) -> np.ndarray | None:
+        """Steps 1-3 (and the full-frame ``masks``) strided in one pass, where the model
+        has one (the C kernel); else None."""
+        fused = getattr(self.model, "binary", None)
+        return None if fused is None else fused(image, region, level, vote, masks)
+
+    def acquire(self, image: np.ndarray, level: int, vote: int, masks) -> np.ndarray | None:
+        """Step 9b's whole strided frame through steps 1-3 (and the full-frame ``masks``) in
+        one pass, where the model has one (the C kernel); else None."""
+        fused = getattr(self.model, "acquire", None)
+        return None if fused is None else fused(image, level, vote, masks)
+
 
 class BallTracker:
     """The tracker of Figure 4.9 for one camera: ``track(frame) -> Detection``.
@@ -333,8 +346,13 @@ class BallTracker:
             )
         self.channels = int(model_shape[2]) if model_shape is not None else 3
         self.dynamic = DynamicMask(self.shape, self.p.mask_ttl_frames)
-        # Steps 9b's and 9a's strided passes (one model copy when their strides agree).
-        s, g = self.p.acquire_stride, self.p.search_stride
+        # Steps 9b's and 9a's strided passes (one model copy when their strides agree). The
+        # whole-frame pass needs a ball at least two cells in radius: a small image (a
+        # low-resolution camera) reads it at a finer stride than ``acquire_stride``.
+        s = self.acquire_stride = min(
+            self.p.acquire_stride, max(1, int(geometry.ball_radius_px / 2))
+        )
+        g = self.p.search_stride
         self._coarse = _Coarse(model, geometry.fixed_mask, s)
         if g == 1:
             self._grid = None  # no strided pass: the square at full resolution
@@ -382,11 +400,19 @@ class BallTracker:
         return self._flipper_masks[key]
 
     # --- the pipeline --------------------------------------------------------------------
-    def _binary(self, image: np.ndarray, region: Region) -> np.ndarray:
-        """Steps 1-3 on ``region``: foreground, black and white, fixed mask."""
+    def _binary(self, image: np.ndarray, region: Region, fmask=None) -> np.ndarray:
+        """Steps 1-3 (and 8, with the flipper mask ``fmask``) on ``region``: foreground,
+        black and white, fixed mask; in one pass where the model has one (the C kernel)."""
+        fused = getattr(self.model, "binary", None)
+        if fused is not None:
+            masks = [self.geo.fixed_mask] + ([] if fmask is None else [fmask])
+            out = fused(image, region, self.p.threshold, self.p.vote, masks)
+            if out is not None:
+                return out
         fg = steps.subtract_background(self.model, image, region)
         out = steps.threshold(fg, self.p.threshold, self.p.vote)
-        return steps.apply_mask(out, self.geo.fixed_mask, region)
+        steps.apply_mask(out, self.geo.fixed_mask, region)
+        return out if fmask is None else steps.apply_mask(out, fmask, region)
 
     def flippers(self, image: np.ndarray) -> dict[str, bool]:
         """Steps 1-7 in each flipper's zone: which flippers are up."""
@@ -445,16 +471,18 @@ class BallTracker:
         p = self.p
         region = steps.snap_region(region, g, self.shape)
         x, y, w, h = region
-        fg = self._grid.region_foreground(image, region)
-        if fg is None:  # the shaken camera's pixels run off the frame: read in full
-            fg = steps.sample(steps.subtract_background(self.model, image, region), None, g)
-        binary = steps.threshold(fg, p.threshold, p.vote)
-        grid = (x // g, y // g, binary.shape[1], binary.shape[0])
-        cv2.bitwise_and(binary, steps.crop(self._grid.fixed, grid), dst=binary)
-        for mask in (fmask, self.dynamic.allowed if self.dynamic.covers(region) else None):
-            if mask is not None:
-                sub = steps.sample(mask, region, g)
-                cv2.bitwise_and(binary, sub, dst=binary)
+        dynamic = self.dynamic.allowed if self.dynamic.covers(region) else None
+        masks = [m for m in (self.geo.fixed_mask, fmask, dynamic) if m is not None]
+        binary = self._grid.binary(image, region, p.threshold, p.vote, masks)
+        if binary is None:
+            fg = self._grid.region_foreground(image, region)
+            if fg is None:  # the shaken camera's pixels run off the frame: read in full
+                fg = steps.sample(steps.subtract_background(self.model, image, region), None, g)
+            binary = steps.threshold(fg, p.threshold, p.vote)
+            grid = (x // g, y // g, binary.shape[1], binary.shape[0])
+            cv2.bitwise_and(binary, steps.crop(self._grid.fixed, grid), dst=binary)
+            for mask in masks[1:]:
+                cv2.bitwise_and(binary, steps.sample(mask, region, g), dst=binary)
         binary = steps.close_gaps(binary, max(1, 2 * (p.kernel // (2 * g)) + 1))
         blobs = steps.find_blobs(binary, region, p.min_blob_area, stride=g)
         r = self.radius
@@ -476,9 +504,7 @@ class BallTracker:
 
         Returns (ball, the other blobs, region)."""
         p = self.p
-        binary = self._binary(image, region)
-        if fmask is not None:
-            steps.apply_mask(binary, fmask, region)
+        binary = self._binary(image, region, fmask)
         masked = self.dynamic.covers(region)
         if masked and self.dynamic.sticky:
             steps.apply_mask(binary, self.dynamic.sticky_allowed, region)  # never unmasked
@@ -552,12 +578,15 @@ class BallTracker:
         Candidates are tried nearest first to ``near`` (where a ball just lost should be),
         else closest to a ball's area first: a lamp or a bumper cap of about a ball's size
         elsewhere on the table must not win over the ball that left the search square."""
-        p, s = self.p, self.p.acquire_stride
-        fg = self._coarse.foreground(image)
-        binary = steps.threshold(fg, p.threshold, p.vote)
-        cv2.bitwise_and(binary, self._coarse.fixed, dst=binary)
-        if fmask is not None:
-            cv2.bitwise_and(binary, steps.sample(fmask, None, s), dst=binary)
+        p, s = self.p, self.acquire_stride
+        masks = [self.geo.fixed_mask] + ([] if fmask is None else [fmask])
+        binary = self._coarse.acquire(image, p.threshold, p.vote, masks)
+        if binary is None:
+            fg = self._coarse.foreground(image)
+            binary = steps.threshold(fg, p.threshold, p.vote)
+            cv2.bitwise_and(binary, self._coarse.fixed, dst=binary)
+            if fmask is not None:
+                cv2.bitwise_and(binary, steps.sample(fmask, None, s), dst=binary)
         # The dynamic mask is not applied here: every ball-like blob is confirmed below, where
         # rules 4(a)/(b) apply; a coarse pass that skipped masked blobs would lose rule 4(b).
         binary = steps.close_gaps(binary, max(1, round(p.kernel / s)))

@@ -1,0 +1,345 @@
+"""The background test in C: gain, interval, gap and shadow test fused in one pass.
+
+``kernel.c`` (compiled at install time into ``pipeline.vision._kernel``) runs per pixel what
+:class:`~pipeline.vision.illumination.GainCompensated` does with one numpy or OpenCV pass per
+operation: on the few thousand pixels of a tracked frame those passes cost more in calls and
+temporaries than in tests. Its labels are the numpy path's, bit for bit (the tests compare
+the two); where the extension is not built, or ``PINBALL_KERNEL=python``, that path runs.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+Region = tuple[int, int, int, int]  # as pipeline.vision.steps (which imports this module)
+
+try:
+    if os.environ.get("PINBALL_KERNEL") == "python":
+        raise ImportError("PINBALL_KERNEL=python")
+    from pipeline.vision._kernel import ffi, lib  # type: ignore[import-not-found]
+except ImportError:  # pragma: no cover - depends on the install
+    ffi = lib = None
+
+COMPILED = lib is not None
+# Record flags, as in kernel.h.
+_GAP, _SECOND = 1, 2
+
+
+def gain_lut(inverse_gain: np.ndarray) -> np.ndarray:
+    """(3, 256) uint8: each channel's value times its ``inverse_gain``, rounded to nearest
+    even and saturated, in float32 (what ``cv2.transform`` with that diagonal gives)."""
+    v = np.arange(256, dtype=np.float32)[None, :] * np.asarray(inverse_gain, np.float32)[:, None]
+    return np.ascontiguousarray(np.clip(np.rint(v), 0, 255).astype(np.uint8))
+
+
+IDENTITY_LUT = gain_lut(np.ones(3, np.float32))
+
+
+def _ptr(a: np.ndarray | None, kind: str = "uint8_t[]"):
+    return ffi.NULL if a is None else ffi.from_buffer(kind, a)
+
+
+class CompiledModel:
+    """A background model on a grid of pixels (the frame, every s-th pixel, or a list) for
+    the C kernel: per pixel its interval (``lower``/``upper``), optional gap and shadow
+    bounds (:func:`~pipeline.vision.illumination.shadow_bounds`' ``(ref, lo, hi, ...)``
+    entries, one per background state; none: no shadow test). Arrays are (h, w, 3) uint8."""
+
+    def __init__(
+        self, lower, upper, gap_lower=None, gap_upper=None, bounds=(), spread=0.12, lit=25.0
+    ):
+        if not COMPILED:
+            raise RuntimeError(
+                "the C vision kernel is not built: reinstall with `pip install -e .`"
+            )
+        lower, upper = np.asarray(lower, np.uint8), np.asarray(upper, np.uint8)
+        if lower.ndim != 3 or lower.shape[2] != 3:
+            raise ValueError(f"the C kernel tests 3-channel models, not {lower.shape}")
+        h, w, _ = lower.shape
+        rec = np.zeros((h, w, 16), np.uint8)
+        rec[..., 0:3], rec[..., 3:6] = lower, upper
+        flags = np.zeros((h, w), np.uint8)
+        if gap_lower is not None:
+            gap_lower = np.ascontiguousarray(gap_lower, np.uint8)
+            gap_upper = np.ascontiguousarray(gap_upper, np.uint8)
+            flags |= np.where((gap_lower <= gap_upper).any(axis=2), _GAP, 0).astype(np.uint8)
+        bounds = [tuple(np.ascontiguousarray(a, np.uint8) for a in b[:3]) for b in bounds][:2]
+        if bounds:
+            for k, a in enumerate(bounds[0]):
+                rec[..., 7 + 3 * k : 10 + 3 * k] = a
+        second = (None, None, None)
+        if len(bounds) == 2:
+            differs = (bounds[1][0] != bounds[0][0]).any(axis=2)
+            flags |= np.where(differs, _SECOND, 0).astype(np.uint8)
+            second = bounds[1]
+        rec[..., 6] = flags
+        self.lower, self.upper, self.gap_lower, self.gap_upper = lower, upper, gap_lower, gap_upper
+        self.bounds, self.spread, self.lit = bounds, float(spread), float(lit)
+        self.shape = (h, w, 3)
+        m = ffi.new("vk_model *")
+        m.rec = _ptr(rec)
+        m.gap_lower, m.gap_upper = _ptr(gap_lower), _ptr(gap_upper)
+        m.ref2, m.shadow_lower2, m.shadow_upper2 = (_ptr(a) for a in second)
+        m.h, m.w, m.shadows, m.spread, m.lit = h, w, int(bool(bounds)), spread, lit
+        self._m = m
+        # The struct points into these: they live as long as it does.
+        self._arrays = [rec, gap_lower, gap_upper, *second]
+
+    def _subset(self, index) -> CompiledModel:
+        def take(a):
+            return None if a is None else np.ascontiguousarray(a[index])
+
+        return CompiledModel(
+            take(self.lower),
+            take(self.upper),
+            take(self.gap_lower),
+            take(self.gap_upper),
+            [tuple(take(a) for a in b) for b in self.bounds],
+            self.spread,
+            self.lit,
+        )
+
+    def coarse(self, stride: int) -> CompiledModel:
+        """The model at every ``stride``-th pixel."""
+        return self._subset(np.s_[::stride, ::stride])
+
+    def samples(self, xs: np.ndarray, ys: np.ndarray) -> CompiledModel:
+        """The model at the pixels (``xs``, ``ys``), as an (n, 1) grid for :meth:`test_pixels`."""
+        ys, xs = np.asarray(ys, np.intp), np.asarray(xs, np.intp)
+        model = self._subset((ys[:, None], xs[:, None]))
+        model._xs = np.ascontiguousarray(xs, np.int32)
+        model._ys = np.ascontiguousarray(ys, np.int32)
+        return model
+
+    def _grid(self, image: np.ndarray, region: Region, stride: int, shift: tuple[int, int]):
+        """The kernel's (image, ih, iw, x0, y0, s, dx, dy, gx, gy, h, w) arguments for
+        ``region`` at ``stride``, and the (h, w) it gives."""
+        x, y, w, h = region
+        s = stride
+        gh, gw = -(-h // s), -(-w // s)
+        if x % s or y % s or y // s + gh > self.shape[0] or x // s + gw > self.shape[1]:
+            raise ValueError(f"region {region} at stride {s} is off this {self.shape} grid")
+        ih, iw = image.shape[:2]
+        args = (_image(image), ih, iw, x, y, s, shift[0], shift[1], x // s, y // s, gh, gw)
+        return args, (gh, gw)
+
+    def foreground(
+        self,
+        image: np.ndarray,
+        region: Region,
+        stride: int = 1,
+        shift: tuple[int, int] = (0, 0),
+        lut: np.ndarray = IDENTITY_LUT,
+        shadows: bool = True,
+        label_only: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """0 / 255 (127: shadow, with ``shadows``) at every ``stride``-th pixel of ``region``
+        (x, y, w, h) of ``image`` (x, y multiples of the stride: this model's cells
+        (x / s, y / s) on), each read from ``shift`` (dx, dy) away, clamped to the frame, and
+        corrected by ``lut`` (:func:`gain_lut`). With ``label_only`` (such a mask, written in
+        place) only its 255s are shadow-tested."""
+        args, shape = self._grid(image, region, stride, shift)
+        if label_only is not None:
+            if label_only.shape != shape or not label_only.flags.c_contiguous:
+                raise ValueError(f"label_only must be a contiguous {shape} mask")
+            lib.vk_label_shadows(self._m, *args, _ro(lut), _rw(label_only))
+            return label_only
+        out = np.empty(shape, np.uint8)
+        lib.vk_foreground(self._m, *args, _ro(lut), int(shadows), _rw(out))
+        return out
+
+    def binary(
+        self,
+        image: np.ndarray,
+        region: Region,
+        stride: int,
+        shift: tuple[int, int],
+        lut: np.ndarray,
+        shadows: bool,
+        level: int,
+        vote: int,
+        masks: list[np.ndarray],
+    ) -> np.ndarray:
+        """Steps 1-3 (and 8) at once: :meth:`foreground`'s labels above ``level``, with
+        ``vote`` of their 3x3 too (:func:`pipeline.vision.steps.threshold`), and nonzero in
+        each of ``masks`` (full-frame, in the model's pixels): 0 / 255."""
+        args, shape = self._grid(image, region, stride, shift)
+        out, scratch = np.empty(shape, np.uint8), np.empty(shape, np.uint8)
+        ptrs, held = _masks(masks, image.shape[:2])
+        rc = lib.vk_binary(self._m, *args, _ro(lut), int(shadows), int(level), int(vote), ptrs,
+                           len(held), _rw(scratch), _rw(out))  # fmt: skip
+        if rc < 0:
+            raise MemoryError("the C vision kernel ran out of memory")
+        return out
+
+    def acquire(
+        self,
+        image: np.ndarray,
+        stride: int,
+        lut: np.ndarray,
+        shadows: bool,
+        level: int,
+        vote: int,
+        masks: list[np.ndarray],
+    ) -> np.ndarray:
+        """Step 9b's whole-frame pass on this model, ``image``'s every ``stride``-th pixel
+        (no shift): the interval test, its 3x3 median (sensor noise voted away), the shadow
+        test of what is left, then :meth:`binary`'s steps from the ``level`` on."""
+        ih, iw = image.shape[:2]
+        if (-(-ih // stride), -(-iw // stride)) != self.shape[:2]:
+            raise ValueError(f"a {image.shape} frame at stride {stride} is not this {self.shape}")
+        out, scratch = np.empty(self.shape[:2], np.uint8), np.empty(self.shape[:2], np.uint8)
+        ptrs, held = _masks(masks, (ih, iw))
+        rc = lib.vk_acquire(
+            self._m,
+            _image(image),
+            ih,
+            iw,
+            stride,
+            _ro(lut),
+            int(shadows),
+            int(level),
+            int(vote),
+            ptrs,
+            len(held),
+            _rw(scratch),
+            _rw(out),
+        )
+        if rc < 0:
+            raise MemoryError("the C vision kernel ran out of memory")
+        return out
+
+    def test_pixels(
+        self, image: np.ndarray, shift: tuple[int, int] = (0, 0), lut: np.ndarray = IDENTITY_LUT
+    ) -> np.ndarray:
+        """0 / 255 at the pixels of :meth:`samples` (no shadow test), each read from ``shift``
+        away (clamped) and corrected by ``lut``."""
+        n = self._xs.size
+        out = np.empty(n, np.uint8)
+        lib.vk_samples(
+            self._m,
+            _image(image),
+            image.shape[0],
+            image.shape[1],
+            ffi.from_buffer("int32_t[]", self._xs),
+            ffi.from_buffer("int32_t[]", self._ys),
+            n,
+            shift[0],
+            shift[1],
+            _ro(lut),
+            _rw(out),
+        )
+        return out
+
+
+def _ro(a: np.ndarray):
+    return ffi.from_buffer("uint8_t[]", a, require_writable=False)
+
+
+def _rw(a: np.ndarray):
+    return ffi.from_buffer("uint8_t[]", a)
+
+
+def _masks(masks: list[np.ndarray], shape: tuple[int, int]):
+    """(const uint8_t *[], the buffers it points into) of full-frame uint8 masks."""
+    held = []
+    for mask in masks:
+        if mask.shape != shape or not mask.flags.c_contiguous or mask.dtype != np.uint8:
+            raise ValueError(f"masks must be contiguous {shape} uint8, not {mask.shape}")
+        held.append(_ro(mask))
+    ptrs = ffi.new("const uint8_t *[]", len(held) or 1)
+    for k, p in enumerate(held):
+        ptrs[k] = p
+    return ptrs, held
+
+
+def _f64(n: int):
+    return ffi.new("double[]", n)
+
+
+def refine_centroid(
+    mask: np.ndarray,
+    window: tuple[int, int, int, int],
+    u: float,
+    v: float,
+    radius: float,
+    iterations: int,
+):
+    """:func:`pipeline.vision.steps.refine_centroid`'s mean shift in the (x, y, w, h)
+    ``window`` of ``mask`` from (``u``, ``v``) (window pixels): the centre, window pixels."""
+    if not mask.flags.c_contiguous:
+        mask = np.ascontiguousarray(mask)
+    x, y, w, h = window
+    pitch = mask.shape[1]
+    base = ffi.cast("uint8_t *", ffi.from_buffer("uint8_t[]", mask, require_writable=False))
+    uv = _f64(2)
+    lib.vk_refine_centroid(base + (y * pitch + x), h, w, pitch, u, v, radius, iterations, uv)
+    return uv[0], uv[1]
+
+
+def fit_circle(points: np.ndarray, centre, radius: float, tol: float, iterations: int):
+    """:func:`pipeline.vision.steps._fit_circle`'s iterations: (u, v, r, support), or None."""
+    pts = np.ascontiguousarray(points, np.int32).reshape(-1, 2)
+    n = len(pts)
+    keep, fresh, out = ffi.new("uint8_t[]", n), ffi.new("uint8_t[]", n), _f64(3)
+    support = lib.vk_fit_circle(
+        ffi.from_buffer("int32_t[]", pts),
+        n,
+        centre[0],
+        centre[1],
+        radius,
+        tol,
+        iterations,
+        keep,
+        fresh,
+        out,
+    )
+    return None if support < 0 else (out[0], out[1], out[2], support)
+
+
+def gain(image: np.ndarray, pixels: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The illumination gain per channel, the upper median of ``image``'s values at the flat
+    pixel indices ``pixels`` (int64) over ``ref`` ((n, 3) float32), and its :func:`gain_lut`."""
+    n = pixels.size
+    g, lut = np.empty(3, np.float32), np.empty((3, 256), np.uint8)
+    lib.vk_gain(
+        _image(image),
+        ffi.from_buffer("int64_t[]", pixels),
+        n,
+        ffi.from_buffer("float[]", ref),
+        ffi.from_buffer("float[]", g),
+        ffi.new("float[]", n),
+        ffi.from_buffer("uint8_t[]", lut),
+    )
+    return g, lut
+
+
+def edge_cost(
+    image: np.ndarray,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    shift: tuple[int, int],
+    inverse_gain: np.ndarray,
+    ref: np.ndarray,
+) -> float:
+    """The mean absolute grey difference of the (int64) pixels (``xs``, ``ys``) read from
+    ``shift`` away, gain divided out, against ``ref`` (float32): see GainCompensated."""
+    return lib.vk_edge_cost(
+        _image(image),
+        image.shape[1],
+        ffi.from_buffer("int64_t[]", xs),
+        ffi.from_buffer("int64_t[]", ys),
+        xs.size,
+        shift[0],
+        shift[1],
+        ffi.from_buffer("float[]", inverse_gain),
+        ffi.from_buffer("float[]", ref),
+    )
+
+
+def _image(image: np.ndarray):
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise ValueError(f"the C kernel reads (H, W, 3) uint8 frames, not {image.shape}")
+    return ffi.from_buffer("uint8_t[]", np.ascontiguousarray(image), require_writable=False)

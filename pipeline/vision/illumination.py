@@ -36,6 +36,8 @@ _SHADOW_LIT, _SHADOW_DARK_SLACK = 25.0, 8.0
 _SPARSE_SHADOWS = 8
 # GI and shake are measured on every this-many-th row (see GainCompensated).
 _SAMPLE_ROWS = 32
+# 1 / max(m, 1) per uint8 reference m: the ratio's divisor, looked up (also in the C kernel).
+_RECIPROCAL = np.float32(1.0) / np.maximum(np.arange(256, dtype=np.float32), np.float32(1.0))
 # Background states closer than this (grey levels) are one colour for the shadow test.
 _STATE_GAP = 4.0
 # Median grey difference on the print's edges below which the camera has not moved.
@@ -523,7 +525,7 @@ def _uniform(v: np.ndarray, m: np.ndarray, spread: float) -> np.ndarray:
     """Per row of ``v`` (N, C): whether the ratios to ``m`` of its well-lit channels lie
     within ``spread`` of each other. (Column by column: numpy reduces a short last axis
     eight times slower than it compares whole columns.)"""
-    q = v / np.maximum(m, np.float32(1.0))  # float32 from uint8
+    q = v * _RECIPROCAL[m]  # float32 from uint8; the C kernel's very operations
     lit = m >= _SHADOW_LIT
     top = np.where(lit, q, np.float32(0.0))  # a dark channel is never the largest ratio...
     low = np.where(lit, q, np.float32(np.inf))  # ...nor the smallest

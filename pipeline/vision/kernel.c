@@ -35,6 +35,13 @@ static inline int is_background(const vk_model *m, long cell, const uint8_t c[3]
     return 1;
 }
 
+/* 1 / max(r, 1) in float32 for every uint8 reference r (illumination.py's _RECIPROCAL). */
+static float reciprocal[256];
+
+void vk_init(void) {
+    for (int r = 0; r < 256; r++) reciprocal[r] = 1.0f / (r > 1 ? (float)r : 1.0f);
+}
+
 /* Whether c is a background state (reference ref, bounds lo..hi) uniformly darkened: every
    channel within its shadow bounds, and the ratios of the well-lit channels within
    `spread` of each other. */
@@ -45,13 +52,27 @@ static inline int darkened(const vk_model *m, const uint8_t *ref, const uint8_t 
         return 0;
     float top = 0.0f, low = INFINITY;
     for (int k = 0; k < 3; k++) {
-        float r = (float)ref[k];
-        if (r < m->lit) continue;  /* a dark channel's ratio is noise */
-        float q = (float)c[k] / (r > 1.0f ? r : 1.0f);
-        if (q > top) top = q;
-        if (q < low) low = q;
+        if ((float)ref[k] < m->lit) continue;  /* a dark channel's ratio is noise */
+        float q = (float)c[k] * reciprocal[ref[k]];
+        top = q > top ? q : top;
+        low = q < low ? q : low;
     }
     return top - low <= m->spread;
+}
+
+/* darkened() without early exits (the same answer). */
+static inline int uniform_shadow(const vk_model *m, const uint8_t *ref, const uint8_t *lo,
+                                 const uint8_t *hi, const uint8_t c[3]) {
+    int in = !((c[0] < lo[0]) | (c[0] > hi[0]) | (c[1] < lo[1]) | (c[1] > hi[1]) |
+               (c[2] < lo[2]) | (c[2] > hi[2]));
+    float top = 0.0f, low = INFINITY;
+    for (int k = 0; k < 3; k++) {
+        float q = (float)c[k] * reciprocal[ref[k]];
+        int lit = (float)ref[k] >= m->lit;
+        top = lit && q > top ? q : top;
+        low = lit && q < low ? q : low;
+    }
+    return in & (top - low <= m->spread);
 }
 
 static inline int is_shadow(const vk_model *m, long cell, const uint8_t c[3]) {
@@ -69,10 +90,14 @@ static inline void prefetch(const uint8_t *p, long n) {
     __builtin_prefetch(p + n - 1);
 }
 
-/* Both passes over the cells: the whole test (label = 0) or the shadow test of the 255s. */
+/* Both passes over the cells: the whole test (label = 0), written as value[0] for the
+   background, value[1] for a shadow and value[2] for the foreground (counted); or the
+   shadow test of the 255s (label = 1), which become 127. */
+static const uint8_t LABELS[3] = {0, 127, 255};
+
 static int run(const vk_model *m, const uint8_t *image, int ih, int iw, int x0, int y0, int s,
                int dx, int dy, int gx, int gy, int h, int w, const uint8_t *lut, int shadows,
-               int label, uint8_t *out) {
+               int label, const uint8_t value[3], uint8_t *out) {
     enum { AHEAD = 2 };  /* rows */
     int count = 0;
     shadows = shadows && m->shadows;
@@ -109,11 +134,11 @@ static int run(const vk_model *m, const uint8_t *image, int ih, int iw, int x0, 
                        (c[2] < r[2]) | (c[2] > r[5]));
             if (bg && (r[6] & VK_GAP)) bg = is_background(m, base + j, c);
             if (bg)
-                o[j] = 0;
+                o[j] = value[0];
             else if (shadows && is_shadow(m, base + j, c))
-                o[j] = 127;
+                o[j] = value[1];
             else
-                o[j] = 255, count++;
+                o[j] = value[2], count++;
         }
     }
     return count;
@@ -122,7 +147,7 @@ static int run(const vk_model *m, const uint8_t *image, int ih, int iw, int x0, 
 int vk_foreground(const vk_model *m, const uint8_t *image, int ih, int iw, int x0, int y0,
                   int s, int dx, int dy, int gx, int gy, int h, int w, const uint8_t *lut,
                   int shadows, uint8_t *out) {
-    return run(m, image, ih, iw, x0, y0, s, dx, dy, gx, gy, h, w, lut, shadows, 0, out);
+    return run(m, image, ih, iw, x0, y0, s, dx, dy, gx, gy, h, w, lut, shadows, 0, LABELS, out);
 }
 
 /* dst (h x w, 0 / 1) = 1 where at least `vote` of the 3x3 cells of src (0 / 1) around are
@@ -146,21 +171,19 @@ static int vote3(const uint8_t *src, int h, int w, int vote, int edge, uint8_t *
     return 0;
 }
 
-/* out (0 / 1) &= each mask (full frame, width iw) read at the cells' pixels. */
-static void and_masks(uint8_t *out, int h, int w, int x0, int y0, int s, int iw,
-                      const uint8_t *const *masks, int nmasks) {
-    for (int k = 0; k < nmasks; k++)
-        for (int i = 0; i < h; i++) {
+/* out (0 / 1) &= each mask (full frame, width iw, read at the cells' pixels), then 0 / 1
+   -> 0 / 255. Returns the number of 255s. */
+static int finish(uint8_t *out, int h, int w, int x0, int y0, int s, int iw,
+                  const uint8_t *const *masks, int nmasks) {
+    int count = 0;
+    for (int i = 0; i < h; i++) {
+        uint8_t *o = out + (long)i * w;
+        for (int k = 0; k < nmasks; k++) {
             const uint8_t *mrow = masks[k] + (long)(y0 + i * s) * iw + x0;
-            uint8_t *o = out + (long)i * w;
             for (int j = 0; j < w; j++) o[j] &= mrow[(long)j * s] != 0;
         }
-}
-
-/* 0 / 1 -> 0 / 255, counting the 255s. */
-static int to_255(uint8_t *out, long n) {
-    int count = 0;
-    for (long k = 0; k < n; k++) count += out[k], out[k] = out[k] ? 255 : 0;
+        for (int j = 0; j < w; j++) count += o[j], o[j] = (uint8_t)-o[j];
+    }
     return count;
 }
 
@@ -169,25 +192,20 @@ int vk_binary(const vk_model *m, const uint8_t *image, int ih, int iw, int x0, i
               int level, int vote, const uint8_t *const *masks, int nmasks, uint8_t *scratch,
               uint8_t *out) {
     if (h <= 0 || w <= 0) return 0;
-    run(m, image, ih, iw, x0, y0, s, dx, dy, gx, gy, h, w, lut, shadows, 0, scratch);
-    long n = (long)h * w;
-    for (long k = 0; k < n; k++) scratch[k] = scratch[k] > level;
-    if (vote <= 0)
-        memcpy(out, scratch, n);
-    else if (vote3(scratch, h, w, vote, vote == 5, out))
-        return -1;
-    and_masks(out, h, w, x0, y0, s, iw, masks, nmasks);
-    return to_255(out, n);
+    const uint8_t above[3] = {0 > level, 127 > level, 255 > level};
+    uint8_t *ones = vote > 0 ? scratch : out;
+    run(m, image, ih, iw, x0, y0, s, dx, dy, gx, gy, h, w, lut, shadows, 0, above, ones);
+    if (vote > 0 && vote3(ones, h, w, vote, vote == 5, out)) return -1;
+    return finish(out, h, w, x0, y0, s, iw, masks, nmasks);
 }
 
 int vk_acquire(const vk_model *m, const uint8_t *image, int ih, int iw, int s,
                const uint8_t *lut, int shadows, int level, int vote,
                const uint8_t *const *masks, int nmasks, uint8_t *scratch, uint8_t *out) {
     int h = m->h, w = m->w;
-    long n = (long)h * w;
-    /* The interval test alone, then its 3x3 majority (sensor noise voted away)... */
-    run(m, image, ih, iw, 0, 0, s, 0, 0, 0, 0, h, w, lut, 0, 0, scratch);
-    for (long k = 0; k < n; k++) scratch[k] = scratch[k] == 255;
+    /* The interval test alone (0 / 1), then its 3x3 majority (sensor noise voted away)... */
+    static const uint8_t ones[3] = {0, 0, 1};
+    run(m, image, ih, iw, 0, 0, s, 0, 0, 0, 0, h, w, lut, 0, 0, ones, scratch);
     if (vote3(scratch, h, w, 5, 1, out)) return -1;
     /* ...and only what is left tested for a shadow (step 2's level drops shadows, 127). */
     for (int i = 0; i < h; i++) {
@@ -201,26 +219,29 @@ int vk_acquire(const vk_model *m, const uint8_t *image, int ih, int iw, int s,
             o[j] = label > level;
         }
     }
-    if (vote <= 0)
-        memcpy(scratch, out, n);
-    else if (vote3(out, h, w, vote, vote == 5, scratch))
-        return -1;
-    memcpy(out, scratch, n);
-    and_masks(out, h, w, 0, 0, s, iw, masks, nmasks);
-    return to_255(out, n);
+    if (vote > 0) {
+        if (vote3(out, h, w, vote, vote == 5, scratch)) return -1;
+        memcpy(out, scratch, (size_t)h * w);
+    }
+    return finish(out, h, w, 0, 0, s, iw, masks, nmasks);
 }
 
 int vk_label_shadows(const vk_model *m, const uint8_t *image, int ih, int iw, int x0, int y0,
                      int s, int dx, int dy, int gx, int gy, int h, int w,
                      const uint8_t *lut, uint8_t *fg) {
     if (!m->shadows) return 0;
-    return run(m, image, ih, iw, x0, y0, s, dx, dy, gx, gy, h, w, lut, 1, 1, fg);
+    return run(m, image, ih, iw, x0, y0, s, dx, dy, gx, gy, h, w, lut, 1, 1, LABELS, fg);
 }
 
 int vk_samples(const vk_model *m, const uint8_t *image, int ih, int iw, const int32_t *xs,
                const int32_t *ys, int n, int dx, int dy, const uint8_t *lut, uint8_t *out) {
+    enum { AHEAD = 16 };  /* samples: a fresh frame's pixels are cache misses, overlapped */
     int count = 0;
     for (int k = 0; k < n; k++) {
+        if (k + AHEAD < n) {
+            int xa = clampi(xs[k + AHEAD] + dx, 0, iw - 1), ya = clampi(ys[k + AHEAD] + dy, 0, ih - 1);
+            __builtin_prefetch(image + ((long)ya * iw + xa) * 3);
+        }
         int x = clampi(xs[k] + dx, 0, iw - 1), y = clampi(ys[k] + dy, 0, ih - 1);
         uint8_t c[3];
         correct(image + ((long)y * iw + x) * 3, lut, c);
@@ -258,6 +279,7 @@ static float select_kth(float *a, int n, int k) {
 
 void vk_gain(const uint8_t *image, const int64_t *pixels, int n, const float *ref,
              float *gain, float *scratch, uint8_t *lut) {
+    for (int k = 0; k < n; k++) __builtin_prefetch(image + 3 * pixels[k]);
     for (int c = 0; c < 3; c++) {
         for (int k = 0; k < n; k++) scratch[k] = (float)image[3 * pixels[k] + c] / ref[3 * k + c];
         gain[c] = select_kth(scratch, n, n / 2);
@@ -275,6 +297,7 @@ void vk_gain(const uint8_t *image, const int64_t *pixels, int n, const float *re
 double vk_edge_cost(const uint8_t *image, int iw, const int64_t *xs, const int64_t *ys,
                     int n, int dx, int dy, const float *inv, const float *ref) {
     double sum = 0.0;
+    for (int k = 0; k < n; k++) __builtin_prefetch(image + ((ys[k] + dy) * (long)iw + xs[k] + dx) * 3);
     for (int k = 0; k < n; k++) {
         const uint8_t *p = image + ((ys[k] + dy) * (long)iw + xs[k] + dx) * 3;
         float g = ((float)p[0] * inv[0] + (float)p[1] * inv[1] + (float)p[2] * inv[2]) / 3.0f;
@@ -285,19 +308,23 @@ double vk_edge_cost(const uint8_t *image, int iw, const int64_t *xs, const int64
 
 int vk_refine_centroid(const uint8_t *mask, int h, int w, int pitch, double u, double v,
                        double radius, int iterations, double *uv) {
+    /* The foreground pixels once, relative to the start; then each step is over those. */
+    double *pts = malloc(sizeof(double) * 2 * ((size_t)h * w + 1));
+    if (!pts) return -1;
+    int np = 0;
+    for (int i = 0; i < h; i++) {
+        const uint8_t *row = mask + (long)i * pitch;
+        for (int j = 0; j < w; j++)
+            if (row[j]) pts[2 * np] = j - u, pts[2 * np + 1] = i - v, np++;
+    }
     double du = 0.0, dv = 0.0, r2 = (radius * 1.05) * (radius * 1.05);
     int n = 0;
-    for (int it = 0; it < iterations; it++) {
+    for (int it = 0; it < iterations && np; it++) {
         double su = 0.0, sv = 0.0;
         int count = 0;
-        for (int i = 0; i < h; i++) {
-            double qv = i - v - dv;
-            const uint8_t *row = mask + (long)i * pitch;
-            for (int j = 0; j < w; j++) {
-                if (!row[j]) continue;
-                double qu = j - u - du;
-                if (qu * qu + qv * qv <= r2) su += j - u, sv += i - v, count++;
-            }
+        for (int k = 0; k < np; k++) {
+            double qu = pts[2 * k] - du, qv = pts[2 * k + 1] - dv;
+            if (qu * qu + qv * qv <= r2) su += pts[2 * k], sv += pts[2 * k + 1], count++;
         }
         if (!count) break;
         n = count;
@@ -306,6 +333,7 @@ int vk_refine_centroid(const uint8_t *mask, int h, int w, int pitch, double u, d
         du = nu, dv = nv;
         if (done) break;
     }
+    free(pts);
     uv[0] = u + du, uv[1] = v + dv;
     return n;
 }

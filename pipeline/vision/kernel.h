@@ -25,6 +25,9 @@ typedef struct {
 #define VK_GAP 1      /* the pixel has a gap in its background interval */
 #define VK_SECOND 2   /* its second shadow state differs from the first */
 
+/* Fills the kernel's tables; called once, when the module is imported. */
+void vk_init(void);
+
 /* Foreground of the h x w cells from grid cell (gx, gy) on: cell (i, j) is the model's
    (gy + i, gx + j) and the image's pixel (y0 + i s + dy, x0 + j s + dx), clamped to the
    image (edge pixels repeated), and looked up in lut (3 x 256: channel c's value v is

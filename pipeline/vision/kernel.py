@@ -23,6 +23,8 @@ except ImportError:  # pragma: no cover - depends on the install
     ffi = lib = None
 
 COMPILED = lib is not None
+if COMPILED:
+    lib.vk_init()
 # Record flags, as in kernel.h.
 _GAP, _SECOND = 1, 2
 
@@ -275,7 +277,11 @@ def refine_centroid(
     pitch = mask.shape[1]
     base = ffi.cast("uint8_t *", ffi.from_buffer("uint8_t[]", mask, require_writable=False))
     uv = _f64(2)
-    lib.vk_refine_centroid(base + (y * pitch + x), h, w, pitch, u, v, radius, iterations, uv)
+    if (
+        lib.vk_refine_centroid(base + (y * pitch + x), h, w, pitch, u, v, radius, iterations, uv)
+        < 0
+    ):
+        raise MemoryError("the C vision kernel ran out of memory")
     return uv[0], uv[1]
 
 
@@ -339,7 +345,19 @@ def edge_cost(
     )
 
 
+# The last frame read and its buffer, one tuple (threads read it whole): a tracked frame
+# passes one image to the kernel ~10 times, and wrapping it costs as much as a zone's test.
+_last_image: tuple = (None, None)
+
+
 def _image(image: np.ndarray):
+    global _last_image
+    last = _last_image
+    if image is last[0]:
+        return last[1]
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise ValueError(f"the C kernel reads (H, W, 3) uint8 frames, not {image.shape}")
-    return ffi.from_buffer("uint8_t[]", np.ascontiguousarray(image), require_writable=False)
+    buf = ffi.from_buffer("uint8_t[]", np.ascontiguousarray(image), require_writable=False)
+    if image.flags.c_contiguous:  # (a copy's buffer would not outlive this call's caller)
+        _last_image = (image, buf)
+    return buf

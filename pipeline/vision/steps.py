@@ -488,15 +488,18 @@ def ball_in_merged(
     big = [b for b in blobs if b.area > 0.8 * expected]
     if not big:
         return None
-    dist = cv2.distanceTransform(binary, cv2.DIST_L2, cv2.DIST_MASK_5)
-    x0, y0 = region[0], region[1]
     found = []
     for b in big:
         bx, by, bw, bh = b.box
-        sub = dist[by - y0 : by - y0 + bh, bx - x0 : bx - x0 + bw].copy()
-        inside = np.zeros(sub.shape, np.uint8)
-        cv2.drawContours(inside, [b.contour], -1, 255, -1, offset=(-bx, -by))
-        sub[inside == 0] = 0
+        # The distance to the background (its holes too) in the blob's box alone, with a
+        # border of background: the same distances as over the whole region (a search
+        # square) inside the blob, whose outline bounds what is nearest.
+        inside = np.zeros((bh + 2, bw + 2), np.uint8)
+        cv2.drawContours(inside, [b.contour], -1, 255, -1, offset=(1 - bx, 1 - by))
+        x, y = bx - region[0], by - region[1]
+        held = inside[1:-1, 1:-1]
+        cv2.bitwise_and(held, binary[y : y + bh, x : x + bw], dst=held)
+        sub = cv2.distanceTransform(inside, cv2.DIST_L2, cv2.DIST_MASK_5)[1:-1, 1:-1]
         peak = float(sub.max())
         if peak < core[0] * radius_px or (near is None and peak > core[1] * radius_px):
             continue  # (near the expected place, a disc beside a bigger blob counts too)

@@ -444,17 +444,16 @@ class BallTracker:
         Returns (ball, the other blobs, region)."""
         g = self.p.search_stride
         if g > 1:
-            found = self._search_strided(image, region, fmask, near, g)
-            if found is not None and near is not None:
+            coarse, others, extent = self._search_strided(image, region, fmask, near, g)
+            if coarse is not None and near is not None:
                 # Only a ball where it should be (a diameter plus half a frame's travel):
                 # a ball-like lamp the strided pass saw while the ball itself, blurred or
                 # touching its shadow, did not pass there, is for the full search to reject.
                 speed = math.hypot(*(self.velocity_uv or (0.0, 0.0)))
-                if math.dist(found[0].centroid, near) > 2 * self.radius + 0.5 * speed:
-                    found = None
-            if found is not None:
-                coarse, others = found
-                m = self.p.kernel + 2 * g
+                if math.dist(coarse.centroid, near) > 2 * self.radius + 0.5 * speed:
+                    coarse = None
+            m = self.p.kernel + 2 * g
+            if coarse is not None:
                 x, y, w, h = coarse.box
                 window = steps.clip_region((x - m, y - m, w + 2 * m, h + 2 * m), self.shape)
                 ball, near_others, _ = self._search_full(
@@ -463,17 +462,25 @@ class BallTracker:
                 if ball is not None:
                     others = [b for b in others if not _overlaps(b.box, window)] + near_others
                     return ball, others, region
+            if extent is None:  # nothing in the square but the table: no ball to find
+                return None, [], region
+            # The full search, of the square's part that holds foreground (of any mask).
+            x, y, w, h = extent
+            window = _intersect((x - m, y - m, w + 2 * m, h + 2 * m), region)
+            ball, others, _ = self._search_full(image, window, fmask, near, allow_merged)
+            return ball, others, region
         return self._search_full(image, region, fmask, near, allow_merged)
 
     def _search_strided(self, image, region: Region, fmask, near, g: int):
         """Steps 1-6, 4, 8 and 10's blob test on every ``g``-th pixel of ``region``:
-        (ball blob, other blobs) in full-frame pixels, or None without a ball-like blob."""
+        (ball blob or None, other blobs, extent) in full-frame pixels; extent is the box of
+        all foreground in the table's part of ``region`` (before the flipper and dynamic
+        masks: what a full search there could find), None when there is none."""
         p = self.p
         region = steps.snap_region(region, g, self.shape)
         x, y, w, h = region
         dynamic = self.dynamic.allowed if self.dynamic.covers(region) else None
-        masks = [m for m in (self.geo.fixed_mask, fmask, dynamic) if m is not None]
-        binary = self._grid.binary(image, region, p.threshold, p.vote, masks)
+        binary = self._grid.binary(image, region, p.threshold, p.vote, [self.geo.fixed_mask])
         if binary is None:
             fg = self._grid.region_foreground(image, region)
             if fg is None:  # the shaken camera's pixels run off the frame: read in full
@@ -481,7 +488,10 @@ class BallTracker:
             binary = steps.threshold(fg, p.threshold, p.vote)
             grid = (x // g, y // g, binary.shape[1], binary.shape[0])
             cv2.bitwise_and(binary, steps.crop(self._grid.fixed, grid), dst=binary)
-            for mask in masks[1:]:
+        bx, by, bw, bh = cv2.boundingRect(binary)
+        extent = (x + g * bx, y + g * by, g * bw, g * bh) if bw else None
+        for mask in (fmask, dynamic):
+            if mask is not None:
                 cv2.bitwise_and(binary, steps.sample(mask, region, g), dst=binary)
         binary = steps.close_gaps(binary, max(1, 2 * (p.kernel // (2 * g)) + 1))
         blobs = steps.find_blobs(binary, region, p.min_blob_area, stride=g)
@@ -490,9 +500,7 @@ class BallTracker:
         area = (p.ball_area[0] * (1 - 1.5 * g / r), p.ball_area[1] * (1 + 1.5 * g / r))
         box = (p.ball_box[0] - g / (2 * r), p.ball_box[1] + g / (2 * r))
         ball = steps.pick_ball(blobs, r, near, area, box)
-        if ball is None:
-            return None
-        return ball, [b for b in blobs if b is not ball]
+        return ball, [b for b in blobs if b is not ball], extent
 
     def _search_full(
         self, image: np.ndarray, region: Region, fmask, near, allow_merged: bool = False
@@ -753,6 +761,13 @@ class BallTracker:
         xy = steps.centroid_to_playfield(uv, self.mapping)
         dx, dy = getattr(self.model, "shift", (0, 0))
         return Detection(True, "ball", (uv[0] + dx, uv[1] + dy), xy, up, ball.area, region)
+
+
+def _intersect(a: Region, b: Region) -> Region:
+    """The part of ``a`` inside ``b`` (zero-sized when none)."""
+    x0, y0 = max(a[0], b[0]), max(a[1], b[1])
+    x1, y1 = min(a[0] + a[2], b[0] + b[2]), min(a[1] + a[3], b[1] + b[3])
+    return x0, y0, max(x1 - x0, 0), max(y1 - y0, 0)
 
 
 def _overlaps(a: Region, b: Region) -> bool:

@@ -16,9 +16,12 @@ TEST_ENV := $(RUN_ENV) SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy
 
 install: $(STAMP)
 
+# The C kernels are compiled by the install: a changed source installs again.
+KERNELS := $(wildcard pipeline/*/kernel.c pipeline/*/kernel.h pipeline/*/_kernel_build.py)
+
 # torch==2.13.0 goes in first and pinned: that CPU wheel lies on this machine's disk, while
 # letting the project's range pick torch would download a CUDA build of several GB.
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py $(KERNELS)
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip
 	$(PY) -m pip install torch==2.13.0

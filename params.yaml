@@ -208,6 +208,7 @@ tracker:
   circle_fit: true  # step 10: centre of the circle the ball's outline follows (bitten rims)
   circle_tol: 0.1  # outline points within this x r of the circle count
   max_merged_frames: 10  # a ball touching a bat/bumper is found by its disc this many frames
+  min_roundness: 0.55  # a new track's blob: 4 pi A / P^2 at least this (a lit arrow insert ~0.45)
   static_frames: 3  # a "ball" the whole-frame search found that stays put this long: masked
   static_shadow: 0.1  # ...unless this much of the ring around it is shadow (a ball at rest)
 

@@ -517,6 +517,45 @@ def test_ball_touching_a_bigger_blob_is_found_by_its_disc():
     assert steps.ball_in_merged(binary, region, blobs, r, near=(48.0, 50.0), tol=1.5) is None
 
 
+def test_a_ball_half_under_a_bats_mask_is_found_by_its_free_arc():
+    r, c = 15.0, (50.4, 52.3)
+    allowed = np.full((110, 160), 255, np.uint8)
+    allowed[:, :54] = 0  # the raised bat's mask covers most of the ball
+    binary = cv2.bitwise_and(_disc((110, 160), c, r), allowed)
+    region = (0, 0, 160, 110)
+    blobs = steps.find_blobs(binary, region, 12)
+    assert steps.pick_ball(blobs, r) is None  # what is left is no ball's blob
+    # A bounce: the ball is far from where it was predicted, and still found.
+    ball = steps.ball_from_arc(blobs, r, (c[0] - 12, c[1] + 8), 1.5, allowed)
+    assert ball is not None and math.dist(ball.centroid, c) < 1.0
+    # A straight-edged piece of the same size has no arc of the ball's circle.
+    square = np.zeros((110, 160), np.uint8)
+    square[40:62, 46:66] = 255
+    blobs = steps.find_blobs(square, region, 12)
+    assert steps.ball_from_arc(blobs, r, (50.0, 50.0), 1.5, allowed) is None
+
+
+def test_a_new_track_must_be_round(gmm):
+    # A lit arrow insert of about a ball's area passes the area and box tests, not roundness.
+    tr = BallTracker(gmm, geometry(), TrackerParams(kernel=3, acquire_stride=2))
+    rng = np.random.default_rng(35)
+    frame = scene(rng)
+    arrow = np.array([[150, 90], [178, 104], [150, 118], [158, 104]], np.int32)
+    cv2.fillPoly(frame, [arrow], (250, 250, 120))
+    assert math.pi * RADIUS**2 * 0.55 < cv2.contourArea(arrow) < math.pi * RADIUS**2 * 1.8
+    assert not tr.track(frame).found
+    assert tr.track(scene(rng, ball=(150.0, 100.0))).found  # a ball there is taken
+
+
+def test_a_new_ball_far_from_the_last_is_found_at_once(tracker):
+    rng = np.random.default_rng(36)
+    for k in range(3):
+        assert tracker.track(scene(rng, ball=(100.0 + 4 * k, 120.0))).found
+    # The ball drained and a new one is served across the table: no coasting frames.
+    det = tracker.track(scene(rng, ball=(340.0, 60.0)))
+    assert det.found and math.dist(det.uv, (340.0, 60.0)) < 1.0
+
+
 def test_camera_shake_is_measured_and_taken_out(gmm):
     from pipeline.vision.illumination import GainCompensated
 

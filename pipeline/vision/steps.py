@@ -534,6 +534,50 @@ def ball_in_merged(
     return min(found, key=lambda b: math.dist(b.centroid, near))
 
 
+def ball_from_arc(
+    blobs: list[Blob],
+    radius_px: float,
+    near: tuple[float, float],
+    tol: float,
+    allowed: np.ndarray,
+    min_area: float = 0.15,
+    min_arc: float = 0.25,
+) -> Blob | None:
+    """Step 10 for a ball partly masked (a raised bat's mask covers the playfield the bat
+    uncovers, and the ball over it): of the blobs of at least ``min_area`` of a ball's area
+    within a diameter of ``near``, the one whose outline away from the mask (``allowed``,
+    full-frame, 0 where masked) is an arc of a circle of about the ball's radius, over at
+    least ``min_arc`` of its circumference. The arc's circle (least squares from the arc's
+    own points: a bounce puts the ball far from ``near``), refitted without its outliers,
+    is the ball. None when no blob has one."""
+    expected = math.pi * radius_px * radius_px
+    h, w = allowed.shape[:2]
+    best, support, uv = None, 0, None
+    for b in blobs:
+        x, y, bw, bh = b.box
+        du = max(x - near[0], 0.0, near[0] - (x + bw))
+        dv = max(y - near[1], 0.0, near[1] - (y + bh))
+        if b.area < min_area * expected or math.hypot(du, dv) > 2 * radius_px:
+            continue
+        pts = b.contour.reshape(-1, 2)
+        # Outline points beside a masked pixel are the cut, not the ball's edge.
+        x0, y0 = max(x - 1, 0), max(y - 1, 0)
+        free = cv2.erode(allowed[y0 : min(y + bh + 1, h), x0 : min(x + bw + 1, w)], np.ones((3, 3)))
+        arc = pts[free[pts[:, 1] - y0, pts[:, 0] - x0] > 0].astype(np.float64)
+        if len(arc) < max(8, min_arc * 2 * math.pi * radius_px):
+            continue
+        # Kasa's linear fit of the arc alone, then the robust refit from its centre.
+        design = np.column_stack([arc, np.ones(len(arc))])
+        sol = np.linalg.lstsq(design, (arc**2).sum(axis=1), rcond=None)[0]
+        start = (0.5 * sol[0], 0.5 * sol[1])
+        fit = _fit_circle(arc, start, radius_px, tol, min_arc=min_arc)
+        if fit is not None and fit[2] > support:
+            best, support, uv = b, fit[2], fit[:2]
+    if best is None:
+        return None
+    return Blob(expected, best.box, uv, best.contour, (2 * radius_px, 2 * radius_px))
+
+
 def centroid_to_playfield(uv: tuple[float, float], mapping) -> tuple[float, float] | None:
     """Step 10's last part: the centroid (distorted pixels) undistorted and mapped to the
     playfield frame (m) by ``mapping.to_playfield``; None without a mapping.

@@ -28,7 +28,8 @@ entry also expires after ``mask_ttl_frames``, so that a mask made by a passing d
 (a bumper's skirt, a blink the model missed) does not stay for the whole game.
 
 Only crops are touched on a tracked frame (a few hundred zone pixels, a sixteenth of the
-square, one window), ~2 ms at 2048x1140 on one core here (``make bench``); a bad frame
+square, one window), in C where the vision kernel is built (:mod:`pipeline.vision.kernel`):
+~0.7 ms at 2048x1140 on one core here (``make bench``); a bad frame
 yields ``found=False`` with the reason, never an exception.
 """
 
@@ -88,6 +89,8 @@ class TrackerParams(BaseModel):
     circle_fit: bool = True  # step 10: then the centre of the circle the outline follows
     circle_tol: float = Field(0.1, gt=0)  # outline points within this x r of it count
     max_merged_frames: int = Field(10, ge=0)  # ball found merged with a blob: frames in a row
+    min_roundness: float = Field(0.55, ge=0, le=1)  # a new track's blob: 4 pi A / P^2 (a
+    # lit arrow insert ~0.45)
     static_frames: int = Field(3, ge=1)  # an acquired "ball" still this many frames: masked
     static_radius: float = Field(0.15, gt=0)  # still: within this x r of where it was found
     static_shadow: float = Field(0.1, ge=0, le=1)  # unless this much of the ring around is
@@ -432,7 +435,13 @@ class BallTracker:
         return up
 
     def _search(
-        self, image: np.ndarray, region: Region, fmask, near, allow_merged: bool = False
+        self,
+        image: np.ndarray,
+        region: Region,
+        fmask,
+        near,
+        allow_merged: bool = False,
+        new_track: bool = False,
     ) -> tuple[Blob | None, list[Blob], Region]:
         """Step 9a's search of ``region``: at every ``search_stride``-th pixel first, and
         steps 1-6 and 10 at full resolution only in a window around the ball-like blob that
@@ -457,7 +466,7 @@ class BallTracker:
                 x, y, w, h = coarse.box
                 window = steps.clip_region((x - m, y - m, w + 2 * m, h + 2 * m), self.shape)
                 ball, near_others, _ = self._search_full(
-                    image, window, fmask, coarse.centroid, allow_merged
+                    image, window, fmask, coarse.centroid, allow_merged, new_track
                 )
                 if ball is not None:
                     others = [b for b in others if not _overlaps(b.box, window)] + near_others
@@ -467,9 +476,9 @@ class BallTracker:
             # The full search, of the square's part that holds foreground (of any mask).
             x, y, w, h = extent
             window = _intersect((x - m, y - m, w + 2 * m, h + 2 * m), region)
-            ball, others, _ = self._search_full(image, window, fmask, near, allow_merged)
+            ball, others, _ = self._search_full(image, window, fmask, near, allow_merged, new_track)
             return ball, others, region
-        return self._search_full(image, region, fmask, near, allow_merged)
+        return self._search_full(image, region, fmask, near, allow_merged, new_track)
 
     def _search_strided(self, image, region: Region, fmask, near, g: int):
         """Steps 1-6, 4, 8 and 10's blob test on every ``g``-th pixel of ``region``:
@@ -503,7 +512,13 @@ class BallTracker:
         return ball, [b for b in blobs if b is not ball], extent
 
     def _search_full(
-        self, image: np.ndarray, region: Region, fmask, near, allow_merged: bool = False
+        self,
+        image: np.ndarray,
+        region: Region,
+        fmask,
+        near,
+        allow_merged: bool = False,
+        new_track: bool = False,
     ) -> tuple[Blob | None, list[Blob], Region]:
         """Steps 1-6, 4, 8 and 10 in ``region``; rule 4(b) when the ball is not there.
         With ``allow_merged`` (a ball tracked up to the last frame) also a ball that touches
@@ -566,12 +581,28 @@ class BallTracker:
                     raw, region, steps.find_blobs(raw, region, p.min_blob_area), self.radius,
                     near, tol,
                 )  # fmt: skip
+                if merged is None and near is not None:
+                    # The ball over the raised bat's rest place, half of it masked: the
+                    # part left still has the ball's outline along its free side.
+                    merged = steps.ball_from_arc(blobs, self.radius, near, tol, fmask)
             if merged is not None:
                 blobs = [b for b in blobs if not _overlaps(b.box, merged.box)]
                 ball = merged
                 self._merged = True
+        if new_track and ball is not None and not self._merged and not self._round(ball, fitted):
+            ball = None  # an insert's arrow or triangle, lit, about a ball's size
         others = [b for b in blobs if b is not ball]
         return ball, others, region
+
+    def _round(self, ball: Blob, fitted) -> bool:
+        """Whether a new track's ``ball`` looks round: its outline follows a circle (where
+        fitted) and its roundness 4 pi area / perimeter^2 is at least ``min_roundness``
+        (a disc ~0.85 on the pixel grid, a ball blurred to twice its length ~0.8)."""
+        p = self.p
+        if p.refine and p.circle_fit and fitted is None:
+            return False
+        perimeter = cv2.arcLength(ball.contour, True)
+        return perimeter > 0 and 4 * math.pi * ball.area / perimeter**2 >= p.min_roundness
 
     def _square(self, speed: float = 0.0) -> int:
         """Step 9a's square side, px: a few ball diameters plus the distance it travels."""
@@ -609,7 +640,13 @@ class BallTracker:
         if near is not None:
             reach = p.max_jump_diameters * 2.0 * self.radius
             dist = lambda b: math.dist((b.centroid[0] * s, b.centroid[1] * s), near)  # noqa: E731
-            cands = sorted((b for b in cands if dist(b) <= reach), key=dist)
+            close = sorted((b for b in cands if dist(b) <= reach), key=dist)
+            # Then the rest, as without a last position: a new ball served far from where
+            # the last one drained (new tracks are checked for roundness and stillness).
+            far = sorted(
+                (b for b in cands if dist(b) > reach), key=lambda b: abs(b.area - expected)
+            )
+            cands = close + far
         else:
             cands.sort(key=lambda b: abs(b.area - expected))
         side = self._square()
@@ -617,7 +654,7 @@ class BallTracker:
         for b in cands[: p.acquire_candidates]:
             centre = (b.centroid[0] * s + 0.5 * (s - 1), b.centroid[1] * s + 0.5 * (s - 1))
             region = steps.search_region(centre, side, self.shape)
-            ball, others, region = self._search(image, region, fmask, centre)
+            ball, others, region = self._search(image, region, fmask, centre, new_track=True)
             last = region
             if ball is not None:
                 return ball, others, region
@@ -679,7 +716,10 @@ class BallTracker:
             region = steps.search_region(self.last_uv, side, self.shape, vel)
             if region is not None:
                 allow = self.missed == 0 and self.merged_run < self.p.max_merged_frames
-                ball, others, region = self._search(image, region, fmask, near, allow)
+                # After a miss, as in the whole-frame search: only a blob with a round outline.
+                ball, others, region = self._search(
+                    image, region, fmask, near, allow, new_track=self.missed > 0
+                )
         merged = self._merged and ball is not None
         if ball is None and (self.last_uv is None or self.p.reacquire_same_frame):
             ball, others, acq_region = self._acquire(image, fmask, near)
@@ -687,6 +727,11 @@ class BallTracker:
             region = acq_region if ball is not None else None
             if ball is not None:
                 self.acquired, self.still = ball.centroid, 0
+        elif ball is not None and self.missed > 0 and self.acquired is None:
+            # Found again after a miss, where the ball was predicted: perhaps not the ball
+            # (a ball-like lamp near the path of a ball too fast or blurred to see), so
+            # checked as a whole-frame find is.
+            self.acquired, self.still = ball.centroid, 0
         elif ball is not None and self.acquired is not None:
             ball = self._check_static(image, ball)
         self._mask_others(others, ball)

@@ -142,3 +142,29 @@ def test_a_tracker_on_the_c_kernel_tracks_as_on_numpy(gmm, monkeypatch):
             found += 1
             assert np.allclose(a.uv, b.uv, rtol=0, atol=1e-9)
     assert found >= 25
+
+
+@needs_c
+def test_a_bare_model_reads_in_c_as_in_numpy(gmm):
+    # `rig replay --background FILE` tracks on the saved model itself, without GI
+    # compensation: its steps 1-3 run in C too, with the same results as its numpy test.
+    fixed = geometry().fixed_mask
+    ys, xs = np.nonzero(np.random.default_rng(44).random((H, W)) < 0.05)
+    for frame in _frames():
+        for region in REGIONS:
+            r = steps.clip_region(region, frame.shape)
+            want = steps.apply_mask(steps.threshold(gmm.foreground(frame, r), 200, 5), fixed, r)
+            assert np.array_equal(gmm.binary(frame, r, 200, 5, [fixed]), want), region
+        for stride in (2, 4):
+            coarse = gmm.coarse(stride)
+            for region in REGIONS:
+                r = steps.snap_region(region, stride, frame.shape)
+                want = steps.threshold(coarse.region_foreground(frame, r), 200, 5)
+                want &= steps.sample(fixed, r, stride)
+                assert np.array_equal(coarse.binary(frame, r, 200, 5, [fixed]), want), r
+            want = steps.threshold(coarse.foreground(steps.sample(frame, None, stride)), 200, 5)
+            want &= np.ascontiguousarray(fixed[::stride, ::stride])
+            assert np.array_equal(coarse.acquire(frame, 200, 5, [fixed]), want), stride
+        fast = gmm.sampler(xs, ys).foreground(frame)
+        assert np.array_equal(fast, gmm.foreground(frame)[ys, xs])
+        assert np.count_nonzero(fast) > 0

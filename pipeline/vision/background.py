@@ -30,6 +30,7 @@ from zipfile import BadZipFile
 import numpy as np
 
 from pipeline.io import atomic_write
+from pipeline.vision import kernel
 
 try:  # OpenCV makes the run-time test ~10x faster; numpy gives the same answer without it.
     import cv2
@@ -336,6 +337,32 @@ class _IntervalBackground:
         """The foreground test of just the pixels (``xs``, ``ys``) (a flipper's zone)."""
         return PixelSamples(self, xs, ys)
 
+    @property
+    def compiled(self) -> kernel.CompiledModel | None:
+        """The model for the C kernel, made on first use (None where it is not built)."""
+        if "_compiled" not in self.__dict__:
+            ok = kernel.COMPILED and self.shape[2] == 3
+            self._compiled = (
+                kernel.CompiledModel(self.lower, self.upper, self.gap_lower, self.gap_upper)
+                if ok
+                else None
+            )
+        return self._compiled
+
+    def binary(self, image, region, level: int, vote: int, masks, stride: int = 1):
+        """Steps 1-3 at every ``stride``-th pixel of ``region`` (on the stride grid; this
+        model read at that stride) in one C pass: the test above ``level``, ``vote`` of the
+        3x3 too, inside the full-frame ``masks``; None without the C kernel."""
+        if self.compiled is None:
+            return None
+        x, y, w, h = region
+        ih, iw = image.shape[:2]
+        x0, y0 = min(max(x, 0), iw), min(max(y, 0), ih)
+        r = (x0, y0, min(x + w, iw) - x0, min(y + h, ih) - y0)
+        return self.compiled.binary(
+            image, r, stride, (0, 0), kernel.IDENTITY_LUT, False, level, vote, masks
+        )
+
     def _arrays(self) -> dict[str, np.ndarray]:
         raise NotImplementedError
 
@@ -364,6 +391,14 @@ class _CoarseInterval:
     def region_foreground(self, image: np.ndarray, region: Region) -> np.ndarray:
         """0 / 255 at the pixels (x + i s, y + j s) of ``region`` = (x, y, w, h)."""
         return self.model.test_crop(*grid_crop(image, region, self.stride))
+
+    def binary(self, image, region: Region, level: int, vote: int, masks):
+        """:meth:`_IntervalBackground.binary` of ``region`` at this stride."""
+        return self.model.binary(image, region, level, vote, masks, self.stride)
+
+    def acquire(self, image: np.ndarray, level: int, vote: int, masks):
+        """The whole frame's :meth:`binary` (step 9b's pass); None without the C kernel."""
+        return self.binary(image, (0, 0, image.shape[1], image.shape[0]), level, vote, masks)
 
 
 def grid_crop(image: np.ndarray, region: Region, stride: int, shift: tuple[int, int] = (0, 0)):
@@ -405,6 +440,10 @@ class PixelSamples:
         return self.model.test_crop(values, self._rows, self._cols).reshape(-1)
 
     def foreground(self, image: np.ndarray) -> np.ndarray:
+        if self.model.compiled is not None:  # the pixels' (n, 1) grid, read in C
+            if self.model.compiled.pixels is None:
+                self.model.compiled.locate(self.xs, self.ys)
+            return self.model.compiled.test_pixels(image)
         return self.test(self.read(image))
 
 

@@ -80,6 +80,7 @@ class CompiledModel:
         self.lower, self.upper, self.gap_lower, self.gap_upper = lower, upper, gap_lower, gap_upper
         self.bounds, self.spread, self.lit = bounds, float(spread), float(lit)
         self.shape = (h, w, 3)
+        self.pixels = None  # (xs, ys) int32 where the grid is a list of pixels (locate)
         m = ffi.new("vk_model *")
         m.rec = _ptr(rec)
         m.gap_lower, m.gap_upper = _ptr(gap_lower), _ptr(gap_upper)
@@ -110,10 +111,14 @@ class CompiledModel:
     def samples(self, xs: np.ndarray, ys: np.ndarray) -> CompiledModel:
         """The model at the pixels (``xs``, ``ys``), as an (n, 1) grid for :meth:`test_pixels`."""
         ys, xs = np.asarray(ys, np.intp), np.asarray(xs, np.intp)
-        model = self._subset((ys[:, None], xs[:, None]))
-        model._xs = np.ascontiguousarray(xs, np.int32)
-        model._ys = np.ascontiguousarray(ys, np.int32)
-        return model
+        return self._subset((ys[:, None], xs[:, None])).locate(xs, ys)
+
+    def locate(self, xs: np.ndarray, ys: np.ndarray) -> CompiledModel:
+        """This (n, 1) grid as the frame's pixels (``xs``, ``ys``), for :meth:`test_pixels`."""
+        if self.shape[:2] != (len(xs), 1) or len(ys) != len(xs):
+            raise ValueError(f"a {self.shape[:2]} grid is not {len(xs)} pixels")
+        self.pixels = (np.ascontiguousarray(xs, np.int32), np.ascontiguousarray(ys, np.int32))
+        return self
 
     def _grid(self, image: np.ndarray, region: Region, stride: int, shift: tuple[int, int]):
         """The kernel's (image, ih, iw, x0, y0, s, dx, dy, gx, gy, h, w) arguments for
@@ -218,21 +223,16 @@ class CompiledModel:
     ) -> np.ndarray:
         """0 / 255 at the pixels of :meth:`samples` (no shadow test), each read from ``shift``
         away (clamped) and corrected by ``lut``."""
-        n = self._xs.size
+        if self.pixels is None:
+            raise ValueError("test_pixels needs the grid's pixels: samples() or locate()")
+        xs, ys = self.pixels
+        n = xs.size
         out = np.empty(n, np.uint8)
         lib.vk_samples(
-            self._m,
-            _image(image),
-            image.shape[0],
-            image.shape[1],
-            ffi.from_buffer("int32_t[]", self._xs),
-            ffi.from_buffer("int32_t[]", self._ys),
-            n,
-            shift[0],
-            shift[1],
-            _ro(lut),
-            _rw(out),
-        )
+            self._m, _image(image), image.shape[0], image.shape[1],
+            ffi.from_buffer("int32_t[]", xs), ffi.from_buffer("int32_t[]", ys), n,
+            shift[0], shift[1], _ro(lut), _rw(out),
+        )  # fmt: skip
         return out
 
 

@@ -14,12 +14,16 @@ Per frame (steps in :mod:`pipeline.vision.steps`):
     same steps at full resolution in a window around that blob, and its centre (the circle
     its outline follows: a chrome rim that mirrors the table reads as shadow and bites the
     blob) undistorted and mapped to the playfield. When the strided pass finds no ball, the
-    whole square is searched at full resolution: a ball touching a bat, a bumper or a lamp's
-    halo is then found by its disc in the merged blob, while it is being tracked.
+    square's part that holds foreground is searched at full resolution: a ball touching a
+    bat, a bumper or a lamp's halo is then found by its disc in the merged blob, and one
+    mostly under a raised bat's mask by the circle of its free arc, while it is tracked.
 
-A "ball" that the whole-frame search found and that then neither moves nor casts a shadow
-is a ball-like part of the table (a flashed lamp, seen while the ball is in a ramp): it is
-masked until its entry expires.
+A new track (a whole-frame find, or the ball found again after a miss) must be round
+(``min_roundness``; a lit arrow insert is not) and follow a circle. One that then neither
+moves nor casts a shadow is a ball-like part of the table (a flashed lamp, seen while the
+ball is in a ramp): it is masked until its entry expires. After a miss the whole-frame
+search tries the candidates near where the ball was first, then the rest (a new ball
+served across the table).
 
 The dynamic mask (step 4) follows the thesis' rules: (a) blobs found beside the ball (not
 the ball, not a flipper) are masked from the next frame on; (b) when the ball is not found
@@ -29,7 +33,7 @@ entry also expires after ``mask_ttl_frames``, so that a mask made by a passing d
 
 Only crops are touched on a tracked frame (a few hundred zone pixels, a sixteenth of the
 square, one window), in C where the vision kernel is built (:mod:`pipeline.vision.kernel`):
-~0.7 ms at 2048x1140 on one core here (``make bench``); a bad frame
+~1 ms at 2048x1140 on one core here (``make bench``); a bad frame
 yields ``found=False`` with the reason, never an exception.
 """
 

@@ -655,11 +655,24 @@ class BallTracker:
             cands.sort(key=lambda b: abs(b.area - expected))
         side = self._square()
         last = None
+        m = p.kernel + 2 * s
         for b in cands[: p.acquire_candidates]:
-            centre = (b.centroid[0] * s + 0.5 * (s - 1), b.centroid[1] * s + 0.5 * (s - 1))
+            full = _scaled(b, s)
+            centre = full.centroid
             region = steps.search_region(centre, side, self.shape)
-            ball, others, region = self._search(image, region, fmask, centre, new_track=True)
             last = region
+            # Straight to full resolution around the coarse blob (the coarse pass was this
+            # candidate's strided pass); the square's search where that finds no ball.
+            x, y, w, h = full.box
+            window = steps.clip_region((x - m, y - m, w + 2 * m, h + 2 * m), self.shape)
+            ball, others, _ = self._search_full(image, window, fmask, centre, new_track=True)
+            if ball is not None:
+                # The other blobs of the square, as the coarse pass saw them (rule 4(a)).
+                around = [_scaled(c, s) for c in blobs if c is not b]
+                around = [c for c in around if _overlaps(c.box, region)]
+                others += [c for c in around if not _overlaps(c.box, window)]
+                return ball, others, region
+            ball, others, region = self._search(image, region, fmask, centre, new_track=True)
             if ball is not None:
                 return ball, others, region
         return None, [], last
@@ -810,6 +823,14 @@ class BallTracker:
         xy = steps.centroid_to_playfield(uv, self.mapping)
         dx, dy = getattr(self.model, "shift", (0, 0))
         return Detection(True, "ball", (uv[0] + dx, uv[1] + dy), xy, up, ball.area, region)
+
+
+def _scaled(b: Blob, s: int) -> Blob:
+    """A blob of a pass over every ``s``-th pixel, in full-frame pixels."""
+    x, y, w, h = b.box
+    centroid = (b.centroid[0] * s + 0.5 * (s - 1), b.centroid[1] * s + 0.5 * (s - 1))
+    size = (b.size[0] * s, b.size[1] * s)
+    return Blob(b.area * s * s, (x * s, y * s, w * s, h * s), centroid, b.contour * s, size)
 
 
 def _intersect(a: Region, b: Region) -> Region:

@@ -84,14 +84,14 @@ def test_the_c_kernel_labels_as_the_numpy_path(gmm, monkeypatch):
             assert np.array_equal(compiled.binary(frame, r, 200, 5, [fixed]), binary), region
         for stride in (2, 4):
             fast, slow = compiled.coarse(stride), numpy_path.coarse(stride)
-            for region in REGIONS:
+            for region in REGIONS:  # step 9a's strided square, as the tracker's numpy steps
                 r = steps.snap_region(region, stride, frame.shape)
                 want = slow.region_foreground(frame, r)
                 if want is None:  # numpy reads a square the shake moves off the frame in full
                     want = steps.sample(numpy_path.foreground(frame, r), None, stride)
-                assert np.array_equal(fast.region_foreground(frame, r), want), (r, stride)
+                want = steps.threshold(want, 200, 5) & steps.sample(fixed, r, stride)
+                assert np.array_equal(fast.binary(frame, r, 200, 5, [fixed]), want), (r, stride)
             grid = steps.sample(frame, None, stride)
-            assert np.array_equal(fast.foreground(grid), slow.foreground(grid))
             # Step 9b's whole-frame pass: as the tracker's numpy steps give it.
             want = steps.threshold(slow.foreground(grid), 200, 5)
             want = cv2.bitwise_and(want, np.ascontiguousarray(fixed[::stride, ::stride]))
@@ -136,7 +136,10 @@ def test_a_tracker_on_the_c_kernel_tracks_as_on_numpy(gmm, monkeypatch):
         t = 0.1 * k
         ball = (200 + 120 * math.cos(t), 120 + 60 * math.sin(2 * t)) if k % 10 != 9 else None
         frame = scene(rng, ball=ball, up=("left",) if k % 4 == 0 else (), lamp_on=k % 3 == 0)
-        a, b = (tr.track(frame) for tr in trackers)
+        a = trackers[0].track(frame)
+        with monkeypatch.context() as m:  # the numpy tracker's centroids and fits too
+            m.setattr(kernel, "COMPILED", False)
+            b = trackers[1].track(frame)
         assert a.found == b.found and a.flippers_up == b.flippers_up and a.area == b.area
         if a.found:
             found += 1

@@ -31,6 +31,7 @@ import numpy as np
 
 from pipeline.io import atomic_write
 from pipeline.vision import kernel
+from pipeline.vision.steps import Region, clip_region, sample
 
 try:  # OpenCV makes the run-time test ~10x faster; numpy gives the same answer without it.
     import cv2
@@ -45,8 +46,6 @@ EM_ITERATIONS = 12
 # runs from cache instead of main memory; and memory stays bounded for a full frame.
 CHUNK_ROWS = 2
 SPARSE_GAP_FRACTION = 0.25
-
-Region = tuple[int, int, int, int]  # (x, y, width, height), OpenCV's Rect convention
 
 
 class FrameError(ValueError):
@@ -355,10 +354,7 @@ class _IntervalBackground:
         3x3 too, inside the full-frame ``masks``; None without the C kernel."""
         if self.compiled is None:
             return None
-        x, y, w, h = region
-        ih, iw = image.shape[:2]
-        x0, y0 = min(max(x, 0), iw), min(max(y, 0), ih)
-        r = (x0, y0, min(x + w, iw) - x0, min(y + h, ih) - y0)
+        r = clip_region(region, image.shape)
         return self.compiled.binary(
             image, r, stride, (0, 0), kernel.IDENTITY_LUT, False, level, vote, masks
         )
@@ -405,8 +401,6 @@ def grid_crop(image: np.ndarray, region: Region, stride: int, shift: tuple[int, 
     """(samples, rows, cols): every ``stride``-th pixel of ``region`` = (x, y, w, h) of
     ``image``, read from ``shift`` (dx, dy) away (a shaken camera), and where they sit in a
     model read at that stride (x, y multiples of it)."""
-    from pipeline.vision.steps import sample
-
     x, y, w, h = region
     if x % stride or y % stride:
         raise ValueError(f"region {region} does not start on the stride-{stride} grid")

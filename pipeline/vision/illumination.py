@@ -190,7 +190,8 @@ class GainCompensated:
         self.shadow_spread = shadow_spread
         self._scratch = np.zeros(model.shape, np.uint8)
         self.gain = np.ones(model.shape[2], np.float32)
-        self._inverse = np.eye(model.shape[2], dtype=np.float32)
+        self._inverse_gain = np.ones(model.shape[2], np.float32)
+        self._inverse = np.diag(self._inverse_gain)
         # The C kernel's copy of the model (None: the numpy path), and the frame's gain as
         # a look-up table of corrected values, which it reads.
         self.compiled = None
@@ -206,20 +207,18 @@ class GainCompensated:
         """Measure ``image``'s GI gain and camera shake (the tracker calls this once per frame)."""
         if self.compiled is not None and self._pixels is not None:
             self.gain, self._lut = kernel.gain(image, self._pixels, self._pixel_ref)
-            self._inverse = np.diag(1.0 / np.maximum(self.gain, 1e-3))
-            self.shift = self._estimate_shift(image) if self.max_shift else (0, 0)
-            return
-        if self._pixels is not None:
+        elif self._pixels is not None:
             v = np.ascontiguousarray(image).reshape(-1, image.shape[2]).take(self._pixels, axis=0)
             # The upper median (one partition: np.median's overhead is most of its cost).
             k = self._pixels.size // 2
             self.gain = np.partition(v / self._pixel_ref, k, axis=0)[k].astype(np.float32)
         else:
             self.gain = estimate_gain(image, self.reference, self.idx)
-        inv = (1.0 / np.maximum(self.gain, 1e-3)).astype(np.float32)
-        self._inverse = np.diag(inv)
-        if self.compiled is not None:
-            self._lut = kernel.gain_lut(inv)
+        # float32 throughout: the kernel's look-up table is computed from the same values.
+        self._inverse_gain = (1.0 / np.maximum(self.gain, 1e-3)).astype(np.float32)
+        self._inverse = np.diag(self._inverse_gain)
+        if self.compiled is not None and self._pixels is None:
+            self._lut = kernel.gain_lut(self._inverse_gain)
         self.shift = self._estimate_shift(image) if self.max_shift else (0, 0)
 
     def _estimate_shift(self, image: np.ndarray) -> tuple[int, int]:
@@ -227,7 +226,7 @@ class GainCompensated:
         best matches the print's edges (where a shift shows), tried only when no shift
         does, since the camera is still most of the time."""
         h, w, c = image.shape
-        inv = (1.0 / np.maximum(self.gain, 1e-3)).astype(np.float32)
+        inv = self._inverse_gain
 
         def cost(dx: int, dy: int) -> float:
             if self.compiled is not None:
@@ -538,7 +537,8 @@ def _uniform(v: np.ndarray, m: np.ndarray, spread: float) -> np.ndarray:
 class _CoarseGain:
     """``GainCompensated`` read at every ``stride``-th pixel: a whole strided frame
     (:meth:`foreground`, the tracker's coarse whole-frame pass) or a crop of the full frame
-    (:meth:`region_foreground`, its strided search square)."""
+    (:meth:`region_foreground`, its strided search square), in numpy; with the C kernel,
+    :meth:`acquire` and :meth:`binary` give those passes through step 3 in one call."""
 
     def __init__(self, parent: GainCompensated, coarse_model, bounds: list, stride: int,
                  compiled: kernel.CompiledModel | None = None):  # fmt: skip
@@ -550,8 +550,6 @@ class _CoarseGain:
         of the full frame ``image``, x and y multiples of the stride (shake taken out, as
         :meth:`GainCompensated.foreground`); None when the shake moves it off the frame."""
         p = self.parent
-        if self.compiled is not None:  # clamped at the frame's edge: always readable
-            return self.compiled.foreground(image, region, self.stride, p.shift, p._lut, p.shadows)
         x, y, w, h = region
         dx, dy = p.shift
         ih, iw = image.shape[:2]
@@ -585,13 +583,6 @@ class _CoarseGain:
 
     def foreground(self, image: np.ndarray, region: Region | None = None) -> np.ndarray:
         p = self.parent
-        if self.compiled is not None:
-            r = clip_region(region, image.shape)
-            fg = self.compiled.foreground(image, r, 1, (0, 0), p._lut, shadows=False)
-            if p.shadows:  # as below
-                fg = cv2.medianBlur(fg, 3)
-                self.compiled.foreground(image, r, 1, (0, 0), p._lut, label_only=fg)
-            return fg
         out = cv2.transform(image, p._inverse)
         fg = self.model.foreground(out, region)
         if p.shadows:

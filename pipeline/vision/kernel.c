@@ -20,19 +20,26 @@ static inline void correct(const uint8_t *p, const uint8_t *lut, uint8_t c[3]) {
     c[2] = lut[512 + p[2]];
 }
 
-/* Background: inside the interval in every channel, in the gap in none. */
-static inline int is_background(const vk_model *m, long cell, const uint8_t c[3]) {
-    const uint8_t *r = m->rec + 16 * cell;
-    /* Branch-free: a ball's pixels fail some channel, the table's pass all. */
-    int out = (c[0] < r[0]) | (c[0] > r[3]) | (c[1] < r[1]) | (c[1] > r[4]) | (c[2] < r[2]) |
-              (c[2] > r[5]);
-    if (out) return 0;
-    if (r[6] & VK_GAP) {
-        const uint8_t *lo = m->gap_lower + 3 * cell, *hi = m->gap_upper + 3 * cell;
-        for (int k = 0; k < 3; k++)
-            if (c[k] >= lo[k] && c[k] <= hi[k]) return 0;
-    }
-    return 1;
+/* Whether any channel of c lies outside [lo, hi] (branch-free: a ball's pixels fail some
+   channel, the table's pass all). */
+static inline int outside(const uint8_t *lo, const uint8_t *hi, const uint8_t c[3]) {
+    return (c[0] < lo[0]) | (c[0] > hi[0]) | (c[1] < lo[1]) | (c[1] > hi[1]) | (c[2] < lo[2]) |
+           (c[2] > hi[2]);
+}
+
+/* Whether c lies in the cell's gap in some channel (a lamp's value between its states). */
+static inline int in_gap(const vk_model *m, long cell, const uint8_t c[3]) {
+    const uint8_t *lo = m->gap_lower + 3 * cell, *hi = m->gap_upper + 3 * cell;
+    for (int k = 0; k < 3; k++)
+        if (c[k] >= lo[k] && c[k] <= hi[k]) return 1;
+    return 0;
+}
+
+/* Background: inside the interval in every channel (record r of the cell), in the gap in
+   none. */
+static inline int is_background(const vk_model *m, const uint8_t *r, long cell,
+                                const uint8_t c[3]) {
+    return !outside(r, r + 3, c) && !((r[6] & VK_GAP) && in_gap(m, cell, c));
 }
 
 /* 1 / max(r, 1) in float32 for every uint8 reference r (illumination.py's _RECIPROCAL). */
@@ -47,9 +54,7 @@ void vk_init(void) {
    `spread` of each other. */
 static inline int darkened(const vk_model *m, const uint8_t *ref, const uint8_t *lo,
                            const uint8_t *hi, const uint8_t c[3]) {
-    if ((c[0] < lo[0]) | (c[0] > hi[0]) | (c[1] < lo[1]) | (c[1] > hi[1]) | (c[2] < lo[2]) |
-        (c[2] > hi[2]))
-        return 0;
+    if (outside(lo, hi, c)) return 0;
     float top = 0.0f, low = INFINITY;
     for (int k = 0; k < 3; k++) {
         if ((float)ref[k] < m->lit) continue;  /* a dark channel's ratio is noise */
@@ -58,21 +63,6 @@ static inline int darkened(const vk_model *m, const uint8_t *ref, const uint8_t 
         low = q < low ? q : low;
     }
     return top - low <= m->spread;
-}
-
-/* darkened() without early exits (the same answer). */
-static inline int uniform_shadow(const vk_model *m, const uint8_t *ref, const uint8_t *lo,
-                                 const uint8_t *hi, const uint8_t c[3]) {
-    int in = !((c[0] < lo[0]) | (c[0] > hi[0]) | (c[1] < lo[1]) | (c[1] > hi[1]) |
-               (c[2] < lo[2]) | (c[2] > hi[2]));
-    float top = 0.0f, low = INFINITY;
-    for (int k = 0; k < 3; k++) {
-        float q = (float)c[k] * reciprocal[ref[k]];
-        int lit = (float)ref[k] >= m->lit;
-        top = lit && q > top ? q : top;
-        low = lit && q < low ? q : low;
-    }
-    return in & (top - low <= m->spread);
 }
 
 static inline int is_shadow(const vk_model *m, long cell, const uint8_t c[3]) {
@@ -90,14 +80,13 @@ static inline void prefetch(const uint8_t *p, long n) {
     __builtin_prefetch(p + n - 1);
 }
 
-/* Both passes over the cells: the whole test (label = 0), written as value[0] for the
-   background, value[1] for a shadow and value[2] for the foreground (counted); or the
-   shadow test of the 255s (label = 1), which become 127. */
+/* The test of the h x w cells, written as value[0] for the background, value[1] for a
+   shadow and value[2] for the foreground (counted). */
 static const uint8_t LABELS[3] = {0, 127, 255};
 
 static int run(const vk_model *m, const uint8_t *image, int ih, int iw, int x0, int y0, int s,
                int dx, int dy, int gx, int gy, int h, int w, const uint8_t *lut, int shadows,
-               int label, const uint8_t value[3], uint8_t *out) {
+               const uint8_t value[3], uint8_t *out) {
     enum { AHEAD = 2 };  /* rows */
     int count = 0;
     shadows = shadows && m->shadows;
@@ -123,16 +112,10 @@ static int run(const vk_model *m, const uint8_t *image, int ih, int iw, int x0, 
         const uint8_t *r = rec + 16 * base;
         uint8_t *o = out + (long)i * w;
         for (int j = 0; j < w; j++, r += 16) {
-            if (label && o[j] != 255) continue;
             const uint8_t *p = row + xs[j];
             uint8_t c[3] = {lut0[p[0]], lut1[p[1]], lut2[p[2]]};
-            if (label) {
-                if (is_shadow(m, base + j, c)) o[j] = 127, count++;
-                continue;
-            }
-            int bg = !((c[0] < r[0]) | (c[0] > r[3]) | (c[1] < r[1]) | (c[1] > r[4]) |
-                       (c[2] < r[2]) | (c[2] > r[5]));
-            if (bg && (r[6] & VK_GAP)) bg = is_background(m, base + j, c);
+            int bg = !outside(r, r + 3, c);  /* (is_background, inlined by hand: hot) */
+            if (bg && (r[6] & VK_GAP)) bg = !in_gap(m, base + j, c);
             if (bg)
                 o[j] = value[0];
             else if (shadows && is_shadow(m, base + j, c))
@@ -147,7 +130,7 @@ static int run(const vk_model *m, const uint8_t *image, int ih, int iw, int x0, 
 int vk_foreground(const vk_model *m, const uint8_t *image, int ih, int iw, int x0, int y0,
                   int s, int dx, int dy, int gx, int gy, int h, int w, const uint8_t *lut,
                   int shadows, uint8_t *out) {
-    return run(m, image, ih, iw, x0, y0, s, dx, dy, gx, gy, h, w, lut, shadows, 0, LABELS, out);
+    return run(m, image, ih, iw, x0, y0, s, dx, dy, gx, gy, h, w, lut, shadows, LABELS, out);
 }
 
 /* dst (h x w, 0 / 1) = 1 where at least `vote` of the 3x3 cells of src (0 / 1) around are
@@ -194,7 +177,7 @@ int vk_binary(const vk_model *m, const uint8_t *image, int ih, int iw, int x0, i
     if (h <= 0 || w <= 0) return 0;
     const uint8_t above[3] = {0 > level, 127 > level, 255 > level};
     uint8_t *ones = vote > 0 ? scratch : out;
-    run(m, image, ih, iw, x0, y0, s, dx, dy, gx, gy, h, w, lut, shadows, 0, above, ones);
+    run(m, image, ih, iw, x0, y0, s, dx, dy, gx, gy, h, w, lut, shadows, above, ones);
     if (vote > 0 && vote3(ones, h, w, vote, vote == 5, out)) return -1;
     return finish(out, h, w, x0, y0, s, iw, masks, nmasks);
 }
@@ -205,7 +188,7 @@ int vk_acquire(const vk_model *m, const uint8_t *image, int ih, int iw, int s,
     int h = m->h, w = m->w;
     /* The interval test alone (0 / 1), then its 3x3 majority (sensor noise voted away)... */
     static const uint8_t ones[3] = {0, 0, 1};
-    run(m, image, ih, iw, 0, 0, s, 0, 0, 0, 0, h, w, lut, 0, 0, ones, scratch);
+    run(m, image, ih, iw, 0, 0, s, 0, 0, 0, 0, h, w, lut, 0, ones, scratch);
     if (vote3(scratch, h, w, 5, 1, out)) return -1;
     /* ...and only what is left tested for a shadow (step 2's level drops shadows, 127). */
     for (int i = 0; i < h; i++) {
@@ -226,13 +209,6 @@ int vk_acquire(const vk_model *m, const uint8_t *image, int ih, int iw, int s,
     return finish(out, h, w, 0, 0, s, iw, masks, nmasks);
 }
 
-int vk_label_shadows(const vk_model *m, const uint8_t *image, int ih, int iw, int x0, int y0,
-                     int s, int dx, int dy, int gx, int gy, int h, int w,
-                     const uint8_t *lut, uint8_t *fg) {
-    if (!m->shadows) return 0;
-    return run(m, image, ih, iw, x0, y0, s, dx, dy, gx, gy, h, w, lut, 1, 1, LABELS, fg);
-}
-
 int vk_samples(const vk_model *m, const uint8_t *image, int ih, int iw, const int32_t *xs,
                const int32_t *ys, int n, int dx, int dy, const uint8_t *lut, uint8_t *out) {
     enum { AHEAD = 16 };  /* samples: a fresh frame's pixels are cache misses, overlapped */
@@ -245,7 +221,7 @@ int vk_samples(const vk_model *m, const uint8_t *image, int ih, int iw, const in
         int x = clampi(xs[k] + dx, 0, iw - 1), y = clampi(ys[k] + dy, 0, ih - 1);
         uint8_t c[3];
         correct(image + ((long)y * iw + x) * 3, lut, c);
-        int fg = !is_background(m, k, c);
+        int fg = !is_background(m, m->rec + 16L * k, k, c);
         out[k] = fg ? 255 : 0;
         count += fg;
     }

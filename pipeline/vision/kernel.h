@@ -56,12 +56,6 @@ int vk_acquire(const vk_model *m, const uint8_t *image, int ih, int iw, int s,
                const uint8_t *lut, int shadows, int level, int vote,
                const uint8_t *const *masks, int nmasks, uint8_t *scratch, uint8_t *out);
 
-/* The shadow test alone on the 255s of fg (same addressing): those that are shadow become
-   127. Returns how many did. */
-int vk_label_shadows(const vk_model *m, const uint8_t *image, int ih, int iw, int x0, int y0,
-                     int s, int dx, int dy, int gx, int gy, int h, int w,
-                     const uint8_t *lut, uint8_t *fg);
-
 /* Foreground (0 / 255, no shadows) of n listed pixels: the model's grid is (n, 1), pixel k
    read at (xs[k] + dx, ys[k] + dy), clamped. Returns the number of 255s. */
 int vk_samples(const vk_model *m, const uint8_t *image, int ih, int iw, const int32_t *xs,

@@ -39,8 +39,8 @@ def gain_lut(inverse_gain: np.ndarray) -> np.ndarray:
 IDENTITY_LUT = gain_lut(np.ones(3, np.float32))
 
 
-def _ptr(a: np.ndarray | None, kind: str = "uint8_t[]"):
-    return ffi.NULL if a is None else ffi.from_buffer(kind, a)
+def _ptr(a: np.ndarray | None):
+    return ffi.NULL if a is None else ffi.from_buffer("uint8_t[]", a)
 
 
 class CompiledModel:
@@ -140,19 +140,12 @@ class CompiledModel:
         shift: tuple[int, int] = (0, 0),
         lut: np.ndarray = IDENTITY_LUT,
         shadows: bool = True,
-        label_only: np.ndarray | None = None,
     ) -> np.ndarray:
         """0 / 255 (127: shadow, with ``shadows``) at every ``stride``-th pixel of ``region``
         (x, y, w, h) of ``image`` (x, y multiples of the stride: this model's cells
         (x / s, y / s) on), each read from ``shift`` (dx, dy) away, clamped to the frame, and
-        corrected by ``lut`` (:func:`gain_lut`). With ``label_only`` (such a mask, written in
-        place) only its 255s are shadow-tested."""
+        corrected by ``lut`` (:func:`gain_lut`)."""
         args, shape = self._grid(image, region, stride, shift)
-        if label_only is not None:
-            if label_only.shape != shape or not label_only.flags.c_contiguous:
-                raise ValueError(f"label_only must be a contiguous {shape} mask")
-            lib.vk_label_shadows(self._m, *args, _ro(lut), _rw(label_only))
-            return label_only
         out = np.empty(shape, np.uint8)
         lib.vk_foreground(self._m, *args, _ro(lut), int(shadows), _rw(out))
         return out
@@ -175,10 +168,8 @@ class CompiledModel:
         args, shape = self._grid(image, region, stride, shift)
         out, scratch = np.empty(shape, np.uint8), np.empty(shape, np.uint8)
         ptrs, held = _masks(masks, image.shape[:2])
-        rc = lib.vk_binary(self._m, *args, _ro(lut), int(shadows), int(level), int(vote), ptrs,
-                           len(held), _rw(scratch), _rw(out))  # fmt: skip
-        if rc < 0:
-            raise MemoryError("the C vision kernel ran out of memory")
+        _checked(lib.vk_binary(self._m, *args, _ro(lut), int(shadows), int(level), int(vote),
+                               ptrs, len(held), _rw(scratch), _rw(out)))  # fmt: skip
         return out
 
     def acquire(
@@ -199,23 +190,9 @@ class CompiledModel:
             raise ValueError(f"a {image.shape} frame at stride {stride} is not this {self.shape}")
         out, scratch = np.empty(self.shape[:2], np.uint8), np.empty(self.shape[:2], np.uint8)
         ptrs, held = _masks(masks, (ih, iw))
-        rc = lib.vk_acquire(
-            self._m,
-            _image(image),
-            ih,
-            iw,
-            stride,
-            _ro(lut),
-            int(shadows),
-            int(level),
-            int(vote),
-            ptrs,
-            len(held),
-            _rw(scratch),
-            _rw(out),
-        )
-        if rc < 0:
-            raise MemoryError("the C vision kernel ran out of memory")
+        _checked(lib.vk_acquire(self._m, _image(image), ih, iw, stride, _ro(lut), int(shadows),
+                                int(level), int(vote), ptrs, len(held), _rw(scratch),
+                                _rw(out)))  # fmt: skip
         return out
 
     def test_pixels(
@@ -257,6 +234,13 @@ def _masks(masks: list[np.ndarray], shape: tuple[int, int]):
     return ptrs, held
 
 
+def _checked(rc: int) -> int:
+    """A kernel call's result; its -1 (a scratch buffer it could not allocate) raised."""
+    if rc < 0:
+        raise MemoryError("the C vision kernel ran out of memory")
+    return rc
+
+
 def _f64(n: int):
     return ffi.new("double[]", n)
 
@@ -277,11 +261,8 @@ def refine_centroid(
     pitch = mask.shape[1]
     base = ffi.cast("uint8_t *", ffi.from_buffer("uint8_t[]", mask, require_writable=False))
     uv = _f64(2)
-    if (
-        lib.vk_refine_centroid(base + (y * pitch + x), h, w, pitch, u, v, radius, iterations, uv)
-        < 0
-    ):
-        raise MemoryError("the C vision kernel ran out of memory")
+    _checked(lib.vk_refine_centroid(base + (y * pitch + x), h, w, pitch, u, v, radius,
+                                    iterations, uv))  # fmt: skip
     return uv[0], uv[1]
 
 
@@ -358,6 +339,6 @@ def _image(image: np.ndarray):
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise ValueError(f"the C kernel reads (H, W, 3) uint8 frames, not {image.shape}")
     buf = ffi.from_buffer("uint8_t[]", np.ascontiguousarray(image), require_writable=False)
-    if image.flags.c_contiguous:  # (a copy's buffer would not outlive this call's caller)
+    if image.flags.c_contiguous:  # (a copy would not see what the caller writes into image)
         _last_image = (image, buf)
     return buf

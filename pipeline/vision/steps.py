@@ -423,11 +423,22 @@ def fit_circle(
 
 def _fit_circle(points, centre, radius, tol, radius_range=(0.8, 1.25), iterations=6, min_arc=0.0):
     """:func:`fit_circle`'s fit as (u, v, outline points on the circle), or None."""
-    if kernel.COMPILED:
-        fit = kernel.fit_circle(points, centre, radius, tol, iterations)
-        if fit is None or not radius_range[0] * radius <= fit[2] <= radius_range[1] * radius:
-            return None
-        return None if fit[3] < min_arc * 2.0 * math.pi * radius else (fit[0], fit[1], fit[3])
+    fit = _refits(points, centre, radius, tol, iterations)
+    if fit is None or not radius_range[0] * radius <= fit[2] <= radius_range[1] * radius:
+        return None
+    return None if fit[3] < min_arc * 2.0 * math.pi * radius else (fit[0], fit[1], fit[3])
+
+
+def _refits(points, centre, radius, tol, iterations):
+    """:func:`_fit_circle`'s refits, in the C kernel where it is built: (u, v, r, support)
+    of the last, or None."""
+    fit = kernel.fit_circle if kernel.COMPILED else _kasa_iterations
+    return fit(points, centre, radius, tol, iterations)
+
+
+def _kasa_iterations(points, centre, radius, tol, iterations):
+    """:func:`_fit_circle`'s refits (numpy; the C kernel's twin): (u, v, r, support) of the
+    last, or None when fewer than 8 points fit or the normal equations are singular."""
     pts = np.asarray(points, np.float64).reshape(-1, 2)
     if len(pts) < 8:
         return None
@@ -457,12 +468,7 @@ def _fit_circle(points, centre, radius, tol, radius_range=(0.8, 1.25), iteration
             return None
         ou, ov = 0.5 * sol[0], 0.5 * sol[1]
         r = math.sqrt(max(sol[2] + ou * ou + ov * ov, 0.0))
-    if not radius_range[0] * radius <= r <= radius_range[1] * radius:
-        return None
-    support = int(np.count_nonzero(keep))
-    if support < min_arc * 2.0 * math.pi * radius:
-        return None
-    return centre[0] + ou, centre[1] + ov, support
+    return centre[0] + ou, centre[1] + ov, r, int(np.count_nonzero(keep))
 
 
 def ball_in_merged(
@@ -534,6 +540,14 @@ def ball_in_merged(
     return min(found, key=lambda b: math.dist(b.centroid, near))
 
 
+def box_distance(point: tuple[float, float], box: Region) -> float:
+    """The distance from ``point`` to the nearest pixel of ``box`` (0 inside it)."""
+    x, y, w, h = box
+    du = max(x - point[0], 0.0, point[0] - (x + w))
+    dv = max(y - point[1], 0.0, point[1] - (y + h))
+    return math.hypot(du, dv)
+
+
 def ball_from_arc(
     blobs: list[Blob],
     radius_px: float,
@@ -554,11 +568,9 @@ def ball_from_arc(
     h, w = allowed.shape[:2]
     best, support, uv = None, 0, None
     for b in blobs:
-        x, y, bw, bh = b.box
-        du = max(x - near[0], 0.0, near[0] - (x + bw))
-        dv = max(y - near[1], 0.0, near[1] - (y + bh))
-        if b.area < min_area * expected or math.hypot(du, dv) > 2 * radius_px:
+        if b.area < min_area * expected or box_distance(near, b.box) > 2 * radius_px:
             continue
+        x, y, bw, bh = b.box
         pts = b.contour.reshape(-1, 2)
         # Outline points beside a masked pixel are the cut, not the ball's edge.
         x0, y0 = max(x - 1, 0), max(y - 1, 0)
@@ -566,11 +578,12 @@ def ball_from_arc(
         arc = pts[free[pts[:, 1] - y0, pts[:, 0] - x0] > 0].astype(np.float64)
         if len(arc) < max(8, min_arc * 2 * math.pi * radius_px):
             continue
-        # Kasa's linear fit of the arc alone, then the robust refit from its centre.
-        design = np.column_stack([arc, np.ones(len(arc))])
-        sol = np.linalg.lstsq(design, (arc**2).sum(axis=1), rcond=None)[0]
-        start = (0.5 * sol[0], 0.5 * sol[1])
-        fit = _fit_circle(arc, start, radius_px, tol, min_arc=min_arc)
+        # Kasa's fit of the whole arc (one refit, every point in), then the robust refit
+        # from its centre.
+        whole = _refits(arc, tuple(arc.mean(axis=0)), radius_px, math.inf, 1)
+        if whole is None:
+            continue
+        fit = _fit_circle(arc, whole[:2], radius_px, tol, min_arc=min_arc)
         if fit is not None and fit[2] > support:
             best, support, uv = b, fit[2], fit[:2]
     if best is None:

@@ -508,12 +508,17 @@ class BallTracker:
                 cv2.bitwise_and(binary, steps.sample(mask, region, g), dst=binary)
         binary = steps.close_gaps(binary, max(1, 2 * (p.kernel // (2 * g)) + 1))
         blobs = steps.find_blobs(binary, region, p.min_blob_area, stride=g)
-        r = self.radius
-        # Strided areas and boxes are quantised to the stride: widen the ranges by a pixel.
-        area = (p.ball_area[0] * (1 - 1.5 * g / r), p.ball_area[1] * (1 + 1.5 * g / r))
-        box = (p.ball_box[0] - g / (2 * r), p.ball_box[1] + g / (2 * r))
-        ball = steps.pick_ball(blobs, r, near, area, box)
+        area, box = self._coarse_ranges(g, box_cells=0.5)
+        ball = steps.pick_ball(blobs, self.radius, near, area, box)
         return ball, [b for b in blobs if b is not ball], extent
+
+    def _coarse_ranges(self, stride: int, box_cells: float) -> tuple[Range, Range]:
+        """Step 10's area and box ranges for blobs found at every ``stride``-th pixel, whose
+        areas and boxes are quantised to the stride: widened by 1.5 cells per radius of area
+        and ``box_cells`` cells of box."""
+        p, k = self.p, stride / self.radius
+        area = (p.ball_area[0] * (1 - 1.5 * k), p.ball_area[1] * (1 + 1.5 * k))
+        return area, (p.ball_box[0] - box_cells * k, p.ball_box[1] + box_cells * k)
 
     def _search_full(
         self,
@@ -633,46 +638,38 @@ class BallTracker:
         # The dynamic mask is not applied here: every ball-like blob is confirmed below, where
         # rules 4(a)/(b) apply; a coarse pass that skipped masked blobs would lose rule 4(b).
         binary = steps.close_gaps(binary, max(1, round(p.kernel / s)))
-        whole = (0, 0, binary.shape[1], binary.shape[0])
-        blobs = steps.find_blobs(binary, whole, p.min_blob_area / (s * s))
-        r = self.radius / s
-        # Coarse areas and boxes are quantised to the stride: widen the ranges by a pixel.
-        area = (p.ball_area[0] * (1 - 1.5 / r), p.ball_area[1] * (1 + 1.5 / r))
-        box = (p.ball_box[0] - 1.0 / r, p.ball_box[1] + 1.0 / r)
-        cands = [b for b in blobs if steps.is_ball(b, r, area, box)]
-        expected = math.pi * r * r
+        whole = (0, 0, image.shape[1], image.shape[0])
+        blobs = steps.find_blobs(binary, whole, p.min_blob_area, stride=s)
+        area, box = self._coarse_ranges(s, box_cells=1.0)
+        cands = [b for b in blobs if steps.is_ball(b, self.radius, area, box)]
+        expected = math.pi * self.radius**2
+        by_area = lambda b: abs(b.area - expected)  # noqa: E731
         if near is not None:
             reach = p.max_jump_diameters * 2.0 * self.radius
-            dist = lambda b: math.dist((b.centroid[0] * s, b.centroid[1] * s), near)  # noqa: E731
+            dist = lambda b: math.dist(b.centroid, near)  # noqa: E731
             close = sorted((b for b in cands if dist(b) <= reach), key=dist)
             # Then the rest, as without a last position: a new ball served far from where
             # the last one drained (new tracks are checked for roundness and stillness).
-            far = sorted(
-                (b for b in cands if dist(b) > reach), key=lambda b: abs(b.area - expected)
-            )
-            cands = close + far
+            cands = close + sorted((b for b in cands if dist(b) > reach), key=by_area)
         else:
-            cands.sort(key=lambda b: abs(b.area - expected))
+            cands.sort(key=by_area)
         side = self._square()
         last = None
         m = p.kernel + 2 * s
         for b in cands[: p.acquire_candidates]:
-            full = _scaled(b, s)
-            centre = full.centroid
-            region = steps.search_region(centre, side, self.shape)
+            region = steps.search_region(b.centroid, side, self.shape)
             last = region
             # Straight to full resolution around the coarse blob (the coarse pass was this
             # candidate's strided pass); the square's search where that finds no ball.
-            x, y, w, h = full.box
+            x, y, w, h = b.box
             window = steps.clip_region((x - m, y - m, w + 2 * m, h + 2 * m), self.shape)
-            ball, others, _ = self._search_full(image, window, fmask, centre, new_track=True)
+            ball, others, _ = self._search_full(image, window, fmask, b.centroid, new_track=True)
             if ball is not None:
                 # The other blobs of the square, as the coarse pass saw them (rule 4(a)).
-                around = [_scaled(c, s) for c in blobs if c is not b]
-                around = [c for c in around if _overlaps(c.box, region)]
-                others += [c for c in around if not _overlaps(c.box, window)]
+                others += [c for c in blobs if c is not b and _overlaps(c.box, region)
+                           and not _overlaps(c.box, window)]  # fmt: skip
                 return ball, others, region
-            ball, others, region = self._search(image, region, fmask, centre, new_track=True)
+            ball, others, region = self._search(image, region, fmask, b.centroid, new_track=True)
             if ball is not None:
                 return ball, others, region
         return None, [], last
@@ -691,13 +688,11 @@ class BallTracker:
             # objects: masking them would blind the tracker for mask_ttl_frames.
             return
         for b in candidates:
-            x, y, w, h = b.box
             # Distance from the ball's centre to the blob's box: its shadow and pieces of it
             # move with it and must not be masked.
-            du = max(x - bu, 0.0, bu - (x + w))
-            dv = max(y - bv, 0.0, bv - (y + h))
-            if math.hypot(du, dv) < self.radius + clear:
+            if steps.box_distance((bu, bv), b.box) < self.radius + clear:
                 continue
+            x, y, w, h = b.box
             if any(_overlaps(b.box, f.region) for f in self.geo.flippers):
                 continue
             g = p.mask_grow
@@ -823,14 +818,6 @@ class BallTracker:
         xy = steps.centroid_to_playfield(uv, self.mapping)
         dx, dy = getattr(self.model, "shift", (0, 0))
         return Detection(True, "ball", (uv[0] + dx, uv[1] + dy), xy, up, ball.area, region)
-
-
-def _scaled(b: Blob, s: int) -> Blob:
-    """A blob of a pass over every ``s``-th pixel, in full-frame pixels."""
-    x, y, w, h = b.box
-    centroid = (b.centroid[0] * s + 0.5 * (s - 1), b.centroid[1] * s + 0.5 * (s - 1))
-    size = (b.size[0] * s, b.size[1] * s)
-    return Blob(b.area * s * s, (x * s, y * s, w * s, h * s), centroid, b.contour * s, size)
 
 
 def _intersect(a: Region, b: Region) -> Region:

@@ -176,12 +176,14 @@ evaluate:
 # Background models (stage background, thesis 4.2.2): N empty-table frames from the
 # synthetic camera of section camera (its seed: the machine's lamp patterns), each frame's
 # GI gain divided out (gi_normalise), then the K = 2 GMM of eq 4.3 (foreground beyond k_sigma;
-# background_ratio 0 is the thesis' one-component rule) and the eq 4.2 average as a peer.
+# sigmas floored at min_sigma, MOG2's floor; background_ratio 0 is the thesis' one-component
+# rule) and the eq 4.2 average as a peer.
 background:
   seed: 21
   playfield: default
   frames: 100
   k_sigma: 2.5
+  min_sigma: 2.0
   background_ratio: 0.9
   averaging_threshold: 25.0
   gi_normalise: true

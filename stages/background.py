@@ -22,7 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from pipeline.camera.synthetic import SyntheticCamera, SyntheticCameraParams
 from pipeline.io import write_json
 from pipeline.params import load_section
-from pipeline.vision.background import AveragingBackground, GMMBackground
+from pipeline.vision.background import MIN_SIGMA, AveragingBackground, GMMBackground
 from pipeline.vision.illumination import GainCompensated, normalise_frames
 from stages._cli import stage_main
 
@@ -39,6 +39,7 @@ class BackgroundParams(BaseModel):
     playfield: str = "default"
     frames: int = Field(100, ge=2)  # N, the thesis' 100
     k_sigma: float = Field(2.5, gt=0)  # foreground beyond this many sigma (thesis: 2.5)
+    min_sigma: float = Field(MIN_SIGMA, gt=0)  # a component's sigma floor (MOG2's: 2)
     background_ratio: float = Field(0.9, ge=0, le=1)  # 0: the thesis' one-component rule
     averaging_threshold: float = Field(25.0, gt=0)  # eq 4.2 peer: grey levels
     gi_normalise: bool = True  # divide each frame's GI gain out before fitting
@@ -61,7 +62,9 @@ def run(p: BackgroundParams, cam: SyntheticCameraParams, root: Path) -> dict:
     t0 = time.perf_counter()
     if p.gi_normalise:
         frames = normalise_frames(frames, seed=p.seed)
-    gmm = GMMBackground.fit(frames, k_sigma=p.k_sigma, background_ratio=p.background_ratio)
+    gmm = GMMBackground.fit(
+        frames, k_sigma=p.k_sigma, background_ratio=p.background_ratio, min_sigma=p.min_sigma
+    )
     fit_s = time.perf_counter() - t0  # with the GI normalisation
     avg = AveragingBackground.fit(frames, threshold=p.averaging_threshold)
     gmm.save(root / MODEL_PATH)
@@ -89,6 +92,7 @@ def run(p: BackgroundParams, cam: SyntheticCameraParams, root: Path) -> dict:
         "render_s": render_s,
         "fit_s": fit_s,
         "k_sigma": gmm.k_sigma,
+        "min_sigma": p.min_sigma,
         "background_ratio": gmm.background_ratio,
         "bimodal_fraction": float(second.mean()),  # values whose both components are background
         "gap_fraction": float(np.mean(gmm.gap_lower <= gmm.gap_upper))

@@ -4,11 +4,14 @@ frames, flipper-up detection, and the whole tracker on drawn and on synthetic-ca
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
 import pytest
 
+from pipeline.camera.frame import Frame
+from pipeline.sim.game import PinballGame
 from pipeline.vision import steps
 from pipeline.vision.background import AveragingBackground, GMMBackground
 from pipeline.vision.tracker import BallTracker, DynamicMask, TrackerGeometry, TrackerParams
@@ -195,6 +198,29 @@ def test_search_region_follows_the_ball_and_clips():
     assert steps.search_region((100, 100), 50, (H, W)) == (75, 75, 50, 50)
     assert steps.search_region((100, 100), 50, (H, W), velocity_uv=(20, -10)) == (95, 65, 50, 50)
     assert steps.search_region((5, 5), 50, (H, W)) == (0, 0, 30, 30)
+
+
+def test_the_flipper_mask_covers_a_bat_half_way_through_its_swing():
+    """A flip starts and ends between two frames: a bat seen half-way up is masked as the
+    raised one is (its tip, about a ball's size, passed for the ball 20-60 px off)."""
+    from pipeline.camera.mapping import PlayfieldMapping
+    from pipeline.camera.overhead import overhead_camera
+    from pipeline.playfield import load_playfield
+    from pipeline.vision.tracker import flipper_polygon, geometry_from_playfield
+
+    pf = load_playfield("default")
+    mapping = PlayfieldMapping.from_pose(overhead_camera(pf))
+    geo = geometry_from_playfield(pf, mapping, (1140, 2048))
+    spec = pf.flippers["left"]
+    shape = next(f for f in geo.flippers if f.side == "left")
+    rest, up = math.radians(spec.rest_deg), math.radians(spec.up_deg)
+    for frac in (0.3, 0.5, 0.7):
+        half = mapping.to_pixels(flipper_polygon(spec, rest + frac * (up - rest)))
+        inside = np.zeros((1140, 2048), np.uint8)
+        cv2.fillPoly(inside, [np.round(half).astype(np.int32)], 1)
+        for sweep, covered in (((), False), (shape.sweep, True)):
+            mask = steps.flipper_mask((1140, 2048), [replace(shape, sweep=sweep)], {"left": True})
+            assert bool(np.mean(mask[inside > 0] == 0) > 0.99) is covered, (frac, len(sweep))
 
 
 def test_flipper_shape_and_mask():
@@ -396,19 +422,26 @@ def test_debug_mode_writes_annotated_frames(gmm, tmp_path):
 # --- end to end on the synthetic camera ----------------------------------------------------
 
 
-@pytest.mark.slow
-def test_end_to_end_on_the_synthetic_camera():
-    """Scripted play through the synthetic camera (lamps, GI, shake, blur, noise) at half the
-    thesis' resolution: visible frames found within 3 px, no false ones, flippers right."""
+@pytest.fixture(scope="module")
+def half_camera():
+    """The synthetic camera at half the thesis' resolution and its GI-compensated GMM."""
     from pipeline.camera.synthetic import SyntheticCamera, SyntheticCameraParams
-    from pipeline.vision.evaluate import MethodRun, evaluate, play_frames, summarise, tracker_for
     from pipeline.vision.illumination import GainCompensated, normalise_frames
 
     camera = SyntheticCamera("default", SyntheticCameraParams(width=1024, height=570), seed=3)
     # The thesis' N = 100 empty frames (the background stage's): with fewer, a rarely lit
     # lamp is missing from the model and passes for a ball while the ball is in a ramp.
     empty = np.stack([f.image for f in camera.empty_frames(100)])
-    model = GainCompensated(GMMBackground.fit(normalise_frames(empty)))
+    return camera, GainCompensated(GMMBackground.fit(normalise_frames(empty)))
+
+
+@pytest.mark.slow
+def test_end_to_end_on_the_synthetic_camera(half_camera):
+    """Scripted play through the synthetic camera (lamps, GI, shake, blur, noise) at half the
+    thesis' resolution: visible frames found within 3 px, no false ones, flippers right."""
+    from pipeline.vision.evaluate import MethodRun, evaluate, play_frames, summarise, tracker_for
+
+    camera, model = half_camera
     run = MethodRun.of("gmm", tracker_for(camera, model))
     n = 150
     frames = evaluate(play_frames(camera, "default", 5, n, 50.0), [run], n, progress=False)
@@ -418,6 +451,38 @@ def test_end_to_end_on_the_synthetic_camera():
     assert m["false_detection_pct"] <= 1.0
     assert m["flipper_accuracy"] >= 0.99
     assert m["centroid_rms_px"] <= 1.0
+
+
+@pytest.mark.slow
+def test_still_balls_are_measured_without_an_outward_bias(half_camera):
+    """Balls at rest all over the table: the tracked centre is not pushed away from the
+    image centre. The chrome's rim mirrors the table next to the ball; were the floor it
+    mirrors looked up in the plane of the ball's centre instead of the playfield's (off by
+    the parallax), the outer rim would read as foreground more than the inner one and the
+    centre would land ~0.4 px out (0.6 px at full resolution); a sigma floor of 1 grey
+    level did the same through the noise at the rim."""
+    from pipeline.vision.evaluate import tracker_for
+
+    camera, model = half_camera
+    tracker = tracker_for(camera, model)
+    game = PinballGame("default", seed=0)
+    rest = {s: float(game.flipper_angle(s)) for s in ("left", "right")}
+    t, rng = camera.pf.table, np.random.default_rng(4)
+    centre = camera.model.camera_matrix[:2, 2]
+    radial = []
+    for k in range(60):
+        x = rng.uniform(t.x_min + 0.03, t.x_max - 0.03)
+        y = rng.uniform(t.y_min + 0.1, t.y_max - 0.03)
+        image, uv = camera._compose(1000.0 + 0.37 * k, rest, (x, y, 0.0, 0.0), (0, 0), set())
+        if uv is None:
+            continue
+        tracker.reset()
+        det = tracker.track(Frame(image, k, k, None))
+        if det.found and math.dist(det.uv, uv) < 3:
+            out = np.subtract(uv, centre) / np.linalg.norm(np.subtract(uv, centre))
+            radial.append(float(np.dot(np.subtract(det.uv, uv), out)))
+    assert len(radial) >= 45
+    assert abs(np.mean(radial)) < 0.28, np.mean(radial)
 
 
 # --- illumination, shadows and shake; the MOG2 peer ----------------------------------------
@@ -438,6 +503,33 @@ def test_gi_compensation_keeps_a_recoloured_table_background(gmm):
     assert model.shift == (0, 0)
     fixed = np.mean(model.foreground(frame) == 255)
     assert raw > 0.3 and fixed < 0.08
+
+
+def test_a_clipped_value_stays_clipped_when_the_gain_is_undone():
+    """A lit insert the sensor clips reads 255 at any GI: 255 / g is no value it ever had,
+    so the gain correction leaves it at 255 (numpy and the C kernel's look-up table)."""
+    from pipeline.vision import kernel
+    from pipeline.vision.illumination import GainCompensated, undo_gain
+
+    lut = kernel.gain_lut(np.array([1 / 1.2, 1.0, 1.3], np.float32))
+    assert (lut[:, 255] == 255).all() and lut[0, 240] == 200 and lut[2, 100] == 130
+    src = np.array([[[255, 240, 100]]], np.uint8)
+    assert undo_gain(src, np.diag([1 / 1.2, 1 / 1.2, 1.3])).tolist() == [[[255, 200, 130]]]
+    rng = np.random.default_rng(22)
+    patch = (slice(100, 130), slice(200, 240))
+    frames = []
+    for _ in range(30):
+        f = scene(rng)
+        f[patch] = 255
+        frames.append(f)
+    model = GainCompensated(GMMBackground.fit(np.stack(frames)))
+    frame = _gi(scene(rng), (1.2, 1.2, 1.2))  # a brighter GI; the insert stays clipped
+    frame[patch] = 255
+    model.begin_frame(frame)
+    assert model.gain == pytest.approx((1.2, 1.2, 1.2), abs=0.03)
+    fg = model.foreground(frame)
+    assert np.mean(fg[patch] == 255) < 0.01
+    assert np.mean(fg == 255) < 0.08
 
 
 def test_normalise_frames_divides_out_each_frames_gain():

@@ -607,7 +607,8 @@ class SyntheticCamera:
         # the reflections, from one projection of three points.
         e = 1e-3
         q = self.model.project(np.array([[x, y, r], [x + e, y, r], [x, y + e, r]]))
-        uv = q[0] + (ox + self.margin, oy + self.margin)  # frame pixels, shake included
+        shift = np.array([ox + self.margin, oy + self.margin], np.float64)  # the shake
+        uv = q[0] + shift  # frame pixels, shake included
         uv_c = uv - (ox, oy)  # canvas pixels
         jac = np.column_stack([(q[1] - q[0]) / e, (q[2] - q[0]) / e])  # px per m
         blur = jac @ np.array([vx, vy]) * p.exposure_s if p.motion_blur else np.zeros(2)
@@ -638,7 +639,7 @@ class SyntheticCamera:
         rot = lens.r  # camera -> playfield: v_pf[j] = sum_i v_cam[i] rot[i, j]
         refl_pf = [rx * rot[0, j] + ry * rot[1, j] + rz * rot[2, j] for j in range(3)]
         normal_pf = [nx * rot[0, j] + ny * rot[1, j] + nz * rot[2, j] for j in range(3)]
-        colour = self._environment(out, refl_pf, normal_pf, centre, gi, jac, uv, ox, oy)
+        colour = self._environment(out, refl_pf, normal_pf, centre, gi, shift)
         colour *= p.ball_reflectivity
         # Highlights: the lights mirrored in the chrome.
         for light in self.lights:
@@ -663,20 +664,22 @@ class SyntheticCamera:
             out[dst] = np.clip(region + 0.5, 0, 255).astype(np.uint8)
         return (float(uv[0]), float(uv[1]))
 
-    def _environment(self, out, refl, normal, centre, gi, jac, uv, ox, oy):
+    def _environment(self, out, refl, normal, centre, gi, shift):
         """Colour (N, 3) the chrome reflects along rays ``refl`` (x, y, z component arrays,
         playfield frame) leaving the ball's surface at ``normal``."""
         h, w = self.params.height, self.params.width
         r = self.pf.ball.radius
         rx, ry, rz = refl
-        # Downward rays meet the playfield: sample the frame there (already holding the
-        # lamps, the flippers and the ball's own shadow), via the local pixel Jacobian.
+        # Downward rays meet the playfield: sample the frame where the camera sees the hit
+        # point (the frame already holds the lamps, the flippers and the ball's own
+        # shadow). At the rim a grazing ray meets the floor point that pixel shows without
+        # the ball, so the rim reads as the table there, as on a real chrome ball.
         sz = centre[2] + r * normal[2]
         reach = np.minimum(np.where(rz < -0.05, sz / np.maximum(-rz, 0.05), 0.12), 0.12)
-        hx = r * normal[0] + rx * reach  # hit point relative to the ball centre
-        hy = r * normal[1] + ry * reach
-        ui = np.clip(np.rint(uv[0] + jac[0, 0] * hx + jac[0, 1] * hy).astype(np.int32), 0, w - 1)
-        vi = np.clip(np.rint(uv[1] + jac[1, 0] * hx + jac[1, 1] * hy).astype(np.int32), 0, h - 1)
+        hit = np.column_stack([centre[j] + r * normal[j] + refl[j] * reach for j in range(3)])
+        px = self.model.project(hit) + shift
+        ui = np.clip(np.rint(px[:, 0]).astype(np.int32), 0, w - 1)
+        vi = np.clip(np.rint(px[:, 1]).astype(np.int32), 0, h - 1)
         floor = out[vi, ui].astype(np.float64)
         # Upward rays see the cabinet and the lit room above: tinted by the GI.
         sky = (150 + 90 * np.clip(rz, 0, 1))[:, None] * (gi * np.array([1.0, 1.0, 1.05]))

@@ -38,9 +38,12 @@ try:  # OpenCV makes the run-time test ~10x faster; numpy gives the same answer 
 except ImportError:  # pragma: no cover - cv2 is a project dependency
     cv2 = None
 
-# A sigma below ~1 grey level is quantisation, not signal: flooring it keeps EM from
-# collapsing a component onto one uint8 value and keeps every 2.5-sigma interval non-empty.
-MIN_SIGMA = 1.0
+# The floor of a component's sigma, in grey levels: MOG2's (its varMin is 4). Below it EM
+# can collapse a component onto one uint8 value, and a lamp's rarer state, fitted to the
+# few frames it is in (21 of 100 for one lamp here), comes out with a sigma near 1 whose
+# 2.5-sigma interval misses much of that state's sensor noise: a third of an unlit
+# insert's pixels read as foreground at a floor of 1 (an unlit arrow: 600 px; at 2: 150).
+MIN_SIGMA = 2.0
 EM_ITERATIONS = 12
 # Rows per EM work unit: 2 rows of 2048x3 x 100 frames in float32 is ~5 MB, so each EM pass
 # runs from cache instead of main memory; and memory stays bounded for a full frame.

@@ -93,6 +93,17 @@ def estimate_gain(image: np.ndarray, reference: list[np.ndarray], idx: list[np.n
     )
 
 
+def undo_gain(src: np.ndarray, inverse: np.ndarray, dst: np.ndarray | None = None) -> np.ndarray:
+    """``src`` (uint8, channels last) times the diagonal ``inverse`` gain, rounded and
+    saturated as ``cv2.transform``, except that a saturated value (255) stays 255: the
+    sensor clipped it, so its true value, and with it the gain's effect, is unknown (a lit
+    insert clips in most frames; 255 / g would move it out of its fitted state). The C
+    kernel's look-up table (:func:`pipeline.vision.kernel.gain_lut`) does the same."""
+    out = cv2.transform(src, inverse, dst=dst)
+    np.copyto(out, np.uint8(255), where=src == 255)
+    return out
+
+
 def normalise_frames(frames: np.ndarray, n: int = 1024, seed: int = 0) -> np.ndarray:
     """``frames`` (N, H, W, C) uint8 with each frame's GI gain divided out, against the
     per-pixel median frame; returns a new uint8 array."""
@@ -110,7 +121,7 @@ def normalise_frames(frames: np.ndarray, n: int = 1024, seed: int = 0) -> np.nda
     out = np.empty_like(frames)
     for k, f in enumerate(frames):
         g = estimate_gain(f, ref, idx)
-        cv2.transform(f, np.diag(1.0 / g), dst=out[k])
+        undo_gain(f, np.diag(1.0 / g), out[k])
     return out
 
 
@@ -121,8 +132,10 @@ class GainCompensated:
     the crop and tests it with the wrapped model. Lamp light adds to the GI rather than
     scaling with it, so values whose background is not one steady colour (lamps, their
     halos) get an interval widened by ``lamp_slack`` of their level, instead of a gap that
-    only holds at the fitting GI. With ``shadows`` a foreground pixel that is the background
-    uniformly darkened (every channel's ratio in ``shadow_ratio``, the ratios within
+    only holds at the fitting GI (the GI gain, relative to the fitting frames', reaches
+    ~1.27 in the stages' 2 minutes of play: a lit insert's value then falls ~21% of its
+    lamp's part after the gain is divided out). With ``shadows`` a foreground pixel that is
+    the background uniformly darkened (every channel's ratio in ``shadow_ratio``, the ratios within
     ``shadow_spread`` of each other) is labelled 127, as MOG2 labels shadows, and step 2's
     threshold drops it: the ball's shadow is not the ball. ``coarse(stride)`` gives the
     tracker's coarse whole-frame pass the same treatment.
@@ -133,7 +146,7 @@ class GainCompensated:
         model,
         n: int = 256,
         seed: int = 0,
-        lamp_slack: float = 0.2,
+        lamp_slack: float = 0.3,
         shadows: bool = True,
         shadow_ratio: tuple[float, float] = (0.2, 0.98),
         shadow_spread: float = 0.12,
@@ -264,7 +277,7 @@ class GainCompensated:
                 src = _shifted_crop(image, r, dx, dy)
             else:
                 src = crop(image, r)
-            cv2.transform(src, self._inverse, dst=dst)
+            undo_gain(src, self._inverse, dst)
         return self._scratch
 
     def foreground(
@@ -309,7 +322,7 @@ class _Samples:
 
     def foreground(self, image: np.ndarray) -> np.ndarray:
         p = self.parent
-        return self.pixels.test(cv2.transform(self.pixels.read(image, p.shift), p._inverse))
+        return self.pixels.test(undo_gain(self.pixels.read(image, p.shift), p._inverse))
 
 
 class _CompiledSamples:
@@ -556,7 +569,7 @@ class _CoarseGain:
         if x + dx < 0 or y + dy < 0 or x + w + dx > iw or y + h + dy > ih:
             return None
         src, rows, cols = grid_crop(image, region, self.stride, p.shift)
-        fixed = cv2.transform(src, p._inverse)
+        fixed = undo_gain(src, p._inverse)
         fg = self.model.test_crop(fixed, rows, cols)
         if p.shadows:
             label_shadows(fg, fixed, self.bounds, p.shadow_spread, origin=(cols.start, rows.start),
@@ -583,7 +596,7 @@ class _CoarseGain:
 
     def foreground(self, image: np.ndarray, region: Region | None = None) -> np.ndarray:
         p = self.parent
-        out = cv2.transform(image, p._inverse)
+        out = undo_gain(image, p._inverse)
         fg = self.model.foreground(out, region)
         if p.shadows:
             # The whole table: first drop the isolated pixels (sensor noise, ~4% of them at

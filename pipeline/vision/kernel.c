@@ -267,6 +267,7 @@ void vk_gain(const uint8_t *image, const int64_t *pixels, int n, const float *re
             float x = rintf((float)v * inv);
             lut[256 * c + v] = x >= 255.0f ? 255 : (uint8_t)x;
         }
+        lut[256 * c + 255] = 255;  /* clipped by the sensor: stays clipped (undo_gain) */
     }
 }
 

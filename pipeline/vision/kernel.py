@@ -31,9 +31,12 @@ _GAP, _SECOND = 1, 2
 
 def gain_lut(inverse_gain: np.ndarray) -> np.ndarray:
     """(3, 256) uint8: each channel's value times its ``inverse_gain``, rounded to nearest
-    even and saturated, in float32 (what ``cv2.transform`` with that diagonal gives)."""
+    even and saturated, in float32 (what ``cv2.transform`` with that diagonal gives), and
+    255 kept 255 (a clipped value: :func:`pipeline.vision.illumination.undo_gain`)."""
     v = np.arange(256, dtype=np.float32)[None, :] * np.asarray(inverse_gain, np.float32)[:, None]
-    return np.ascontiguousarray(np.clip(np.rint(v), 0, 255).astype(np.uint8))
+    lut = np.clip(np.rint(v), 0, 255).astype(np.uint8)
+    lut[:, 255] = 255
+    return np.ascontiguousarray(lut)
 
 
 IDENTITY_LUT = gain_lut(np.ones(3, np.float32))

@@ -210,6 +210,7 @@ class FlipperShape:
     box: tuple[int, int]
     up_polygon: np.ndarray  # (N, 2) pixels
     rest_polygon: np.ndarray  # (N, 2) pixels
+    sweep: tuple[np.ndarray, ...] = ()  # polygons covering the swing between them
 
 
 def flipper_shape(
@@ -218,10 +219,12 @@ def flipper_shape(
     up_polygon: np.ndarray,
     trigger_polygon: np.ndarray,
     shape: tuple[int, int],
+    sweep: tuple[np.ndarray, ...] = (),
 ) -> FlipperShape:
     """The :class:`FlipperShape` of a bat drawn as ``rest_polygon``, ``up_polygon`` and
     ``trigger_polygon`` (at the angle from which it counts as up), pixels (N, 2), in an
-    image of ``shape`` (H, W)."""
+    image of ``shape`` (H, W); ``sweep``: polygons that cover the bat's swing between rest
+    and up (masked with them: a bat seen half-way is masked too)."""
     rest = np.asarray(rest_polygon, np.float64).reshape(-1, 2)
     up = np.asarray(up_polygon, np.float64).reshape(-1, 2)
     trigger = np.asarray(trigger_polygon, np.float64).reshape(-1, 2)
@@ -242,7 +245,8 @@ def flipper_shape(
             "(trigger too small for this image size)"
         )
     _, _, bw, bh = cv2.boundingRect(zone)
-    return FlipperShape(side, region, zone, area, (bw, bh), up, rest)
+    sweep = tuple(np.asarray(p, np.float64).reshape(-1, 2) for p in sweep)
+    return FlipperShape(side, region, zone, area, (bw, bh), up, rest, sweep)
 
 
 def flipper_zone_is_up(
@@ -276,14 +280,15 @@ def flipper_mask(
     shape: tuple[int, int], shapes: list[FlipperShape], up: dict[str, bool], grow: int = 2
 ) -> np.ndarray | None:
     """Step 8: the full-frame mask (255 allowed) that covers every raised bat, its rest
-    place (uncovered playfield, foreground too) and ``grow`` px around them for blur;
-    None when no flipper is up."""
+    place (uncovered playfield, foreground too), its swing between them (a bat on its way
+    up or down, seen half-way in the frame a flip starts or ends) and ``grow`` px around
+    them for blur; None when no flipper is up."""
     raised = [s for s in shapes if up.get(s.side)]
     if not raised:
         return None
     mask = np.full(shape[:2], 255, np.uint8)
     for s in raised:
-        for poly in (s.up_polygon, s.rest_polygon):
+        for poly in (s.up_polygon, s.rest_polygon, *s.sweep):
             pts = np.round(poly).astype(np.int32)
             cv2.fillPoly(mask, [pts], 0)
             if grow > 0:
@@ -548,6 +553,18 @@ def box_distance(point: tuple[float, float], box: Region) -> float:
     return math.hypot(du, dv)
 
 
+def free_outline(blob: Blob, allowed: np.ndarray) -> np.ndarray:
+    """``blob``'s outline points (M, 2) float64 that are not beside a pixel masked in
+    ``allowed`` (full-frame, 0 where masked): where a mask cuts a blob, the cut is the
+    mask's edge, not the ball's."""
+    h, w = allowed.shape[:2]
+    x, y, bw, bh = blob.box
+    pts = blob.contour.reshape(-1, 2)
+    x0, y0 = max(x - 1, 0), max(y - 1, 0)
+    free = cv2.erode(allowed[y0 : min(y + bh + 1, h), x0 : min(x + bw + 1, w)], np.ones((3, 3)))
+    return pts[free[pts[:, 1] - y0, pts[:, 0] - x0] > 0].astype(np.float64)
+
+
 def ball_from_arc(
     blobs: list[Blob],
     radius_px: float,
@@ -565,17 +582,11 @@ def ball_from_arc(
     own points: a bounce puts the ball far from ``near``), refitted without its outliers,
     is the ball. None when no blob has one."""
     expected = math.pi * radius_px * radius_px
-    h, w = allowed.shape[:2]
     best, support, uv = None, 0, None
     for b in blobs:
         if b.area < min_area * expected or box_distance(near, b.box) > 2 * radius_px:
             continue
-        x, y, bw, bh = b.box
-        pts = b.contour.reshape(-1, 2)
-        # Outline points beside a masked pixel are the cut, not the ball's edge.
-        x0, y0 = max(x - 1, 0), max(y - 1, 0)
-        free = cv2.erode(allowed[y0 : min(y + bh + 1, h), x0 : min(x + bw + 1, w)], np.ones((3, 3)))
-        arc = pts[free[pts[:, 1] - y0, pts[:, 0] - x0] > 0].astype(np.float64)
+        arc = free_outline(b, allowed)
         if len(arc) < max(8, min_arc * 2 * math.pi * radius_px):
             continue
         # Kasa's fit of the whole arc (one refit, every point in), then the robust refit

@@ -170,7 +170,12 @@ def geometry_from_playfield(
         rest = px(flipper_polygon(spec, rest_a))
         up = px(flipper_polygon(spec, up_a))
         trigger = px(flipper_polygon(spec, rest_a + up_fraction * (up_a - rest_a)))
-        flippers.append(steps.flipper_shape(side, rest, up, trigger, shape))
+        # The swing: the hull of each pair of poses an eighth of it apart (the tip moves
+        # less than its own width from one to the next).
+        poses = [px(flipper_polygon(spec, rest_a + k / 8 * (up_a - rest_a))) for k in range(9)]
+        sweep = [cv2.convexHull(np.vstack(pair).astype(np.float32)).reshape(-1, 2)
+                 for pair in zip(poses[:-1], poses[1:], strict=True)]  # fmt: skip
+        flippers.append(steps.flipper_shape(side, rest, up, trigger, shape, sweep))
     # The radius where the ball usually is: the middle of the table (wide-angle lenses
     # shrink it towards the corners; step 10's ranges absorb that).
     cx, cy = 0.5 * (t.x_min + t.x_max), 0.5 * (t.y_min + t.y_max)
@@ -573,7 +578,9 @@ class BallTracker:
             grid = hidden if ball_from_hidden else binary
             uv = steps.refine_centroid(grid, region, ball.centroid, self.radius)
             if p.circle_fit:
-                fitted = steps.fit_circle(ball.contour, uv, self.radius, tol, min_arc=0.3)
+                # Beside a raised bat, only the outline off its mask is the ball's.
+                outline = ball.contour if fmask is None else steps.free_outline(ball, fmask)
+                fitted = steps.fit_circle(outline, uv, self.radius, tol, min_arc=0.3)
             ball = dataclasses.replace(ball, centroid=fitted or uv)
         self._merged = False
         if allow_merged and p.circle_fit and (ball is None or fitted is None):

@@ -5,7 +5,8 @@ Per frame (steps in :mod:`pipeline.vision.steps`):
 1-7 in each flipper's zone (the rest place a raising bat uncovers), read pixel by pixel:
     background subtraction and threshold there; foreground of the zone's area and length
     means that flipper is up;
-8   the raised bats (and the playfield they uncovered) are masked;
+8   the raised bats, the playfield they uncovered and their swing between (a bat seen
+    half-way up or down) are masked;
 9   the ball is searched for in a square around where it should be (9a) or, when it is lost,
     in the whole frame (9b): a coarse pass over every ``acquire_stride``-th pixel finds the
     candidates, each is then confirmed by the search of 9a in a square around it;

@@ -44,10 +44,10 @@ def test_defaults_and_presets_follow_the_thesis():
     assert d.resolved_network() == "mlp" and d.learning_rate == 2.5e-4
     img = DQNConfig.thesis_image()
     assert img.env_kwargs["obs"] == "pixels" and img.resolved_network() == "cnn"
-    assert (img.total_steps, img.buffer_size, img.learning_rate) == (2_000_000, 100_000, 1e-6)
+    assert (img.total_steps, img.buffer_size, img.learning_rate) == (2_000_000, 100_000, 2.5e-4)
     assert (img.batch_size, img.gamma, img.eval_games) == (32, 0.99, 50)
     feat = DQNConfig.thesis_features(seed=3)
-    assert (feat.total_steps, feat.buffer_size, feat.learning_rate) == (500_000, 50_000, 1e-6)
+    assert (feat.total_steps, feat.buffer_size, feat.learning_rate) == (500_000, 50_000, 2.5e-4)
     assert feat.resolved_network() == "mlp" and feat.seed == 3 and feat.eval_games == 50
     assert DQNConfig(network="auto", env_kwargs={"obs": "pixels"}).resolved_network() == "cnn"
     assert DQNConfig(**d.to_dict()) == d

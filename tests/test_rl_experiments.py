@@ -34,7 +34,7 @@ def test_budgets_map_to_the_thesis_presets():
     p = RLParams.model_validate({**TINY, "budget": "thesis"})
     img = config(p, p.image, "pixels", "target")
     feat = config(p, p.features, "features", "target")
-    assert img.total_steps == 2_000_000 and img.eval_games == 50 and img.learning_rate == 1e-6
+    assert img.total_steps == 2_000_000 and img.eval_games == 50 and img.learning_rate == 2.5e-4
     assert feat.total_steps == 500_000 and feat.buffer_size == 50_000
     small = RLParams.model_validate(TINY)
     assert config(small, small.features, "features", "target").total_steps == 400

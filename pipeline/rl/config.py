@@ -29,6 +29,16 @@ LOSSES = ("huber", "mse")
 OBS_KINDS = ("features", "pixels")
 
 
+THESIS_LEARNING_RATE = 2.5e-4
+"""Adam's step size in the thesis presets: CleanRL's, not the thesis' 1e-6 (whose optimiser,
+Unity ML-Agents', is not ours). Measured on this project's CPU at the feature preset's 5e5
+samples: with 1e-6 the greedy agents of the original and the horizontal-line incentives
+never flip at any of the 20 save points and the field-incentive one hits 0.02-0.36 times a
+game from 2e5 samples on; with 2.5e-4 the original-incentive agent hits 0.26-0.58 times a
+game at 11 of the 20 save points, from the second on (and none at the other 9: unstable).
+Pass ``learning_rate=1e-6`` for the thesis' literal value."""
+
+
 def epsilon(games: int, start: float, final: float, decay: float) -> float:
     """Eq. 3.6: ``final + (start - final) * exp(-games / decay)``.
 
@@ -174,9 +184,12 @@ class DQNConfig:
     # --- presets -------------------------------------------------------------------------
     @classmethod
     def thesis_image(cls, **overrides: Any) -> DQNConfig:
-        """Section 3.4, image-based DQN: 2e6 samples, replay 100k, lr 1e-6, batch 32, gamma
-        0.99, the CNN of Table 3.3 on stacks of four 84 x 84 frames, evaluated on 50 games.
+        """Section 3.4, image-based DQN: 2e6 samples, replay 100k, batch 32, gamma 0.99, the
+        CNN of Table 3.3 on stacks of four 84 x 84 frames, evaluated on 50 games.
 
+        The learning rate is :data:`THESIS_LEARNING_RATE` (2.5e-4, not the thesis' 1e-6),
+        the feature run's, so that the two compare state spaces only (untried here at this
+        budget: it needs a GPU).
         Not given by the thesis, so chosen here: Nature DQN's 4 samples per gradient step
         and 10k-sample target updates; 50k-sample save points (40 points as in Figure 3.3);
         eps_decay 700 games, which brings epsilon within 0.05 of its floor after ~2000
@@ -187,7 +200,7 @@ class DQNConfig:
             env_kwargs={"obs": "pixels", "task": "target"},
             network="cnn",
             total_steps=2_000_000,
-            learning_rate=1e-6,
+            learning_rate=THESIS_LEARNING_RATE,
             buffer_size=100_000,
             batch_size=32,
             gamma=0.99,
@@ -203,8 +216,9 @@ class DQNConfig:
 
     @classmethod
     def thesis_features(cls, **overrides: Any) -> DQNConfig:
-        """Section 3.5, motion-feature DQN: 5e5 samples, replay 50k, lr 1e-6, batch 32,
-        gamma 0.99, the MLP of Table 3.4, evaluated on 50 games.
+        """Section 3.5, motion-feature DQN: 5e5 samples, replay 50k, batch 32, gamma 0.99,
+        the MLP of Table 3.4, evaluated on 50 games; the learning rate as
+        :data:`THESIS_LEARNING_RATE` says.
 
         Chosen here (the thesis gives none): 4 samples per gradient step, 2k-sample target
         updates, 25k-sample save points (20 points), eps_decay 175 games (epsilon near its
@@ -214,7 +228,7 @@ class DQNConfig:
             env_kwargs={"obs": "features", "task": "target"},
             network="mlp",
             total_steps=500_000,
-            learning_rate=1e-6,
+            learning_rate=THESIS_LEARNING_RATE,
             buffer_size=50_000,
             batch_size=32,
             gamma=0.99,

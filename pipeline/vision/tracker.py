@@ -473,8 +473,11 @@ class BallTracker:
                     coarse = None
             m = self.p.kernel + 2 * g
             if coarse is not None:
+                # The blob reaches under a stride past its strided box, and step 5's closing
+                # a kernel's half past that: a kernel and a stride of margin hold it all.
                 x, y, w, h = coarse.box
-                window = steps.clip_region((x - m, y - m, w + 2 * m, h + 2 * m), self.shape)
+                k = self.p.kernel + g
+                window = steps.clip_region((x - k, y - k, w + 2 * k, h + 2 * k), self.shape)
                 ball, near_others, _ = self._search_full(
                     image, window, fmask, coarse.centroid, allow_merged, new_track
                 )

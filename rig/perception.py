@@ -109,17 +109,21 @@ def build_tracker_path(
     seed: int = 0,
     camera: dict | None = None,
     background: str = "gmm",
-    empty_frames: int = 30,
+    empty_frames: int = 100,
     gi_compensation: bool = False,
     tracker: dict | None = None,
+    empty_hz: float = 50.0,
 ):
     """The synthetic overhead camera of ``playfield`` and a :class:`TrackerPerception` on it:
     the full perception path of the simulator. Returns ``(renderer, perception)``.
 
     ``camera`` sets ``SyntheticCameraParams`` fields (its ``fps`` is ``rate_hz``); ``seed``
     is the machine's (lamp patterns, art). ``background`` is ``gmm`` (the thesis' eq 4.3)
-    or ``averaging`` (eq 4.2), fitted here to ``empty_frames`` empty-table frames, or the
-    path of a saved model (the background stage's, fitted to that same camera and seed).
+    or ``averaging`` (eq 4.2), fitted here to ``empty_frames`` empty-table frames taken at
+    ``empty_hz`` (the thesis' N = 100 at its 50 Hz: 2 s, long enough to see every lamp in
+    both states; at 118 fps 30 frames span a quarter of a second, and a lamp lit only in
+    play passed for the ball), or the path of a saved model (the background stage's,
+    fitted to that same camera and seed).
     ``gi_compensation`` puts the per-frame GI gain correction and shadow test in front of
     the model (as the tracking stage does; a model fitted here is then fitted on
     GI-normalised frames). ``tracker`` sets ``TrackerParams`` fields. Building takes tens of
@@ -132,7 +136,8 @@ def build_tracker_path(
 
     renderer = make_camera(playfield, {**(camera or {}), "fps": float(rate_hz)}, seed)
     if background in ("gmm", "averaging"):
-        empty = np.stack([f.image for f in renderer.empty_frames(empty_frames, seed=seed)])
+        empty = renderer.empty_frames(empty_frames, seed=seed, period_s=1.0 / empty_hz)
+        empty = np.stack([f.image for f in empty])
         if gi_compensation:
             empty = normalise_frames(empty, seed=seed)
         fit = GMMBackground.fit if background == "gmm" else AveragingBackground.fit

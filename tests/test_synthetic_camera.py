@@ -180,6 +180,13 @@ def test_empty_frames(pf):
     assert all(np.array_equal(a.image, b.image) for a, b in zip(frames, again, strict=True))
     assert not np.array_equal(cam.empty_frames(1, seed=10)[0].image, frames[0].image)
     assert cam.empty_frames(0) == []
+    # One frame period apart by default (50 Hz here), or as far apart as asked: a 118 fps
+    # camera's background is taken over the thesis' 2 s, so every lamp blinks in it.
+    steps = lambda fr: {b.t_ns - a.t_ns for a, b in zip(fr, fr[1:], strict=False)}  # noqa: E731
+    assert steps(frames) == {20_000_000}
+    fast = SyntheticCamera(pf, SyntheticCameraParams(**SMALL, fps=118), seed=1)
+    assert steps(fast.empty_frames(3, seed=9, period_s=0.02)) == {20_000_000}
+    assert max(steps(fast.empty_frames(3, seed=9))) < 9_000_000
 
 
 def test_same_seed_same_frames(pf):
@@ -273,6 +280,8 @@ def test_bad_arguments(pf):
         SyntheticCamera(pf, SyntheticCameraParams(**SMALL), model=overhead_camera(pf))
     with pytest.raises(ValueError, match="zero or more"):
         SyntheticCamera(pf, SyntheticCameraParams(**SMALL)).empty_frames(-1)
+    with pytest.raises(ValueError, match="period_s"):
+        SyntheticCamera(pf, SyntheticCameraParams(**SMALL)).empty_frames(2, period_s=0.0)
 
 
 def test_full_size_frame(pf):

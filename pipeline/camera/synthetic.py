@@ -499,11 +499,16 @@ class SyntheticCamera:
         self.counter += 1
         return frame
 
-    def empty_frames(self, n: int, seed: int | None = None) -> list[Frame]:
+    def empty_frames(
+        self, n: int, seed: int | None = None, period_s: float | None = None
+    ) -> list[Frame]:
         """``n`` frames of the table without a ball, flippers down, lamps blinking and GI
-        drifting, one frame period apart: the input of the background models."""
+        drifting, ``period_s`` apart (default: one frame period): the input of the
+        background models."""
         if n < 0:
             raise ValueError(f"n = {n}: ask for zero or more frames")
+        if period_s is not None and not period_s > 0:
+            raise ValueError(f"period_s = {period_s}: give a time > 0 between frames")
         rng = np.random.default_rng(self.seed if seed is None else seed)
         saved = self._noise_rng
         self._noise_rng = np.random.default_rng(rng.integers(2**63))
@@ -512,7 +517,7 @@ class SyntheticCamera:
         frames = []
         try:
             for k in range(n):
-                t = start + k / self.params.fps
+                t = start + (k / self.params.fps if period_s is None else k * float(period_s))
                 image, _ = self._compose(t + self.params.clock_offset_s, rest, None, (0, 0), set())
                 truth = FrameTruth(False, None, None, None, dict.fromkeys(SIDES, False), dict(rest))
                 frames.append(Frame(image, self._t_ns(t), k, truth))

@@ -40,9 +40,10 @@ except ImportError:  # pragma: no cover - cv2 is a project dependency
 
 # The floor of a component's sigma, in grey levels: MOG2's (its varMin is 4). Below it EM
 # can collapse a component onto one uint8 value, and a lamp's rarer state, fitted to the
-# few frames it is in (21 of 100 for one lamp here), comes out with a sigma near 1 whose
-# 2.5-sigma interval misses much of that state's sensor noise: a third of an unlit
-# insert's pixels read as foreground at a floor of 1 (an unlit arrow: 600 px; at 2: 150).
+# few frames it is in (21 of 100 for one arrow insert here), comes out with a sigma of
+# 1.4-1.8 against the sensor's 2, and its 2.5-sigma interval misses that state's noise:
+# with the arrow unlit, 600 px of its 100 x 80 window read as foreground at a floor of 1,
+# 150 at 2.
 MIN_SIGMA = 2.0
 EM_ITERATIONS = 12
 # Rows per EM work unit: 2 rows of 2048x3 x 100 frames in float32 is ~5 MB, so each EM pass

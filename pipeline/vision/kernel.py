@@ -169,11 +169,8 @@ class CompiledModel:
         ``vote`` of their 3x3 too (:func:`pipeline.vision.steps.threshold`), and nonzero in
         each of ``masks`` (full-frame, in the model's pixels): 0 / 255."""
         args, shape = self._grid(image, region, stride, shift)
-        out, scratch = np.empty(shape, np.uint8), np.empty(shape, np.uint8)
-        ptrs, held = _masks(masks, image.shape[:2])
-        _checked(lib.vk_binary(self._m, *args, _ro(lut), int(shadows), int(level), int(vote),
-                               ptrs, len(held), _rw(scratch), _rw(out)))  # fmt: skip
-        return out
+        head = (self._m, *args, _ro(lut), int(shadows), int(level), int(vote))
+        return _masked_call(lib.vk_binary, head, masks, image.shape[:2], shape)
 
     def acquire(
         self,
@@ -191,12 +188,9 @@ class CompiledModel:
         ih, iw = image.shape[:2]
         if (-(-ih // stride), -(-iw // stride)) != self.shape[:2]:
             raise ValueError(f"a {image.shape} frame at stride {stride} is not this {self.shape}")
-        out, scratch = np.empty(self.shape[:2], np.uint8), np.empty(self.shape[:2], np.uint8)
-        ptrs, held = _masks(masks, (ih, iw))
-        _checked(lib.vk_acquire(self._m, _image(image), ih, iw, stride, _ro(lut), int(shadows),
-                                int(level), int(vote), ptrs, len(held), _rw(scratch),
-                                _rw(out)))  # fmt: skip
-        return out
+        head = (self._m, _image(image), ih, iw, stride, _ro(lut), int(shadows), int(level),
+                int(vote))  # fmt: skip
+        return _masked_call(lib.vk_acquire, head, masks, (ih, iw), self.shape[:2])
 
     def test_pixels(
         self, image: np.ndarray, shift: tuple[int, int] = (0, 0), lut: np.ndarray = IDENTITY_LUT
@@ -235,6 +229,15 @@ def _masks(masks: list[np.ndarray], shape: tuple[int, int]):
     for k, p in enumerate(held):
         ptrs[k] = p
     return ptrs, held
+
+
+def _masked_call(fn, head: tuple, masks: list[np.ndarray], image_hw, shape) -> np.ndarray:
+    """``fn(*head, masks, n_masks, scratch, out)``, the tail the fused passes share, with
+    ``out`` and its scratch of ``shape`` made here; returns ``out`` (0 / 255)."""
+    out, scratch = np.empty(shape, np.uint8), np.empty(shape, np.uint8)
+    ptrs, held = _masks(masks, image_hw)  # held: the mask buffers stay alive for the call
+    _checked(fn(*head, ptrs, len(held), _rw(scratch), _rw(out)))
+    return out
 
 
 def _checked(rc: int) -> int:

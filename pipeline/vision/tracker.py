@@ -168,15 +168,13 @@ def geometry_from_playfield(
     flippers = []
     for side, spec in playfield.flippers.items():
         rest_a, up_a = math.radians(spec.rest_deg), math.radians(spec.up_deg)
-        rest = px(flipper_polygon(spec, rest_a))
-        up = px(flipper_polygon(spec, up_a))
         trigger = px(flipper_polygon(spec, rest_a + up_fraction * (up_a - rest_a)))
-        # The swing: the hull of each pair of poses an eighth of it apart (the tip moves
-        # less than its own width from one to the next).
-        poses = [px(flipper_polygon(spec, rest_a + k / 8 * (up_a - rest_a))) for k in range(9)]
+        # Rest to up in eighths of the swing (the tip moves less than its own width from
+        # one to the next): the hull of each neighbouring pair covers the swing.
+        poses = [px(flipper_polygon(spec, a)) for a in np.linspace(rest_a, up_a, 9)]
         sweep = [cv2.convexHull(np.vstack(pair).astype(np.float32)).reshape(-1, 2)
                  for pair in zip(poses[:-1], poses[1:], strict=True)]  # fmt: skip
-        flippers.append(steps.flipper_shape(side, rest, up, trigger, shape, sweep))
+        flippers.append(steps.flipper_shape(side, poses[0], poses[-1], trigger, shape, sweep))
     # The radius where the ball usually is: the middle of the table (wide-angle lenses
     # shrink it towards the corners; step 10's ranges absorb that).
     cx, cy = 0.5 * (t.x_min + t.x_max), 0.5 * (t.y_min + t.y_max)

@@ -569,6 +569,37 @@ def test_a_shadow_over_a_lit_lamp_is_a_shadow_too():
     assert (label_shadows(fg, image, [off, lit]) == 127).all()
 
 
+def test_a_shadow_over_a_lit_lamp_under_a_coloured_gi_is_a_shadow():
+    """A lamp is its own light: its part of the value stays when the GI gain changes, so
+    with the gain divided out the shadow over it is the unlit colour plus the lamp's part
+    times the inverse gain, darkened; against the lit colour as fitted it reads coloured."""
+    from pipeline.vision.illumination import label_shadows
+
+    off = np.full((10, 10, 3), (60.0, 40.0, 30.0), np.float32)
+    lit = np.full((10, 10, 3), (230.0, 150.0, 60.0), np.float32)
+    gain = np.array([1.22, 0.97, 0.83], np.float32)  # the GI's reach in the stages' play
+    seen = (gain * off + (lit - off)) * 0.6  # what the camera sees in the ball's shadow
+    image = np.rint(seen / gain).astype(np.uint8)  # the gain divided out
+    fg = np.full((10, 10), 255, np.uint8)
+    assert (label_shadows(fg.copy(), image, [off, lit]) == 255).all()
+    inverse = (1.0 / gain).astype(np.float32)
+    assert (label_shadows(fg, image, [off, lit], inverse_gain=inverse) == 127).all()
+
+
+def test_a_shadow_over_black_print_is_a_shadow_a_brighter_pixel_is_not():
+    """A fiducial's black has no channel bright enough for a ratio: darkened, it is the
+    ball's shadow (which, left foreground, glued itself to the ball 9-11 px off)."""
+    from pipeline.vision.illumination import label_shadows
+
+    black = np.full((10, 10, 3), (18.0, 22.0, 15.0), np.float32)
+    fg = np.full((10, 10), 255, np.uint8)
+    shadow = np.rint(black * 0.55).astype(np.uint8)
+    assert (label_shadows(fg.copy(), shadow, black) == 127).all()
+    assert (label_shadows(fg.copy(), shadow, [black, black + 40.0]) == 127).all()
+    brighter = (black + 12.0).astype(np.uint8)
+    assert (label_shadows(fg, brighter, black) == 255).all()
+
+
 def _disc(shape, centre, r, value=255):
     img = np.zeros(shape, np.uint8)
     cv2.circle(img, (round(centre[0] * 16), round(centre[1] * 16)), round(r * 16), value, -1,
@@ -702,7 +733,7 @@ def test_shadow_intervals_are_exactly_the_ratio_test():
 
     rng = np.random.default_rng(30)
     mean = rng.uniform(0, 255, (64, 64, 3)).astype(np.float32)
-    mean[:8, :8] = 10.0  # no well-lit channel: no shadow can be told
+    mean[:8, :8] = 10.0  # no well-lit channel: a shadow where no brighter
     ((ref, lo, hi, _),) = shadow_bounds(mean, (0.2, 0.98))
     assert ref.dtype == np.uint8
     for value in (0, 3, 30, 60, 117, 200, 250):
@@ -711,7 +742,7 @@ def test_shadow_intervals_are_exactly_the_ratio_test():
         lit = mean >= 25.0
         q = value / np.maximum(mean, 1.0)
         ok = np.where(lit, (q >= 0.2) & (q <= 0.98), value <= mean + 8.0).all(axis=2)
-        assert np.array_equal(got, ok & lit.any(axis=2)), value
+        assert np.array_equal(got, ok), value
 
 
 def test_zone_pixels_and_strided_squares_read_as_the_dense_test(gmm):
@@ -786,3 +817,25 @@ def test_the_sparse_shadow_test_labels_as_the_dense_one(monkeypatch):
         monkeypatch.setattr(illumination, "_SPARSE_SHADOWS", 0)  # always sparse
         sparse = illumination.label_shadows(fg.copy(), image, bounds)
         assert (dense == 127).sum() > 20 and np.array_equal(dense, sparse)
+
+
+def test_a_ball_at_the_search_squares_edge_is_measured_whole(gmm):
+    """A bounce takes the ball out of the square its last velocity put ahead: where the
+    part inside passes for the ball, it is looked for again around that part, whole."""
+    from pipeline.vision.illumination import GainCompensated
+
+    # (No circle fit: in this clean scene it alone would centre a cut ball from its arc.)
+    params = TrackerParams(kernel=3, search_stride=4, circle_fit=False)
+    tr = BallTracker(GainCompensated(gmm), geometry(), params)
+    ball = (181.3, 121.7)
+    frame = scene(np.random.default_rng(35), ball=ball)
+    tr.model.begin_frame(frame)
+    errors = []
+    for inside in np.arange(0.7, 1.01, 0.05):  # the part of the ball's diameter inside
+        x0 = int(round(ball[0] + RADIUS - inside * 2 * RADIUS))
+        region = steps.snap_region((x0, 60, 120, 120), 4, (H, W))
+        # Predicted further on than a strided find is believed (2 r): the full search decides.
+        found, _, _ = tr._search(frame, region, None, (ball[0] + 3.5 * RADIUS, ball[1]))
+        assert found is not None, inside
+        errors.append(math.dist(found.centroid, ball))
+    assert max(errors) < 0.5, np.round(errors, 2)

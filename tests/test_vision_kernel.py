@@ -56,6 +56,37 @@ def _frames() -> list[np.ndarray]:
     return out
 
 
+@needs_c
+def test_the_c_kernel_tests_a_lit_lamps_shadow_as_the_numpy_path(gmm, monkeypatch):
+    """The lit state's reference is scaled by each frame's inverse gain (the lamp is its own
+    light), which the C kernel reads from the model's lamp_gain: the same labels as numpy,
+    and the shadow over the lit lamp a shadow, frame after frame as the gain changes."""
+    from test_tracker import LAMP
+
+    compiled, numpy_path = _pair(gmm, monkeypatch)
+    rng = np.random.default_rng(42)
+    region = (LAMP[1].start - 12, LAMP[0].start - 10, 60, 45)
+    for gain in [(1.22, 0.97, 0.83), (0.85, 1.0, 1.15)]:
+        unlit = _gi(scene(rng), gain).astype(np.float32)
+        # The lamp's light: the lit colour less the unlit one (the darker background state).
+        lamp = np.float32((60, 200, 240)) - np.minimum(*gmm.mixture.mean[:, LAMP[0], LAMP[1]])
+        frame = unlit.copy()
+        frame[LAMP] += lamp  # a lamp's light adds to the GI's, unscaled
+        frame[LAMP] *= 0.55  # the ball's shadow over it
+        frame = np.clip(np.rint(frame), 0, 255).astype(np.uint8)
+        for m in (compiled, numpy_path):
+            m.begin_frame(frame)
+        a = compiled.foreground(frame, region)
+        assert np.array_equal(a, numpy_path.foreground(frame, region)), gain
+        for stride in (2, 4):
+            coarse = (compiled.coarse(stride), numpy_path.coarse(stride))
+            snapped = steps.snap_region(region, stride, (H, W))
+            assert np.array_equal(*(c.region_foreground(frame, snapped) for c in coarse))
+        inside = a[LAMP[0].start - region[1] + 1 : LAMP[0].stop - region[1] - 1,
+                   LAMP[1].start - region[0] + 1 : LAMP[1].stop - region[0] - 1]  # fmt: skip
+        assert np.mean(inside == 127) > 0.9, gain
+
+
 REGIONS = [(0, 0, W, H), (40, 60, 120, 100), (-10, -7, 60, 50), (W - 30, H - 20, 50, 50),
            (300, 20, 40, 30), (8, 4, 1, 1)]  # fmt: skip
 

@@ -16,7 +16,8 @@ ffibuilder.set_source(
     "pipeline.vision._kernel",
     (HERE / "kernel.c").read_text(),
     include_dirs=[str(HERE)],
-    extra_compile_args=["-O3"],
+    # No fused multiply-adds: the float32 results must be numpy's, operation by operation.
+    extra_compile_args=["-O3", "-ffp-contract=off"],
 )
 
 if __name__ == "__main__":

@@ -136,8 +136,9 @@ class GainCompensated:
     ~1.27 in the stages' 2 minutes of play: a lit insert's value then falls ~21% of its
     lamp's part after the gain is divided out). With ``shadows`` a foreground pixel that is
     the background uniformly darkened (every channel's ratio in ``shadow_ratio``, the ratios within
-    ``shadow_spread`` of each other) is labelled 127, as MOG2 labels shadows, and step 2's
-    threshold drops it: the ball's shadow is not the ball. ``coarse(stride)`` gives the
+    ``shadow_spread`` of each other; a lit lamp's state with its lamp part scaled by the
+    frame's inverse gain, :func:`lamp_darkened`) is labelled 127, as MOG2 labels shadows, and
+    step 2's threshold drops it: the ball's shadow is not the ball. ``coarse(stride)`` gives the
     tracker's coarse whole-frame pass the same treatment.
     """
 
@@ -201,18 +202,20 @@ class GainCompensated:
             )
         self.shadows = shadows
         self.shadow_spread = shadow_spread
+        self.shadow_ratio = shadow_ratio
         self._scratch = np.zeros(model.shape, np.uint8)
         self.gain = np.ones(model.shape[2], np.float32)
         self._inverse_gain = np.ones(model.shape[2], np.float32)
         self._inverse = np.diag(self._inverse_gain)
         # The C kernel's copy of the model (None: the numpy path), and the frame's gain as
-        # a look-up table of corrected values, which it reads.
+        # a look-up table of corrected values, which it reads; the lit lamps' shadow test
+        # reads the inverse gain itself (updated in place: the kernel holds its address).
         self.compiled = None
         if kernel.COMPILED and model.shape[2] == 3:
             m = self.model
             self.compiled = kernel.CompiledModel(
                 m.lower, m.upper, m.gap_lower, m.gap_upper, self.shadow_bounds, shadow_spread,
-                _SHADOW_LIT,
+                _SHADOW_LIT, shadow_ratio, _SHADOW_DARK_SLACK,
             )  # fmt: skip
         self._lut = kernel.IDENTITY_LUT
 
@@ -230,6 +233,8 @@ class GainCompensated:
         # float32 throughout: the kernel's look-up table is computed from the same values.
         self._inverse_gain = (1.0 / np.maximum(self.gain, 1e-3)).astype(np.float32)
         self._inverse = np.diag(self._inverse_gain)
+        if self.compiled is not None:
+            self.compiled.lamp_gain[:] = self._inverse_gain
         if self.compiled is not None and self._pixels is None:
             self._lut = kernel.gain_lut(self._inverse_gain)
         self.shift = self._estimate_shift(image) if self.max_shift else (0, 0)
@@ -294,7 +299,8 @@ class GainCompensated:
         fg = self.model.foreground(fixed, region)
         if self.shadows and shadows:
             r = clip_region(region, image.shape)
-            label_shadows(fg, fixed, self.shadow_bounds, self.shadow_spread, origin=(r[0], r[1]))
+            label_shadows(fg, fixed, self.shadow_bounds, self.shadow_spread, (r[0], r[1]),
+                          self.shadow_ratio, inverse_gain=self._inverse_gain)  # fmt: skip
         return fg
 
     def binary(self, image, region, level: int, vote: int, masks) -> np.ndarray | None:
@@ -406,48 +412,60 @@ def _state_means(model) -> list[np.ndarray]:
 
 
 def shadow_bounds(mean, ratio: tuple[float, float] = (0.2, 0.98)) -> list[tuple]:
-    """Per reference colour in ``mean`` (an (H, W, C) array or a list of them: a lamp's
-    states), (reference float32, lower uint8, upper uint8): the interval per pixel and
-    channel that a shadow over it falls in, ``ratio`` times the reference in each well-lit
-    channel and no brighter than it (plus slack) in a dark one, whose ratio is noise. A pixel
-    without a well-lit channel gets an empty interval: nothing tells its shadow from its
-    colour. For integer values this is exactly the ratio test, precomputed once: the shadow
-    test of a crop is then one ``cv2.inRange`` per reference, and only the pixels that pass
-    it need their ratios compared."""
+    """The shadow test's references: per reference colour in ``mean`` (an (H, W, C) array,
+    or a list of them: a lamp's states, unlit first), (reference uint8, lower uint8, upper
+    uint8, extent).
+
+    For the first, lower..upper is the interval per pixel and channel that a shadow over it
+    falls in, ``ratio`` times the reference in each well-lit channel and no brighter than it
+    (plus slack) in a dark one, whose ratio is noise. A pixel without a well-lit channel
+    (the black of a fiducial or of the print) is a shadow wherever it is no brighter: a
+    shadow takes a few grey levels off it, past its narrow interval, and the ball's own
+    parts there are its rim, which the shadow test takes from the table elsewhere too (an
+    empty interval, as before 2026-12-14, left the ball's shadow over a marker's black
+    glued to the ball: 9-11 px off). For integer values this is exactly the ratio test,
+    precomputed once: the shadow test of a crop is then one ``cv2.inRange``, and only the
+    pixels that pass it need their ratios compared.
+
+    A further state (a lamp lit) has no fixed interval (lower and upper are None): its lamp
+    part, the difference from the first, does not scale with the GI as the table does, so
+    :func:`label_shadows` scales it by the frame's inverse gain first (:func:`lamp_darkened`).
+    Its extent is the summed-area table of the pixels where it differs from the first, so a
+    crop with none of them skips it in O(1); the first's extent is None."""
     refs = mean if isinstance(mean, list | tuple) else [mean]
-    out = []
-    for ref in refs:
-        m = np.asarray(ref, np.float32)
-        lit = m >= _SHADOW_LIT
-        lo = np.where(lit, np.ceil(ratio[0] * m), 0.0)
-        hi = np.where(lit, np.floor(ratio[1] * m), np.floor(m + _SHADOW_DARK_SLACK))
-        lo[..., 0] = np.where(lit.any(axis=-1), lo[..., 0], 255.0)  # no lit channel: empty
-        lo8 = np.clip(lo, 0, 255).astype(np.uint8)
-        # uint8 references: a quarter of the bytes to read per pixel; the rounding moves a
-        # ratio by at most 2% (0.5 of a well-lit channel's >= 25 grey levels).
-        m8 = np.clip(np.rint(m), 0, 255).astype(np.uint8)
-        out.append((m8, lo8, np.clip(hi, 0, 255).astype(np.uint8)))
-    return _with_extents(out)
+    m = np.asarray(refs[0], np.float32)
+    lit = m >= _SHADOW_LIT
+    lo = np.where(lit, np.ceil(ratio[0] * m), 0.0)
+    hi = np.where(lit, np.floor(ratio[1] * m), np.floor(m + _SHADOW_DARK_SLACK))
+    lo8 = np.clip(lo, 0, 255).astype(np.uint8)
+    hi8 = np.clip(hi, 0, 255).astype(np.uint8)
+    # uint8 references: a quarter of the bytes to read per pixel; the rounding moves a ratio
+    # by at most 2% (0.5 of a well-lit channel's >= 25 grey levels).
+    return _with_extents([(_to_uint8(m), lo8, hi8)] + [(_to_uint8(r),) for r in refs[1:]])
+
+
+def _to_uint8(a) -> np.ndarray:
+    return np.clip(np.rint(np.asarray(a, np.float32)), 0, 255).astype(np.uint8)
 
 
 def _with_extents(bounds: list[tuple]) -> list[tuple]:
-    """``bounds`` entries (reference, lower, upper) with a 4th: None for the first, and for
-    each further reference the summed-area table of the pixels where it differs from the
-    first (a lamp's other state), so a crop with none of them skips it in O(1)."""
+    """``bounds`` entries (reference, lower, upper) for the first state and (reference,)
+    for further ones, as :func:`shadow_bounds` returns them (with their extents)."""
     first = bounds[0][0]
     out = [(*bounds[0][:3], None)]
-    for m, lo, hi, *_ in bounds[1:]:
+    for m, *_ in bounds[1:]:
         differs = (m != first).any(axis=-1)
         sat = np.zeros((differs.shape[0] + 1, differs.shape[1] + 1), np.int32)
         np.cumsum(np.cumsum(differs, axis=0, dtype=np.int32), axis=1, out=sat[1:, 1:])
-        out.append((m, lo, hi, sat))
+        out.append((m, None, None, sat))
     return out
 
 
 def strided_bounds(bounds: list[tuple], stride: int) -> list[tuple]:
     """:func:`shadow_bounds`' list read at every ``stride``-th pixel."""
     s = np.s_[::stride, ::stride]
-    return _with_extents([tuple(np.ascontiguousarray(a[s]) for a in b[:3]) for b in bounds])
+    first = tuple(np.ascontiguousarray(a[s]) for a in bounds[0][:3])
+    return _with_extents([first] + [(np.ascontiguousarray(b[0][s]),) for b in bounds[1:]])
 
 
 def label_shadows(
@@ -458,20 +476,25 @@ def label_shadows(
     origin: tuple[int, int] = (0, 0),
     ratio: tuple[float, float] = (0.2, 0.98),
     image_origin: tuple[int, int] | None = None,
+    inverse_gain: np.ndarray | None = None,
 ) -> np.ndarray:
     """Relabel 127 the foreground pixels of ``fg`` (in place) where ``image`` is a reference
     uniformly darkened: each well-lit channel's ratio in ``ratio``, all within ``spread`` of
     each other, and no dark channel brighter than its reference.
 
     ``bounds`` is :func:`shadow_bounds`' list, or the reference colours to compute it from
-    (an (H, W, C) array or a list of them, a lamp's states: darkened like any one counts).
-    The references may be whole frames of which ``fg`` is the crop at ``origin`` (x, y);
-    ``image`` too, with ``fg`` at ``image_origin`` in it (default: ``origin``).
+    (an (H, W, C) array or a list of them, a lamp's states, unlit first: darkened like any
+    one counts). ``image`` has the frame's GI gain divided out; ``inverse_gain`` (C,) is
+    that division (default 1), which a lit state's lamp part did not need
+    (:func:`lamp_darkened`). The references may be whole frames of which ``fg`` is the crop
+    at ``origin`` (x, y); ``image`` too, with ``fg`` at ``image_origin`` in it (default:
+    ``origin``).
 
-    The ratio test runs on the whole crop (one ``cv2.inRange`` a reference) or, where under
-    one pixel in ``_SPARSE_SHADOWS`` is foreground (a whole table after its noise is voted
-    away), on the foreground pixels alone; the spread only where the ratios pass (the
-    shadow and the ball's rim, not its bright core). Both give the same labels."""
+    The first state's ratio test runs on the whole crop (one ``cv2.inRange``) or, where
+    under one pixel in ``_SPARSE_SHADOWS`` is foreground (a whole table after its noise is
+    voted away), on the foreground pixels alone; the spread only where the ratios pass (the
+    shadow and the ball's rim, not its bright core). Both give the same labels. A lit state
+    is tested at the pixels left where it differs from the first."""
     if not (isinstance(bounds, list) and bounds and isinstance(bounds[0], tuple)):
         bounds = shadow_bounds(bounds, ratio)
     if not fg.flags.c_contiguous:  # labelled through its flat view below
@@ -480,42 +503,78 @@ def label_shadows(
     x, y = origin
     io = origin if image_origin is None else image_origin
     todo = cv2.compare(fg, 255, cv2.CMP_EQ)
-    sparse = cv2.countNonZero(todo) * _SPARSE_SHADOWS < todo.size
-    if sparse:
+    ref, lo, hi, _ = bounds[0]
+    if cv2.countNonZero(todo) * _SPARSE_SHADOWS < todo.size:
         pts = cv2.findNonZero(todo)
         if pts is None:
             return fg
-        pts = pts.reshape(-1, 2)
-        values = _gather(image, pts, io)
-        left = np.ones(len(pts), bool)  # not yet a shadow
+        xy = pts.reshape(-1, 2)
+        v = _gather(image, xy, io)
+        sel = _within(v, _gather(lo, xy, origin), _gather(hi, xy, origin))
+        xy, v = xy[sel], v[sel]
     else:
-        crop_v = crop(image, (io[0], io[1], w, h))
-    for ref, lo, hi, extent in bounds:
-        if extent is not None:
-            inside = extent[y + h, x + w] - extent[y, x + w] - extent[y + h, x] + extent[y, x]
-            if inside == 0:
-                continue  # no pixel of the crop has this second background state
-        if sparse:
-            sel = np.flatnonzero(
-                left & _within(values, _gather(lo, pts, origin), _gather(hi, pts, origin))
-            )
-            xy, v = pts[sel], values[sel]
-        else:
-            region = (x, y, w, h)
-            cand = cv2.inRange(crop_v, crop(lo, region), crop(hi, region))
-            found = cv2.findNonZero(cv2.bitwise_and(cand, todo, dst=cand))
-            if found is None:
-                continue
-            xy = found.reshape(-1, 2)
-            v = _gather(image, xy, io)
+        region = (x, y, w, h)
+        cand = cv2.inRange(crop(image, (io[0], io[1], w, h)), crop(lo, region), crop(hi, region))
+        found = cv2.findNonZero(cv2.bitwise_and(cand, todo, dst=cand))
+        xy = np.zeros((0, 2), np.int32) if found is None else found.reshape(-1, 2)
+        v = _gather(image, xy, io)
+    if len(xy):
         uniform = _uniform(v, _gather(ref, xy, origin), spread)
         at = (xy[:, 1] * w + xy[:, 0])[uniform]  # fg is a contiguous crop
         fg.reshape(-1)[at] = 127
-        if sparse:
-            left[sel[uniform]] = False
-        else:
-            todo.reshape(-1)[at] = 0
+        todo.reshape(-1)[at] = 0
+    gain = np.ones(image.shape[2], np.float32) if inverse_gain is None else inverse_gain
+    for second, _, _, extent in bounds[1:]:
+        inside = extent[y + h, x + w] - extent[y, x + w] - extent[y + h, x] + extent[y, x]
+        if inside == 0:
+            continue  # no pixel of the crop has this second background state
+        pts = cv2.findNonZero(todo)
+        if pts is None:
+            break
+        xy = pts.reshape(-1, 2)
+        r1, r2 = _gather(ref, xy, origin), _gather(second, xy, origin)
+        differs = (r1 != r2).any(axis=1)
+        xy, r1, r2 = xy[differs], r1[differs], r2[differs]
+        dark = lamp_darkened(_gather(image, xy, io), r1, r2, gain, ratio, spread)
+        at = (xy[:, 1] * w + xy[:, 0])[dark]
+        fg.reshape(-1)[at] = 127
+        todo.reshape(-1)[at] = 0
     return fg
+
+
+def lamp_darkened(
+    v: np.ndarray,
+    unlit: np.ndarray,
+    lit: np.ndarray,
+    inverse_gain: np.ndarray,
+    ratio: tuple[float, float] = (0.2, 0.98),
+    spread: float = 0.12,
+) -> np.ndarray:
+    """Per row of ``v`` (N, C uint8, the GI gain divided out): whether it is a lit lamp's
+    background uniformly darkened (:func:`label_shadows`' test), the lamp's state being its
+    ``unlit`` colour plus its lamp part ``lit - unlit`` (N, C uint8 each) times
+    ``inverse_gain``.
+
+    A lamp is its own light: its part of the value stays as the GI changes, so dividing the
+    GI gain out of the frame scales it by the inverse gain, and a shadow over it, tested
+    against the lit state as fitted, reads as coloured (the GI gain reaches [1.22, 0.97,
+    0.83] in the stages' play: the ratios of one shadow spread 0.72-0.90, against the test's
+    0.12). In float32, operation by operation as the C kernel does it."""
+    g = np.asarray(inverse_gain, np.float32)
+    u = unlit.astype(np.float32)
+    lo_r, hi_r, slack = np.float32(ratio[0]), np.float32(ratio[1]), np.float32(_SHADOW_DARK_SLACK)
+    ok = np.ones(len(v), bool)
+    top = np.zeros(len(v), np.float32)
+    low = np.full(len(v), np.inf, np.float32)
+    for c in range(v.shape[1]):  # column by column, as _uniform
+        e = u[:, c] + (lit[:, c].astype(np.float32) - u[:, c]) * g[c]
+        x = v[:, c].astype(np.float32)
+        on = e >= np.float32(_SHADOW_LIT)
+        ok &= np.where(on, (x >= lo_r * e) & (x <= hi_r * e), x <= e + slack)
+        q = x / np.where(on, e, np.float32(1.0))
+        top = np.where(on, np.maximum(top, q), top)
+        low = np.where(on, np.minimum(low, q), low)
+    return ok & (top - low <= spread)  # (no lit channel: -inf, a dark pixel darkened)
 
 
 def _gather(a: np.ndarray, pts: np.ndarray, origin: tuple[int, int]) -> np.ndarray:
@@ -572,8 +631,8 @@ class _CoarseGain:
         fixed = undo_gain(src, p._inverse)
         fg = self.model.test_crop(fixed, rows, cols)
         if p.shadows:
-            label_shadows(fg, fixed, self.bounds, p.shadow_spread, origin=(cols.start, rows.start),
-                          image_origin=(0, 0))  # fmt: skip
+            label_shadows(fg, fixed, self.bounds, p.shadow_spread, (cols.start, rows.start),
+                          p.shadow_ratio, (0, 0), p._inverse_gain)  # fmt: skip
         return fg
 
     def binary(self, image, region: Region, level: int, vote: int, masks) -> np.ndarray | None:
@@ -602,7 +661,8 @@ class _CoarseGain:
             # The whole table: first drop the isolated pixels (sensor noise, ~4% of them at
             # 2.5 sigma) as step 2's 3x3 vote would, so only objects and shadows are tested.
             fg = cv2.medianBlur(fg, 3)
-            label_shadows(fg, out, self.bounds, p.shadow_spread)
+            label_shadows(fg, out, self.bounds, p.shadow_spread, ratio=p.shadow_ratio,
+                          inverse_gain=p._inverse_gain)  # fmt: skip
         return fg
 
 

@@ -65,12 +65,32 @@ static inline int darkened(const vk_model *m, const uint8_t *ref, const uint8_t 
     return top - low <= m->spread;
 }
 
+/* darkened() for a lit lamp's state: its reference is the unlit state plus the lamp's part
+   times the frame's inverse gain (the lamp is its own light: dividing the GI gain out
+   scales it), so its bounds are computed here, in float32 as illumination.lamp_darkened. */
+static inline int lamp_darkened(const vk_model *m, const uint8_t *unlit, const uint8_t *lit,
+                                const uint8_t c[3]) {
+    float top = 0.0f, low = INFINITY;  /* no lit channel: -inf, a dark pixel darkened */
+    for (int k = 0; k < 3; k++) {
+        float e = (float)unlit[k] + (float)((int)lit[k] - (int)unlit[k]) * m->lamp_gain[k];
+        float v = (float)c[k];
+        if (e >= m->lit) {
+            if (v < m->ratio_lo * e || v > m->ratio_hi * e) return 0;
+            float q = v / e;
+            top = q > top ? q : top;
+            low = q < low ? q : low;
+        } else if (v > e + m->dark_slack) {
+            return 0;
+        }
+    }
+    return top - low <= m->spread;
+}
+
 static inline int is_shadow(const vk_model *m, long cell, const uint8_t c[3]) {
     const uint8_t *r = m->rec + 16 * cell;
     if (darkened(m, r + 7, r + 10, r + 13, c)) return 1;
     if (!(r[6] & VK_SECOND)) return 0;
-    long k = 3 * cell;
-    return darkened(m, m->ref2 + k, m->shadow_lower2 + k, m->shadow_upper2 + k, c);
+    return lamp_darkened(m, r + 7, m->ref2 + 3 * cell, c);
 }
 
 /* Asks for the cache lines of [p, p + n) ahead of their use: the rows of a crop are pages

@@ -12,13 +12,16 @@ typedef struct {
     const uint8_t *rec;
     const uint8_t *gap_lower;     /* (h, w, 3), or NULL: no pixel has a gap */
     const uint8_t *gap_upper;
-    const uint8_t *ref2;          /* the second background state's shadow bounds (h, w, 3) */
-    const uint8_t *shadow_lower2; /* each, or NULL: no pixel has a second state */
-    const uint8_t *shadow_upper2;
+    const uint8_t *ref2;          /* the second background state (a lamp lit), (h, w, 3), or
+                                     NULL: no pixel has one */
+    const float *lamp_gain;       /* [3]: the frame's inverse GI gain, by which a lit lamp's
+                                     part (ref2 - the first state) is scaled; set per frame */
     int h, w;                     /* grid size */
     int shadows;                  /* whether the records hold shadow bounds */
     float spread;                 /* shadow test: the lit channels' ratios within this */
     float lit;                    /* shadow test: channels under this carry no ratio */
+    float ratio_lo, ratio_hi;     /* shadow test: a lit channel's ratio within these */
+    float dark_slack;             /* shadow test: a dark channel at most this brighter */
 } vk_model;
 
 /* Record flags. */

@@ -49,11 +49,24 @@ def _ptr(a: np.ndarray | None):
 class CompiledModel:
     """A background model on a grid of pixels (the frame, every s-th pixel, or a list) for
     the C kernel: per pixel its interval (``lower``/``upper``), optional gap and shadow
-    bounds (:func:`~pipeline.vision.illumination.shadow_bounds`' ``(ref, lo, hi, ...)``
-    entries, one per background state; none: no shadow test). Arrays are (h, w, 3) uint8."""
+    bounds (:func:`~pipeline.vision.illumination.shadow_bounds`' entries: the unlit state's
+    ``(ref, lo, hi, ...)``, a lit lamp's ``(ref, ...)``; none: no shadow test) with the
+    test's ``spread``, ``lit``, ``ratio`` and ``dark_slack``. Arrays are (h, w, 3) uint8.
+    ``lamp_gain`` is the frame's inverse GI gain (float32, 3), which the owner updates in
+    place; a lit lamp's reference is scaled by it."""
 
     def __init__(
-        self, lower, upper, gap_lower=None, gap_upper=None, bounds=(), spread=0.12, lit=25.0
+        self,
+        lower,
+        upper,
+        gap_lower=None,
+        gap_upper=None,
+        bounds=(),
+        spread=0.12,
+        lit=25.0,
+        ratio=(0.2, 0.98),
+        dark_slack=8.0,
+        lamp_gain: np.ndarray | None = None,
     ):
         if not COMPILED:
             raise RuntimeError(
@@ -70,28 +83,35 @@ class CompiledModel:
             gap_lower = np.ascontiguousarray(gap_lower, np.uint8)
             gap_upper = np.ascontiguousarray(gap_upper, np.uint8)
             flags |= np.where((gap_lower <= gap_upper).any(axis=2), _GAP, 0).astype(np.uint8)
-        bounds = [tuple(np.ascontiguousarray(a, np.uint8) for a in b[:3]) for b in bounds][:2]
+        bounds = bounds[:2]
         if bounds:
-            for k, a in enumerate(bounds[0]):
+            for k, a in enumerate(bounds[0][:3]):
                 rec[..., 7 + 3 * k : 10 + 3 * k] = a
-        second = (None, None, None)
+        second = None
         if len(bounds) == 2:
-            differs = (bounds[1][0] != bounds[0][0]).any(axis=2)
+            second = np.ascontiguousarray(bounds[1][0], np.uint8)
+            differs = (second != bounds[0][0]).any(axis=2)
             flags |= np.where(differs, _SECOND, 0).astype(np.uint8)
-            second = bounds[1]
         rec[..., 6] = flags
         self.lower, self.upper, self.gap_lower, self.gap_upper = lower, upper, gap_lower, gap_upper
         self.bounds, self.spread, self.lit = bounds, float(spread), float(lit)
+        self.ratio, self.dark_slack = (float(ratio[0]), float(ratio[1])), float(dark_slack)
+        # The frame's inverse GI gain, for a lit lamp's shadow test: the owner writes it in
+        # place each frame, and the strided and sampled copies share it.
+        self.lamp_gain = np.ones(3, np.float32) if lamp_gain is None else lamp_gain
+        if self.lamp_gain.dtype != np.float32 or self.lamp_gain.shape != (3,):
+            raise ValueError("lamp_gain must be a float32 array of 3 (the inverse gain)")
         self.shape = (h, w, 3)
         self.pixels = None  # (xs, ys) int32 where the grid is a list of pixels (locate)
         m = ffi.new("vk_model *")
         m.rec = _ptr(rec)
-        m.gap_lower, m.gap_upper = _ptr(gap_lower), _ptr(gap_upper)
-        m.ref2, m.shadow_lower2, m.shadow_upper2 = (_ptr(a) for a in second)
+        m.gap_lower, m.gap_upper, m.ref2 = _ptr(gap_lower), _ptr(gap_upper), _ptr(second)
+        m.lamp_gain = ffi.cast("float *", ffi.from_buffer(self.lamp_gain))
         m.h, m.w, m.shadows, m.spread, m.lit = h, w, int(bool(bounds)), spread, lit
+        m.ratio_lo, m.ratio_hi, m.dark_slack = *self.ratio, self.dark_slack
         self._m = m
         # The struct points into these: they live as long as it does.
-        self._arrays = [rec, gap_lower, gap_upper, *second]
+        self._arrays = [rec, gap_lower, gap_upper, second, self.lamp_gain]
 
     def _subset(self, index) -> CompiledModel:
         def take(a):
@@ -102,9 +122,12 @@ class CompiledModel:
             take(self.upper),
             take(self.gap_lower),
             take(self.gap_upper),
-            [tuple(take(a) for a in b) for b in self.bounds],
+            [tuple(take(a) for a in b[:3] if a is not None) for b in self.bounds],
             self.spread,
             self.lit,
+            self.ratio,
+            self.dark_slack,
+            self.lamp_gain,
         )
 
     def coarse(self, stride: int) -> CompiledModel:

@@ -488,6 +488,20 @@ class BallTracker:
             x, y, w, h = extent
             window = _intersect((x - m, y - m, w + 2 * m, h + 2 * m), region)
             ball, others, _ = self._search_full(image, window, fmask, near, allow_merged, new_track)
+            if ball is not None and _cut(ball.box, window, self.shape):
+                # The ball at the square's edge, part of it outside (the square follows the
+                # last velocity; a bounce leaves it): its centroid would be the part's.
+                # Again around it, whole.
+                u, v = ball.centroid
+                k = int(math.ceil(2 * self.radius)) + self.p.kernel
+                box = (int(u) - k, int(v) - k, 2 * k + 1, 2 * k + 1)
+                whole = steps.clip_region(box, self.shape)
+                again, near_others, _ = self._search_full(
+                    image, whole, fmask, ball.centroid, allow_merged, new_track
+                )
+                if again is not None:
+                    others = [b for b in others if not _overlaps(b.box, whole)] + near_others
+                    ball = again
             return ball, others, region
         return self._search_full(image, region, fmask, near, allow_merged, new_track)
 
@@ -834,6 +848,18 @@ def _intersect(a: Region, b: Region) -> Region:
     x0, y0 = max(a[0], b[0]), max(a[1], b[1])
     x1, y1 = min(a[0] + a[2], b[0] + b[2]), min(a[1] + a[3], b[1] + b[3])
     return x0, y0, max(x1 - x0, 0), max(y1 - y0, 0)
+
+
+def _cut(box: Region, window: Region, shape: tuple[int, int]) -> bool:
+    """Whether ``box`` reaches an edge of ``window`` that is not the frame's (``shape``)."""
+    x, y, w, h = box
+    wx, wy, ww, wh = window
+    return (
+        (x <= wx and wx > 0)
+        or (y <= wy and wy > 0)
+        or (x + w >= wx + ww and wx + ww < shape[1])
+        or (y + h >= wy + wh and wy + wh < shape[0])
+    )
 
 
 def _overlaps(a: Region, b: Region) -> bool:

@@ -235,8 +235,8 @@ class GainCompensated:
         self._inverse = np.diag(self._inverse_gain)
         if self.compiled is not None:
             self.compiled.lamp_gain[:] = self._inverse_gain
-        if self.compiled is not None and self._pixels is None:
-            self._lut = kernel.gain_lut(self._inverse_gain)
+            if self._pixels is None:
+                self._lut = kernel.gain_lut(self._inverse_gain)
         self.shift = self._estimate_shift(image) if self.max_shift else (0, 0)
 
     def _estimate_shift(self, image: np.ndarray) -> tuple[int, int]:
@@ -422,8 +422,8 @@ def shadow_bounds(mean, ratio: tuple[float, float] = (0.2, 0.98)) -> list[tuple]
     (the black of a fiducial or of the print) is a shadow wherever it is no brighter: a
     shadow takes a few grey levels off it, past its narrow interval, and the ball's own
     parts there are its rim, which the shadow test takes from the table elsewhere too (an
-    empty interval, as before 2026-12-14, left the ball's shadow over a marker's black
-    glued to the ball: 9-11 px off). For integer values this is exactly the ratio test,
+    empty interval there left the ball's shadow over a marker's black glued to the ball,
+    9-11 px off). For integer values this is exactly the ratio test,
     precomputed once: the shadow test of a crop is then one ``cv2.inRange``, and only the
     pixels that pass it need their ratios compared.
 

@@ -492,10 +492,8 @@ class BallTracker:
                 # The ball at the square's edge, part of it outside (the square follows the
                 # last velocity; a bounce leaves it): its centroid would be the part's.
                 # Again around it, whole.
-                u, v = ball.centroid
-                k = int(math.ceil(2 * self.radius)) + self.p.kernel
-                box = (int(u) - k, int(v) - k, 2 * k + 1, 2 * k + 1)
-                whole = steps.clip_region(box, self.shape)
+                side = 2 * (int(math.ceil(2 * self.radius)) + self.p.kernel) + 1
+                whole = steps.search_region(ball.centroid, side, self.shape)
                 again, near_others, _ = self._search_full(
                     image, whole, fmask, ball.centroid, allow_merged, new_track
                 )

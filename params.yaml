@@ -16,6 +16,7 @@ rl:
   budget: small
   playfield: default
   decision_hz: 50
+  modular_decision_hz: 10  # section 3.6: cradling holds a flipper 0.2 s, 2 decisions at 10 Hz
   target: A
   incentive_c: 1.0
   image: {samples: 4000, save_every: 1000, eval_games: 5}

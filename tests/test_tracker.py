@@ -37,11 +37,9 @@ def _bat(pivot, angle_deg, length=70.0, base=11.0, tip=5.0) -> np.ndarray:
 # Left bat: pivot at the bottom-left, rests pointing down-right, raised pointing up-right.
 LEFT_PIVOT, RIGHT_PIVOT = (60.0, 150.0), (60.0, 60.0)
 # Image rows grow downwards: the left bat rests pointing down-right (+25 deg) and rises to
-# point up-right; the right bat mirrors it. (rest polygon, raised polygon) per side.
-BATS = {
-    "left": (_bat(LEFT_PIVOT, 25.0), _bat(LEFT_PIVOT, -20.0)),
-    "right": (_bat(RIGHT_PIVOT, -25.0), _bat(RIGHT_PIVOT, 20.0)),
-}
+# point up-right; the right bat mirrors it. (pivot, rest, raised angle) per side.
+SWINGS = {"left": (LEFT_PIVOT, 25.0, -20.0), "right": (RIGHT_PIVOT, -25.0, 20.0)}
+BATS = {s: (_bat(p, rest), _bat(p, up)) for s, (p, rest, up) in SWINGS.items()}
 # The angles past which each bat counts as up: 10% of the swing, the simulator's rule.
 TRIGGER = {"left": _bat(LEFT_PIVOT, 25.0 - 4.5), "right": _bat(RIGHT_PIVOT, -25.0 + 4.5)}
 
@@ -104,14 +102,22 @@ def gmm(empty_frames) -> GMMBackground:
     return GMMBackground.fit(empty_frames)
 
 
+def swinging(side: str) -> steps.FlipperShape:
+    """The drawn bat of ``side`` as the tracker sees a swinging one (sweep and probe)."""
+    pivot, rest, up = SWINGS[side]
+
+    def centre_at(a, t):
+        return np.asarray(pivot) + np.outer(70.0 * np.asarray(t), (math.cos(a), math.sin(a)))
+
+    return steps.swinging_flipper(side, lambda a: _bat(pivot, math.degrees(a)), centre_at,
+                                  math.radians(rest), math.radians(up), 0.1, (H, W))  # fmt: skip
+
+
 def geometry() -> TrackerGeometry:
     outline = np.array([[5, 5], [W - 5, 5], [W - 5, H - 5], [5, H - 5]], float)
     exclude = [np.array([[W - 40, H - 40], [W - 5, H - 40], [W - 5, H - 5], [W - 40, H - 5]])]
     mask = steps.fixed_mask((H, W), outline, exclude)
-    flippers = [
-        steps.flipper_shape(s, rest, up, TRIGGER[s], (H, W)) for s, (rest, up) in BATS.items()
-    ]
-    return TrackerGeometry((H, W), RADIUS, mask, flippers)
+    return TrackerGeometry((H, W), RADIUS, mask, [swinging(s) for s in BATS])
 
 
 @pytest.fixture
@@ -839,3 +845,48 @@ def test_a_ball_at_the_search_squares_edge_is_measured_whole(gmm):
         assert found is not None, inside
         errors.append(math.dist(found.centroid, ball))
     assert max(errors) < 0.5, np.round(errors, 2)
+
+
+def _bat_mask(poly) -> np.ndarray:
+    inside = np.zeros((H, W), np.uint8)
+    cv2.fillPoly(inside, [np.round(poly).astype(np.int32)], 255)
+    return inside
+
+
+@pytest.mark.parametrize("fraction", [0.2, 0.4, 0.6, 0.8, 1.0])
+def test_the_flipper_mask_reaches_as_far_as_the_bat_has_swung(fraction):
+    pivot, rest, up = SWINGS["left"]
+    shape = swinging("left")
+    bat = _bat_mask(_bat(pivot, rest + fraction * (up - rest)))
+    # What a frame shows beside the rest place: the bat, and stray pixels before it (noise,
+    # the rest place's edge) on every point of one angle.
+    seen = bat.copy()
+    for x, y in shape.probe[shape.probe_angle == shape.probe_angle.min()]:
+        seen[y, x] = 255
+    reach = steps.flipper_reach(seen[shape.probe[:, 1], shape.probe[:, 0]] > 0, shape)
+    mask = steps.flipper_mask((H, W), [shape], {"left": True}, 2, {"left": reach})
+    assert np.mean(mask[bat > 0] == 0) > 0.99  # the bat is covered...
+    full = steps.flipper_mask((H, W), [shape], {"left": True}, 2)
+    # ...and the swing beyond it is open (when there is any), not masked as a whole.
+    beyond = np.count_nonzero((full == 0) & (mask == 255))
+    assert bool(beyond > 500) is (fraction <= 0.6), beyond
+    assert steps.flipper_reach(np.zeros(len(shape.probe), bool), shape) == len(shape.sweep)
+
+
+def test_a_ball_struck_by_a_bat_in_mid_swing_is_found(gmm):
+    """A bat seen half-way up is striking the ball in front of it: masking the bat's whole
+    swing hid most of that ball (8 of the 23 balls the tracking stage missed)."""
+    pivot, rest, up = SWINGS["left"]
+    a = rest + 0.4 * (up - rest)
+    # The ball touches the bat's leading side, 0.7 of its length out.
+    along, off = 49.0, 6.5 + RADIUS + 1.0
+    d, n = np.array([math.cos(math.radians(a)), math.sin(math.radians(a))]), None
+    n = np.array([d[1], -d[0]])  # towards the raised pose (angles decrease)
+    ball = tuple(np.asarray(pivot) + along * d + off * n)
+    frame = scene(np.random.default_rng(5), ball=ball, bats={"left": _bat(pivot, a)})
+    geo = geometry()
+    blind = replace(geo, flippers=[replace(f, probe_angle=f.probe_angle[:0]) for f in geo.flippers])
+    for g, found in ((geo, True), (blind, False)):
+        det = BallTracker(gmm, g, TrackerParams(kernel=3, acquire_stride=2)).track(frame)
+        assert det.flippers_up["left"]
+        assert bool(det.found and math.dist(det.uv, ball) < 1.5) is found, (det.uv, ball)

@@ -123,11 +123,24 @@ def rl_section(root: Path) -> Section | None:
                 "Long games with random targets: the rule-based modular combination "
                 "against the direct agent, at save points of their training.",
             )
+            s.table(
+                ["samples", "modular score", "modular drains", "switches", "direct score",
+                 "direct drains"],
+                [[g["samples"], g["modular"]["score"], g["modular"]["drains"],
+                  g["modular"]["switches"], g["direct"]["score"], g["direct"]["drains"]]
+                 for g in lg],
+                caption=f"Long games of {modular['long_game_s']:.0f} s: score (10 per hit) "
+                "and balls drained (a new one is dropped at once)",
+            )  # fmt: skip
             first = lg[0]
+            hz = modular["params"].get("modular_decision_hz", modular["params"]["decision_hz"])
             s.text(
+                f"Section 3.6's agents decide {hz:g} times a second (rl.modular_decision_hz). "
                 f"At the first compared save point ({first['samples']:,} samples) the modular "
-                f"scheme scored {first['modular']['score']} and the direct agent "
-                f"{first['direct']['score']} (thesis: modular ahead early)."
+                f"scheme scored {first['modular']['score']} and drained "
+                f"{first['modular']['drains']} balls, the direct agent "
+                f"{first['direct']['score']} and {first['direct']['drains']} (thesis: modular "
+                "ahead early)."
             )
     if peer:
         fig = _curve_figure(peer["runs"], "Ours vs Stable-Baselines3 DQN")

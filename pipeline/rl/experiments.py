@@ -40,6 +40,11 @@ class RLParams(BaseModel):
     budget: Literal["small", "thesis"] = "small"
     playfield: str = "default"
     decision_hz: float = Field(50.0, gt=0)
+    # Section 3.6's agents (cradle, shoot, direct, and their long games) decide at this rate.
+    # Cradling needs a flipper held CRADLE_HOLD_S = 0.2 s: 10 held decisions in a row at
+    # 50 Hz, which epsilon-greedy exploration never strings together (the thesis budget at
+    # 50 Hz: the cradle agent's return was 0 at all 20 save points); at 10 Hz it is 2.
+    modular_decision_hz: float = Field(10.0, gt=0)
     target: str = "A"  # the one scoring target of section 3.3
     incentive_c: float = 1.0  # C of eqs 3.7 and 3.8
     image: RunSize
@@ -50,7 +55,9 @@ class RLParams(BaseModel):
 
 
 def config(p: RLParams, size: RunSize, obs: str, task: str, **env: Any) -> DQNConfig:
-    """The DQN configuration of one run: the budget's preset with this run's env."""
+    """The DQN configuration of one run: the budget's preset with this run's env.
+
+    ``env`` may override ``decision_hz`` (default ``p.decision_hz``)."""
     env_kwargs = {"obs": obs, "task": task, "playfield": p.playfield,
                   "decision_hz": p.decision_hz, **env}  # fmt: skip
     if p.budget == "thesis":
@@ -110,7 +117,7 @@ def modular_vs_direct(p: RLParams, checkpoints: Path | None = None) -> dict:
     the rule-based modular combination against the direct agent in long games."""
     runs, nets = [], {}
     for task in ("cradle", "shoot_from_cradle", "direct"):
-        cfg = config(p, p.modular, "features", task)
+        cfg = config(p, p.modular, "features", task, decision_hz=p.modular_decision_hz)
         record, kept, _ = _run(cfg, task, checkpoints, keep_nets=True)
         runs.append(record)
         nets[task] = kept
@@ -129,8 +136,8 @@ def modular_vs_direct(p: RLParams, checkpoints: Path | None = None) -> dict:
             policies[task] = greedy_policy(load_q_network(bundle))
         seed = p.seed + 10_000 + k
         modular = ModularController(policies["cradle"], policies["shoot_from_cradle"])
-        m = long_game(modular, seconds, seed, p.playfield, p.decision_hz)
-        d = long_game(policies["direct"], seconds, seed, p.playfield, p.decision_hz)
+        m = long_game(modular, seconds, seed, p.playfield, p.modular_decision_hz)
+        d = long_game(policies["direct"], seconds, seed, p.playfield, p.modular_decision_hz)
         comparison.append({"samples": samples, "modular": m, "direct": d})
     return {"runs": runs, "long_games": comparison, "long_game_s": seconds}
 

@@ -49,7 +49,7 @@ def write_debug_frame(folder: Path, index: int, image: np.ndarray, tracker, det,
     cv2.imwrite(str(folder / f"{index:06d}_frame.png"), out)
     if region is not None:
         binary = tracker._binary(image, region)
-        fmask = tracker._flipper_mask(det.flippers_up)
+        fmask = tracker._flipper_mask(det.flippers_up, tracker.reach)
         if fmask is not None:
             steps.apply_mask(binary, fmask, region)
         steps.apply_mask(binary, tracker.dynamic.allowed, region)

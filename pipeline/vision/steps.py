@@ -12,7 +12,8 @@ Masks are uint8, 255 = foreground / allowed, 0 = background / masked, as OpenCV'
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -211,6 +212,16 @@ class FlipperShape:
     up_polygon: np.ndarray  # (N, 2) pixels
     rest_polygon: np.ndarray  # (N, 2) pixels
     sweep: tuple[np.ndarray, ...] = ()  # polygons covering the swing between them
+    # Points on the bat's centre line at the middle angle of each sweep polygon (outside its
+    # rest place), pixels (M, 2), and for each that polygon's index: where the bat is.
+    probe: np.ndarray = field(default_factory=lambda: np.empty((0, 2), np.intp))
+    probe_angle: np.ndarray = field(default_factory=lambda: np.empty(0, np.intp))
+    probe_width: int = 1  # how many of those angles the bat spans
+
+
+# Probe points this far (px) from a bat's rest place at least: its edge reads as foreground
+# once the bat has left it (anti-aliasing, blur, the mask's own grow).
+REST_CLEARANCE = 6.0
 
 
 def flipper_shape(
@@ -220,15 +231,20 @@ def flipper_shape(
     trigger_polygon: np.ndarray,
     shape: tuple[int, int],
     sweep: tuple[np.ndarray, ...] = (),
+    probe: tuple[np.ndarray, np.ndarray, int] | None = None,
 ) -> FlipperShape:
     """The :class:`FlipperShape` of a bat drawn as ``rest_polygon``, ``up_polygon`` and
     ``trigger_polygon`` (at the angle from which it counts as up), pixels (N, 2), in an
     image of ``shape`` (H, W); ``sweep``: polygons that cover the bat's swing between rest
-    and up (masked with them: a bat seen half-way is masked too)."""
+    and up (masked with them: a bat seen half-way is masked too). ``probe``: points on the
+    bat's centre line (M, 2), the index (M,) of the sweep polygon whose middle angle each
+    is at, and how many angles the bat spans; those on or near the rest place (uncovered
+    there whatever the angle) or off the image are dropped."""
     rest = np.asarray(rest_polygon, np.float64).reshape(-1, 2)
     up = np.asarray(up_polygon, np.float64).reshape(-1, 2)
     trigger = np.asarray(trigger_polygon, np.float64).reshape(-1, 2)
-    pts = np.vstack([rest, up])
+    sweep = tuple(np.asarray(p, np.float64).reshape(-1, 2) for p in sweep)
+    pts = np.vstack([rest, up, *sweep])  # the whole swing: its probe points lie in it
     x0, y0 = np.floor(pts.min(axis=0)).astype(int) - 2
     x1, y1 = np.ceil(pts.max(axis=0)).astype(int) + 3
     region = clip_region((x0, y0, x1 - x0, y1 - y0), shape)
@@ -245,8 +261,58 @@ def flipper_shape(
             "(trigger too small for this image size)"
         )
     _, _, bw, bh = cv2.boundingRect(zone)
-    sweep = tuple(np.asarray(p, np.float64).reshape(-1, 2) for p in sweep)
-    return FlipperShape(side, region, zone, area, (bw, bh), up, rest, sweep)
+    probes = {}
+    if probe is not None:
+        pts, angle, width = probe
+        pts = np.asarray(pts, np.float64).reshape(-1, 2)
+        contour = rest.astype(np.float32).reshape(-1, 1, 2)
+        rx, ry, rw, rh = region
+        keep = np.array(
+            [rx <= x < rx + rw - 0.5 and ry <= y < ry + rh - 0.5
+             and cv2.pointPolygonTest(contour, (float(x), float(y)), True) < -REST_CLEARANCE
+             for x, y in pts], bool,
+        )  # fmt: skip
+        probes = dict(
+            probe=np.round(pts[keep]).astype(np.intp),
+            probe_angle=np.asarray(angle, np.intp)[keep],
+            probe_width=int(width),
+        )
+    return FlipperShape(side, region, zone, area, (bw, bh), up, rest, sweep, **probes)
+
+
+# A bat's swing in SWEEP steps (the tip moves a few px from one to the next), probed at
+# each step's middle angle at these fractions of its length from the pivot.
+SWEEP, PROBE_ALONG = 32, (0.6, 0.8, 0.95)
+
+
+def swinging_flipper(
+    side: str,
+    bat_at: Callable[[float], np.ndarray],
+    centre_at: Callable[[float, np.ndarray], np.ndarray],
+    rest: float,
+    up: float,
+    trigger: float,
+    shape: tuple[int, int],
+) -> FlipperShape:
+    """The :class:`FlipperShape` of a bat that swings from angle ``rest`` to ``up`` (rad),
+    counting as up past ``trigger`` of the way: ``bat_at(a)`` is its polygon at angle ``a``
+    and ``centre_at(a, t)`` the points at fractions ``t`` of its length along its centre
+    line, both in pixels; the sweep is the hulls of neighbouring poses, the probe the
+    centre line at the middle angle of each."""
+    poses = [bat_at(a) for a in np.linspace(rest, up, SWEEP + 1)]
+    sweep = [cv2.convexHull(np.vstack(pair).astype(np.float32)).reshape(-1, 2)
+             for pair in zip(poses[:-1], poses[1:], strict=True)]  # fmt: skip
+    angles = rest + (np.arange(SWEEP) + 0.5) / SWEEP * (up - rest)
+    t = np.asarray(PROBE_ALONG, np.float64)
+    pts = np.vstack([centre_at(a, t) for a in angles])
+    index = np.repeat(np.arange(SWEEP), t.size)
+    # How many angles the bat spans: those at which it covers most points when half-way.
+    bat = bat_at(angles[SWEEP // 2]).astype(np.float32).reshape(-1, 1, 2)
+    inside = [cv2.pointPolygonTest(bat, (float(x), float(y)), False) >= 0 for x, y in pts]
+    width = int(np.count_nonzero(2 * np.bincount(index, weights=inside) >= t.size))
+    probe = (pts, index, max(width, 1))
+    at_trigger = bat_at(rest + trigger * (up - rest))
+    return flipper_shape(side, poses[0], poses[-1], at_trigger, shape, sweep, probe)
 
 
 def flipper_zone_is_up(
@@ -276,19 +342,55 @@ def flipper_zone_is_up(
     return box_range[0] * long_side - 2 <= span <= box_range[1] * long_side + 2
 
 
+def flipper_reach(on: np.ndarray, shape: FlipperShape) -> int:
+    """How many of ``shape``'s sweep polygons (from rest) to mask for its bat now, given
+    which of its ``probe`` points are foreground (``on``): all of them when no bat is seen.
+
+    Along the swing only the bat itself reads as foreground (the playfield it has passed is
+    background: the model knows the bat at rest only; its shadow is told apart), so the
+    first run of foreground angles from rest is the bat's near edge, and the bat spans
+    ``probe_width`` angles from there; a ball it is striking touches it beyond. Masking the
+    swing only to the pose past the bat's middle keeps that ball in view (the whole swing
+    hid most of it)."""
+    n = len(shape.sweep)
+    if n == 0 or shape.probe_angle.size == 0:
+        return n
+    points = np.bincount(shape.probe_angle, minlength=n)
+    fg = np.bincount(shape.probe_angle, weights=np.asarray(on, bool), minlength=n)
+    hit = (points > 0) & (2 * fg >= points)  # an angle is occupied when half its points are
+    # The bat: the first run of occupied angles at least half its width (a stray pixel of
+    # noise, or of the uncovered rest place, is no bat).
+    need = max(1, (shape.probe_width + 1) // 2)
+    runs = np.convolve(hit, np.ones(need, int), mode="valid") == need
+    if not runs.any():
+        return n
+    middle = int(np.argmax(runs)) + (shape.probe_width - 1) // 2
+    # Sweep polygon i spans poses i and i + 1, and probe angle i lies between them.
+    return min(n, middle + 1)
+
+
 def flipper_mask(
-    shape: tuple[int, int], shapes: list[FlipperShape], up: dict[str, bool], grow: int = 2
+    shape: tuple[int, int],
+    shapes: list[FlipperShape],
+    up: dict[str, bool],
+    grow: int = 2,
+    reach: dict[str, int] | None = None,
 ) -> np.ndarray | None:
     """Step 8: the full-frame mask (255 allowed) that covers every raised bat, its rest
     place (uncovered playfield, foreground too), its swing between them (a bat on its way
     up or down, seen half-way in the frame a flip starts or ends) and ``grow`` px around
-    them for blur; None when no flipper is up."""
+    them for blur; None when no flipper is up. ``reach`` (side: count, from
+    :func:`flipper_reach`) masks only that many sweep polygons from rest, and the raised
+    bat only when that is all of them."""
     raised = [s for s in shapes if up.get(s.side)]
     if not raised:
         return None
     mask = np.full(shape[:2], 255, np.uint8)
     for s in raised:
-        for poly in (s.up_polygon, s.rest_polygon, *s.sweep):
+        r = len(s.sweep) if reach is None else reach.get(s.side, len(s.sweep))
+        whole = r >= len(s.sweep)
+        polys = (*((s.up_polygon,) if whole else ()), s.rest_polygon, *s.sweep[:r])
+        for poly in polys:
             pts = np.round(poly).astype(np.int32)
             cv2.fillPoly(mask, [pts], 0)
             if grow > 0:

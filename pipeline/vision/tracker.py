@@ -6,7 +6,9 @@ Per frame (steps in :mod:`pipeline.vision.steps`):
     background subtraction and threshold there; foreground of the zone's area and length
     means that flipper is up;
 8   the raised bats, the playfield they uncovered and their swing between (a bat seen
-    half-way up or down) are masked;
+    half-way up or down) are masked; where the ball may be near a raised bat, only as far
+    along its swing as the bat is (its centre line read at 32 angles): a ball the bat is
+    striking stays in view;
 9   the ball is searched for in a square around where it should be (9a) or, when it is lost,
     in the whole frame (9b): a coarse pass over every ``acquire_stride``-th pixel finds the
     candidates, each is then confirmed by the search of 9a in a square around it;
@@ -58,6 +60,7 @@ Range = tuple[float, float]
 # A bat counts as up past this fraction of its swing: the simulator's truth
 # (``FlipperBat.is_up``), so that detected and true states mean the same.
 UP_FRACTION = 0.1
+_MASKS_KEPT = 12  # step 8 masks cached (2.3 MB each at 2048x1140)
 
 
 class TrackerParams(BaseModel):
@@ -167,14 +170,18 @@ def geometry_from_playfield(
         cv2.fillPoly(mask, [np.round(poly).astype(np.int32)], 0)
     flippers = []
     for side, spec in playfield.flippers.items():
+        pivot = np.asarray(spec.pivot, np.float64)
+
+        def bat_at(a: float, spec=spec) -> np.ndarray:
+            return px(flipper_polygon(spec, a))
+
+        def centre_at(a: float, t: np.ndarray, spec=spec, pivot=pivot) -> np.ndarray:
+            return px(pivot + np.outer(t * spec.length, (math.cos(a), math.sin(a))))
+
         rest_a, up_a = math.radians(spec.rest_deg), math.radians(spec.up_deg)
-        trigger = px(flipper_polygon(spec, rest_a + up_fraction * (up_a - rest_a)))
-        # Rest to up in eighths of the swing (the tip moves less than its own width from
-        # one to the next): the hull of each neighbouring pair covers the swing.
-        poses = [px(flipper_polygon(spec, a)) for a in np.linspace(rest_a, up_a, 9)]
-        sweep = [cv2.convexHull(np.vstack(pair).astype(np.float32)).reshape(-1, 2)
-                 for pair in zip(poses[:-1], poses[1:], strict=True)]  # fmt: skip
-        flippers.append(steps.flipper_shape(side, poses[0], poses[-1], trigger, shape, sweep))
+        flippers.append(
+            steps.swinging_flipper(side, bat_at, centre_at, rest_a, up_a, up_fraction, shape)
+        )
     # The radius where the ball usually is: the middle of the table (wide-angle lenses
     # shrink it towards the corners; step 10's ranges absorb that).
     cx, cy = 0.5 * (t.x_min + t.x_max), 0.5 * (t.y_min + t.y_max)
@@ -369,7 +376,9 @@ class BallTracker:
             self._grid = None  # no strided pass: the square at full resolution
         else:
             self._grid = self._coarse if g == s else _Coarse(model, geometry.fixed_mask, g)
-        self._flipper_masks: dict[tuple[str, ...], np.ndarray | None] = {}
+        # Step 8's masks by the raised bats and their reach: the bats held up (the whole
+        # swing) kept; those of bats seen in mid-swing (a frame or two each) a few.
+        self._flipper_masks: dict[tuple, np.ndarray | None] = {}
         # Steps 1-7 read only the pixels of each flipper's zone (a few hundred).
         self._zones = []
         for shape in geometry.flippers:
@@ -380,6 +389,7 @@ class BallTracker:
             xs, ys, along = xs[order], ys[order], along[order]
             sampler = model.sampler(xs, ys) if hasattr(model, "sampler") else None
             self._zones.append((shape, xs, ys, along, sampler))
+        self.reach: dict[str, int] = {}  # per raised bat, the sweep polygons it covers
         self.debug_dir = Path(debug_dir) if debug_dir is not None else None
         if self.debug_dir is not None:
             self.debug_dir.mkdir(parents=True, exist_ok=True)
@@ -402,13 +412,20 @@ class BallTracker:
     def radius(self) -> float:
         return self.geo.ball_radius_px
 
-    def _flipper_mask(self, up: dict[str, bool]) -> np.ndarray | None:
-        key = tuple(sorted(side for side, u in up.items() if u))
-        if key not in self._flipper_masks:  # at most four: cached
-            self._flipper_masks[key] = steps.flipper_mask(
-                self.shape, self.geo.flippers, up, self.p.flipper_grow
+    def _flipper_mask(self, up: dict[str, bool], reach: dict[str, int] | None = None):
+        """Step 8's mask for the bats ``up`` reaching ``reach`` (default: their swings)."""
+        full = {s.side: len(s.sweep) for s in self.geo.flippers}
+        reach = {**full, **(reach or {})}
+        key = tuple(sorted((side, reach[side]) for side, u in up.items() if u))
+        masks = self._flipper_masks
+        if key not in masks:
+            if len(masks) >= _MASKS_KEPT:  # drop the oldest mid-swing one
+                old = next((k for k in masks if any(r < full[s] for s, r in k)), None)
+                masks.pop(old if old is not None else next(iter(masks)))
+            masks[key] = steps.flipper_mask(
+                self.shape, self.geo.flippers, up, self.p.flipper_grow, reach
             )
-        return self._flipper_masks[key]
+        return masks[key]
 
     # --- the pipeline --------------------------------------------------------------------
     def _binary(self, image: np.ndarray, region: Region, fmask=None) -> np.ndarray:
@@ -441,6 +458,21 @@ class BallTracker:
                 along[on], shape, self.p.flipper_area, self.p.flipper_box
             )
         return up
+
+    def _reach(self, image: np.ndarray, up: dict[str, bool], region: Region | None):
+        """Step 8's extent: how far along its swing each raised bat whose place ``region``
+        (None: the whole frame) overlaps has come, read from the shadow-tested foreground at
+        its probe points (a bat's own shadow beside it is no bat)."""
+        self.reach = {}
+        for shape in self.geo.flippers:
+            if not up.get(shape.side) or shape.probe.size == 0:
+                continue
+            if region is not None and not _overlaps(region, shape.region):
+                continue
+            x, y, _, _ = box = shape.region
+            fg = steps.subtract_background(self.model, image, box)
+            on = fg[shape.probe[:, 1] - y, shape.probe[:, 0] - x] > self.p.threshold
+            self.reach[shape.side] = steps.flipper_reach(on, shape)
 
     def _search(
         self,
@@ -736,7 +768,6 @@ class BallTracker:
             begin(image)
         self.dynamic.expire(self.frame_index)
         up = self.flippers(image)
-        fmask = self._flipper_mask(up)
         ball = None
         others: list[Blob] = []
         region = None
@@ -747,6 +778,9 @@ class BallTracker:
             near = (self.last_uv[0] + vel[0], self.last_uv[1] + vel[1])
             side = self._square(math.hypot(*vel))
             region = steps.search_region(self.last_uv, side, self.shape, vel)
+        self._reach(image, up, region)
+        fmask = self._flipper_mask(up, self.reach)
+        if self.last_uv is not None:
             if region is not None:
                 allow = self.missed == 0 and self.merged_run < self.p.max_merged_frames
                 # After a miss, as in the whole-frame search: only a blob with a round outline.

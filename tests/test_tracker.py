@@ -890,3 +890,18 @@ def test_a_ball_struck_by_a_bat_in_mid_swing_is_found(gmm):
         det = BallTracker(gmm, g, TrackerParams(kernel=3, acquire_stride=2)).track(frame)
         assert det.flippers_up["left"]
         assert bool(det.found and math.dist(det.uv, ball) < 1.5) is found, (det.uv, ball)
+
+
+def test_a_ball_part_out_of_the_frame_is_found_by_its_arc_one_centred_out_is_not(gmm):
+    """The table may run to the image's edge: a ball there is cut by it (3 of the tracking
+    stage's misses, and a false find elsewhere after the cut ball was masked as clutter)."""
+    geo = replace(geometry(), fixed_mask=np.full((H, W), 255, np.uint8))
+    tr = BallTracker(gmm, geo, TrackerParams(kernel=3, acquire_stride=2))
+    rng = np.random.default_rng(21)
+    for u in (340.0, 352.0, 364.0, 376.0, 388.0):
+        assert tr.track(scene(rng, ball=(u, 120.0))).found
+    ball = (W - 1.0, 121.0)  # its centre a pixel in: nearly half of it out of the frame
+    det = tr.track(scene(rng, ball=ball))
+    assert det.found and math.dist(det.uv, ball) < 1.0, det
+    det = tr.track(scene(rng, ball=(W + 3.0, 122.0)))  # its centre out: not visible
+    assert not det.found, det

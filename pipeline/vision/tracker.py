@@ -51,6 +51,7 @@ import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from pipeline.camera import sphere
 from pipeline.camera.frame import Frame
 from pipeline.vision import steps
 from pipeline.vision.background import FrameError, _check_frame
@@ -338,9 +339,11 @@ class BallTracker:
     ``model`` is the background (GMM, averaging, or the MOG2 peer), ``geometry`` where the
     table, bats and ball are in the image, ``mapping`` (optional) maps the ball's pixel
     centroid to the playfield frame: give the mapping onto the plane of the ball's centre
-    (``PlayfieldMapping.at_height(ball radius)``), not the playfield's. With ``debug_dir``
-    every frame is also written there annotated (the thesis' GUI mode), with its
-    search-region mask.
+    (``PlayfieldMapping.at_height(ball radius)``), not the playfield's. With it and
+    ``ball_radius_m`` the reported centre is that of the ball (the image of its centre),
+    not its silhouette's, which lies further out off the optical axis
+    (:mod:`pipeline.camera.sphere`). With ``debug_dir`` every frame is also written there
+    annotated (the thesis' GUI mode), with its search-region mask.
     """
 
     def __init__(
@@ -350,8 +353,10 @@ class BallTracker:
         params: TrackerParams | None = None,
         mapping=None,
         debug_dir: str | Path | None = None,
+        ball_radius_m: float | None = None,
     ):
         self.model = model
+        self.ball_radius_m = ball_radius_m
         self.geo = geometry
         self.p = params or TrackerParams()
         self.mapping = mapping
@@ -390,6 +395,7 @@ class BallTracker:
             sampler = model.sampler(xs, ys) if hasattr(model, "sampler") else None
             self._zones.append((shape, xs, ys, along, sampler))
         self.reach: dict[str, int] = {}  # per raised bat, the sweep polygons it covers
+        self._edge: np.ndarray | None = None  # see _frame_edge
         self.debug_dir = Path(debug_dir) if debug_dir is not None else None
         if self.debug_dir is not None:
             self.debug_dir.mkdir(parents=True, exist_ok=True)
@@ -651,10 +657,31 @@ class BallTracker:
                 blobs = [b for b in blobs if not _overlaps(b.box, merged.box)]
                 ball = merged
                 self._merged = True
+        if ball is None and near is not None and p.circle_fit and _at_edge(region, self.shape):
+            # The ball part out of the frame (the table may run to the image's edge): the
+            # part in it has the ball's outline along its inner side. Its centre must be in
+            # the frame, as the truth's "visible" asks (off it the Kalman filter predicts).
+            edge = self._frame_edge()
+            ball = steps.ball_from_arc(
+                blobs, self.radius, near, tol, edge if fmask is None else cv2.min(fmask, edge)
+            )
+            u, v = ball.centroid if ball is not None else (-1.0, -1.0)
+            if not (0 <= u < self.shape[1] and 0 <= v < self.shape[0]):
+                ball = None
+            self._merged = ball is not None
         if new_track and ball is not None and not self._merged and not self._round(ball, fitted):
             ball = None  # an insert's arrow or triangle, lit, about a ball's size
         others = [b for b in blobs if b is not ball]
         return ball, others, region
+
+    def _frame_edge(self) -> np.ndarray:
+        """A full-frame mask with the frame's outermost pixels masked (made once): where a
+        blob meets the image's edge, the cut is the edge's, not the ball's outline."""
+        if self._edge is None:
+            self._edge = np.full(self.shape, 255, np.uint8)
+            self._edge[[0, -1], :] = 0
+            self._edge[:, [0, -1]] = 0
+        return self._edge
 
     def _round(self, ball: Blob, fitted) -> bool:
         """Whether a new track's ``ball`` looks round: its outline follows a circle (where
@@ -868,8 +895,11 @@ class BallTracker:
             self.velocity_uv = None
         self.last_uv = uv
         self.missed = 0
-        # The playfield point from the still image's pixel; the reported pixel is where the
-        # ball is in this (possibly shaken) frame.
+        # The ball's centre from its silhouette's (the track itself stays in silhouettes,
+        # as it measures them); the playfield point from the still image's pixel; the
+        # reported pixel is where the ball is in this (possibly shaken) frame.
+        if self.mapping is not None and self.ball_radius_m:
+            uv = tuple(sphere.centre_pixels(self.mapping, np.array([uv]), self.ball_radius_m)[0])
         xy = steps.centroid_to_playfield(uv, self.mapping)
         dx, dy = getattr(self.model, "shift", (0, 0))
         return Detection(True, "ball", (uv[0] + dx, uv[1] + dy), xy, up, ball.area, region)
@@ -892,6 +922,12 @@ def _cut(box: Region, window: Region, shape: tuple[int, int]) -> bool:
         or (x + w >= wx + ww and wx + ww < shape[1])
         or (y + h >= wy + wh and wy + wh < shape[0])
     )
+
+
+def _at_edge(region: Region, shape: tuple[int, int]) -> bool:
+    """Whether ``region`` reaches an edge of the frame (``shape``)."""
+    x, y, w, h = region
+    return x <= 0 or y <= 0 or x + w >= shape[1] or y + h >= shape[0]
 
 
 def _overlaps(a: Region, b: Region) -> bool:

@@ -95,22 +95,16 @@ class PlayfieldMapping:
         image edges (parallax). The pose is recovered from the homography and the camera
         matrix: inv(H) = s K [r1 r2 t], and the plane z = h has K [r1 r2 (t + h r3)].
         """
-        r1, r2, r3, t = self.plane_pose()
-        plane_to_ideal = self.camera.camera_matrix @ np.column_stack(
-            [r1, r2, t + float(height) * r3]
-        )
-        return PlayfieldMapping(self.camera, np.linalg.inv(plane_to_ideal), self.fit_rms_m)
-
-    def plane_pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The mapped plane in the camera frame: its x and y axes, its normal (towards the
-        camera: z up) and its origin, (r1, r2, r3, t), from inv(H) = s K [r1 r2 t]."""
-        m = np.linalg.inv(self.camera.camera_matrix) @ self._inverse
+        k = self.camera.camera_matrix
+        m = np.linalg.inv(k) @ self._inverse
         scale = (np.linalg.norm(m[:, 0]) + np.linalg.norm(m[:, 1])) / 2
         if m[2, 2] < 0:  # the playfield lies in front of the camera: t_z > 0
             scale = -scale
         r1, r2, t = m[:, 0] / scale, m[:, 1] / scale, m[:, 2] / scale
         r3 = np.cross(r1, r2)
-        return r1, r2, r3 / np.linalg.norm(r3), t
+        r3 /= np.linalg.norm(r3)
+        plane_to_ideal = k @ np.column_stack([r1, r2, t + float(height) * r3])
+        return PlayfieldMapping(self.camera, np.linalg.inv(plane_to_ideal), self.fit_rms_m)
 
     # -- use ------------------------------------------------------------------------------
 

@@ -97,10 +97,8 @@ def tracker_for(camera, model, params=None, debug_dir=None) -> BallTracker:
     shape = (camera.model.image_height, camera.model.image_width)
     geo = geometry_from_playfield(camera.pf, mapping, shape)
     # The ball's image centre is its centre's, one radius above the playfield (parallax).
-    r = camera.pf.ball.radius
-    return BallTracker(
-        model, geo, params, mapping=mapping.at_height(r), debug_dir=debug_dir, ball_radius_m=r
-    )
+    ball = mapping.at_height(camera.pf.ball.radius)
+    return BallTracker(model, geo, params, mapping=ball, debug_dir=debug_dir)
 
 
 # A ball that has moved less than this in this long has lodged: serve a new one.

@@ -51,7 +51,6 @@ import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from pipeline.camera import sphere
 from pipeline.camera.frame import Frame
 from pipeline.vision import steps
 from pipeline.vision.background import FrameError, _check_frame
@@ -339,11 +338,9 @@ class BallTracker:
     ``model`` is the background (GMM, averaging, or the MOG2 peer), ``geometry`` where the
     table, bats and ball are in the image, ``mapping`` (optional) maps the ball's pixel
     centroid to the playfield frame: give the mapping onto the plane of the ball's centre
-    (``PlayfieldMapping.at_height(ball radius)``), not the playfield's. With it and
-    ``ball_radius_m`` the reported centre is that of the ball (the image of its centre),
-    not its silhouette's, which lies further out off the optical axis
-    (:mod:`pipeline.camera.sphere`). With ``debug_dir`` every frame is also written there
-    annotated (the thesis' GUI mode), with its search-region mask.
+    (``PlayfieldMapping.at_height(ball radius)``), not the playfield's. With ``debug_dir``
+    every frame is also written there annotated (the thesis' GUI mode), with its
+    search-region mask.
     """
 
     def __init__(
@@ -353,10 +350,8 @@ class BallTracker:
         params: TrackerParams | None = None,
         mapping=None,
         debug_dir: str | Path | None = None,
-        ball_radius_m: float | None = None,
     ):
         self.model = model
-        self.ball_radius_m = ball_radius_m
         self.geo = geometry
         self.p = params or TrackerParams()
         self.mapping = mapping
@@ -895,11 +890,8 @@ class BallTracker:
             self.velocity_uv = None
         self.last_uv = uv
         self.missed = 0
-        # The ball's centre from its silhouette's (the track itself stays in silhouettes,
-        # as it measures them); the playfield point from the still image's pixel; the
-        # reported pixel is where the ball is in this (possibly shaken) frame.
-        if self.mapping is not None and self.ball_radius_m:
-            uv = tuple(sphere.centre_pixels(self.mapping, np.array([uv]), self.ball_radius_m)[0])
+        # The playfield point from the still image's pixel; the reported pixel is where the
+        # ball is in this (possibly shaken) frame.
         xy = steps.centroid_to_playfield(uv, self.mapping)
         dx, dy = getattr(self.model, "shift", (0, 0))
         return Detection(True, "ball", (uv[0] + dx, uv[1] + dy), xy, up, ball.area, region)

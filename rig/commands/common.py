@@ -281,8 +281,7 @@ def make_tracker(args, shape, playfield=None, renderer=None):
     try:
         geometry = geometry_from_playfield(pf, mapping, tuple(shape))
         # The ball's image centre is its centre's, one radius above the playfield.
-        r = pf.ball.radius
-        return BallTracker(model, geometry, mapping=mapping.at_height(r), ball_radius_m=r)
+        return BallTracker(model, geometry, mapping=mapping.at_height(pf.ball.radius))
     except ValueError as e:
         raise CommandError(f"tracker: {e}") from e
 

@@ -905,3 +905,18 @@ def test_a_ball_part_out_of_the_frame_is_found_by_its_arc_one_centred_out_is_not
     assert det.found and math.dist(det.uv, ball) < 1.0, det
     det = tr.track(scene(rng, ball=(W + 3.0, 122.0)))  # its centre out: not visible
     assert not det.found, det
+
+
+def test_a_ball_moving_into_a_masked_halo_it_touches_is_found(tracker):
+    """Rule 4(a) masks a lit halo beside the ball; next frame the ball has moved into that
+    box and touches the halo: what the box hid holds the ball's disc merged with the halo
+    (2 of the tracking stage's misses)."""
+    rng = np.random.default_rng(31)
+    halo = (236.0, 120.0, 12)
+    for u in (170.0, 185.0, 200.0):
+        det = tracker.track(scene(rng, ball=(u, 120.0), extra=halo))
+        assert det.found and math.dist(det.uv, (u, 120.0)) < 1.0
+    assert tracker.dynamic.covers((224, 108, 24, 24))  # the halo is masked as clutter
+    ball = (224.0, 121.0)  # into the halo's box, over the halo's edge
+    det = tracker.track(scene(rng, ball=ball, extra=halo))
+    assert det.found and math.dist(det.uv, ball) < 1.5, det

@@ -598,13 +598,19 @@ class BallTracker:
         binary = steps.close_gaps(binary, p.kernel)
         blobs = steps.find_blobs(binary, region, p.min_blob_area)
         ball = steps.pick_ball(blobs, self.radius, near, p.ball_area, p.ball_box)
-        ball_from_hidden = False
+        ball_from_hidden = hidden_merged = False
         hidden = None
         if ball is None and before is not None:
             # Rule 4(b): look for the ball among what the dynamic mask hid.
             hidden = steps.close_gaps(before, p.kernel)
             candidates = steps.find_blobs(hidden, region, p.min_blob_area)
             ball = steps.pick_ball(candidates, self.radius, near, p.ball_area, p.ball_box)
+            if ball is None and allow_merged and p.circle_fit:
+                # The ball moved into a box masked beside it last frame (a lit halo it
+                # touched), and touches that halo still: its disc in what the box hid.
+                tol = max(1.5, p.circle_tol * self.radius)
+                ball = steps.ball_in_merged(hidden, region, candidates, self.radius, near, tol)
+                hidden_merged = ball is not None
             if ball is not None:
                 self.dynamic.remove_at(ball.centroid)
                 blobs = candidates
@@ -621,7 +627,7 @@ class BallTracker:
                 ball = steps.pick_ball(blobs, self.radius, near, p.ball_area, p.ball_box)
         tol = max(1.5, p.circle_tol * self.radius)
         fitted = None
-        if ball is not None and p.refine:
+        if ball is not None and p.refine and not hidden_merged:  # a disc's centre already
             grid = hidden if ball_from_hidden else binary
             uv = steps.refine_centroid(grid, region, ball.centroid, self.radius)
             if p.circle_fit:
@@ -629,8 +635,8 @@ class BallTracker:
                 outline = ball.contour if fmask is None else steps.free_outline(ball, fmask)
                 fitted = steps.fit_circle(outline, uv, self.radius, tol, min_arc=0.3)
             ball = dataclasses.replace(ball, centroid=fitted or uv)
-        self._merged = False
-        if allow_merged and p.circle_fit and (ball is None or fitted is None):
+        self._merged = hidden_merged
+        if allow_merged and p.circle_fit and not hidden_merged and (ball is None or fitted is None):
             # The ball touching a bat, a bumper or a lit halo: in one blob too big for a
             # ball, or cut by the raised bat's mask (a ball rolling over the bat's rest
             # place): look for its disc in the blobs, then without the flipper mask.

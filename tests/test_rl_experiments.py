@@ -76,6 +76,8 @@ def test_modular_controller_hands_over_on_cradle_and_back_on_hit_or_fall():
     m.act(obs, {"cradled": False, "ball": ball}, fall_line=0.25)
     m.act(obs, {"cradled": True, "ball": ball}, fall_line=0.25)
     assert m.mode == "shoot" and calls == ["c", "s"]
+    m.act(obs, {"ball": (0.0, 0.02, 0.0, -0.05)}, fall_line=0.25)  # rolls down the bat
+    assert m.mode == "shoot"  # no shot has gone up and come down yet
     m.act(obs, {"ball": (0.0, 0.5, 0.0, 2.0)}, fall_line=0.25)  # flying up: still shooting
     assert m.mode == "shoot"
     m.act(obs, {"ball": (0.0, 0.2, 0.0, -1.0)}, fall_line=0.25)  # falls back down
@@ -118,3 +120,16 @@ def test_the_cradle_agent_learns_at_ten_decisions_a_second():
     cfg = config(p, size, "features", "cradle", decision_hz=p.modular_decision_hz)
     history = train(cfg).history
     assert history[0]["eval_mean_return"] < 0.3 < history[-1]["eval_mean_return"], history
+
+
+def test_the_shoot_agents_turn_ends_after_its_training_games_length():
+    """A shoot agent that never shoots (it only learned games of 5 s) would hold the ball
+    cradled for the rest of a long game; its turn ends as its games did."""
+    m = ModularController(lambda o: 2, lambda o: 3, max_shoot_steps=3)
+    obs, still = np.zeros(6, np.float32), {"ball": (0.0, 0.02, 0.0, 0.0)}
+    m.act(obs, {"cradled": True, **still}, fall_line=0.25)  # the shoot agent's first
+    for _ in range(2):
+        m.act(obs, still, fall_line=0.25)
+        assert m.mode == "shoot"
+    m.act(obs, still, fall_line=0.25)  # three decisions were its
+    assert m.mode == "cradle" and m.switches == 2

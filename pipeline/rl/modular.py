@@ -2,8 +2,10 @@
 
 The modular scheme chains two agents with a simple rule: the *cradle* agent plays until the
 ball lies cradled on a held-up flipper; then the *shoot* agent takes over and shoots; a hit
-of the target, or the ball falling back down the playfield, hands control back to the cradle
-agent. The direct agent plays alone throughout.
+of the target, or the shot falling back down the playfield (the ball up past the fall line
+and then down through it), hands control back to the cradle agent, as does the end of the
+shoot agent's turn, as long as the games it was trained on. The direct agent plays alone
+throughout.
 
 :func:`long_game` plays one such game for ``seconds`` of simulated time (thesis: 1000 s, 10
 points per hit of the target): a drained ball is dropped again at a random point and a hit
@@ -18,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.sim.env import PinballEnv
+from pipeline.sim.env import DURATION_S, PinballEnv
 
 Policy = Callable[[np.ndarray], int]
 POINTS_PER_HIT = 10  # section 3.6.2: "just 10 points for each successful hit to the target"
@@ -35,6 +37,11 @@ class ModularController:
     shoot: Policy
     mode: str = "cradle"
     switches: int = 0
+    shot_up: bool = False  # in shoot mode: the ball has risen past the fall line
+    # The shoot agent's turn ends after this many decisions (its training games' length):
+    # past it, holding the ball cradled is all it knows. None: no limit.
+    max_shoot_steps: int | None = None
+    shoot_steps: int = 0
 
     def reset(self) -> None:
         self.mode = "cradle"
@@ -45,12 +52,20 @@ class ModularController:
             self._switch("shoot")
         elif self.mode == "shoot":
             _, y, _, vy = info.get("ball", (math.nan,) * 4)
-            if info.get("target_hits") or (vy < 0 and y < fall_line):
+            self.shot_up = self.shot_up or y > fall_line
+            # "The ball falling down the playfield": the shot's, once it went up. A cradled
+            # ball the shoot agent has just taken rolls down its bat, below the line: that
+            # handed it straight back (every decision, at the thesis budget).
+            self.shoot_steps += 1
+            over = self.max_shoot_steps is not None and self.shoot_steps >= self.max_shoot_steps
+            if info.get("target_hits") or over or (self.shot_up and vy < 0 and y < fall_line):
                 self._switch("cradle")
         return (self.cradle if self.mode == "cradle" else self.shoot)(obs)
 
     def _switch(self, mode: str) -> None:
         self.mode = mode
+        self.shot_up = False
+        self.shoot_steps = 0
         self.switches += 1
 
 
@@ -75,6 +90,8 @@ def long_game(
     )
     rng = np.random.default_rng(seed)
     modular = isinstance(agent, ModularController)
+    if modular and agent.max_shoot_steps is None:
+        agent.max_shoot_steps = int(round(DURATION_S["shoot_from_cradle"] * decision_hz))
     fall_line = env.game.pf.flippers["left"].pivot[1] + FALL_LINE_M
     obs, info = env.reset(seed=seed)
     steps = hits = drains = 0

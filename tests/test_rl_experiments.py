@@ -101,11 +101,21 @@ def test_samples_to_reach():
     assert samples_to_reach(h, 0.4) == 200 and samples_to_reach(h, 0.9) is None
 
 
-def test_section_3_6_runs_decide_at_their_own_rate():
+def test_section_3_6_runs_decide_at_their_own_rate(monkeypatch):
+    from pipeline.rl import experiments
+
     p = RLParams.model_validate({**TINY, "decision_hz": 50, "modular_decision_hz": 10})
     assert config(p, p.modular, "features", "cradle").env_kwargs["decision_hz"] == 50
-    cfg = config(p, p.modular, "features", "cradle", decision_hz=p.modular_decision_hz)
-    assert cfg.env_kwargs["decision_hz"] == 10
+    seen = []
+
+    def first_run_only(cfg, *args, **kwargs):
+        seen.append(cfg.env_kwargs["decision_hz"])
+        raise StopIteration  # the rate is all this test wants of the run
+
+    monkeypatch.setattr(experiments, "_run", first_run_only)
+    with pytest.raises(StopIteration):
+        experiments.modular_vs_direct(p)
+    assert seen == [10]
 
 
 @pytest.mark.slow

@@ -52,12 +52,12 @@ class ModularController:
             self._switch("shoot")
         elif self.mode == "shoot":
             _, y, _, vy = info.get("ball", (math.nan,) * 4)
-            self.shot_up = self.shot_up or y > fall_line
+            self.shoot_steps += 1
+            over = self.max_shoot_steps is not None and self.shoot_steps >= self.max_shoot_steps
             # "The ball falling down the playfield": the shot's, once it went up. A cradled
             # ball the shoot agent has just taken rolls down its bat, below the line: that
             # handed it straight back (every decision, at the thesis budget).
-            self.shoot_steps += 1
-            over = self.max_shoot_steps is not None and self.shoot_steps >= self.max_shoot_steps
+            self.shot_up = self.shot_up or y > fall_line
             if info.get("target_hits") or over or (self.shot_up and vy < 0 and y < fall_line):
                 self._switch("cradle")
         return (self.cradle if self.mode == "cradle" else self.shoot)(obs)
@@ -78,7 +78,8 @@ def long_game(
 ) -> dict:
     """Play ``seconds`` of simulated time with random targets and drops; hits x 10 points.
 
-    ``agent`` is a policy (the direct agent) or a :class:`ModularController`.
+    ``agent`` is a policy (the direct agent) or a :class:`ModularController`; one without
+    ``max_shoot_steps`` gets its shoot agent's game length at ``decision_hz``.
     """
     env = PinballEnv(
         playfield=playfield,

@@ -390,6 +390,13 @@ class BallTracker:
             sampler = model.sampler(xs, ys) if hasattr(model, "sampler") else None
             self._zones.append((shape, xs, ys, along, sampler))
         self.reach: dict[str, int] = {}  # per raised bat, the sweep polygons it covers
+        self._full_reach = {f.side: len(f.sweep) for f in geometry.flippers}
+        # Step 8 reads each bat's probe points in their own box (a fifth of the bat's).
+        self._probes = {}
+        for f in geometry.flippers:
+            if f.probe.size:
+                box = cv2.boundingRect(f.probe.astype(np.int32).reshape(-1, 1, 2))
+                self._probes[f.side] = (box, f.probe[:, 0] - box[0], f.probe[:, 1] - box[1])
         self._edge: np.ndarray | None = None  # see _frame_edge
         self.debug_dir = Path(debug_dir) if debug_dir is not None else None
         if self.debug_dir is not None:
@@ -415,7 +422,7 @@ class BallTracker:
 
     def _flipper_mask(self, up: dict[str, bool], reach: dict[str, int] | None = None):
         """Step 8's mask for the bats ``up`` reaching ``reach`` (default: their swings)."""
-        full = {s.side: len(s.sweep) for s in self.geo.flippers}
+        full = self._full_reach
         reach = {**full, **(reach or {})}
         key = tuple(sorted((side, reach[side]) for side, u in up.items() if u))
         masks = self._flipper_masks
@@ -466,13 +473,12 @@ class BallTracker:
         its probe points (a bat's own shadow beside it is no bat)."""
         self.reach = {}
         for shape in self.geo.flippers:
-            if not up.get(shape.side) or shape.probe.size == 0:
+            if not up.get(shape.side) or shape.side not in self._probes:
                 continue
             if region is not None and not _overlaps(region, shape.region):
                 continue
-            x, y, _, _ = box = shape.region
-            fg = steps.subtract_background(self.model, image, box)
-            on = fg[shape.probe[:, 1] - y, shape.probe[:, 0] - x] > self.p.threshold
+            box, xs, ys = self._probes[shape.side]
+            on = steps.subtract_background(self.model, image, box)[ys, xs] > self.p.threshold
             self.reach[shape.side] = steps.flipper_reach(on, shape)
 
     def _search(
@@ -598,6 +604,7 @@ class BallTracker:
         binary = steps.close_gaps(binary, p.kernel)
         blobs = steps.find_blobs(binary, region, p.min_blob_area)
         ball = steps.pick_ball(blobs, self.radius, near, p.ball_area, p.ball_box)
+        tol = max(1.5, p.circle_tol * self.radius)
         ball_from_hidden = hidden_merged = False
         hidden = None
         if ball is None and before is not None:
@@ -608,7 +615,6 @@ class BallTracker:
             if ball is None and allow_merged and p.circle_fit:
                 # The ball moved into a box masked beside it last frame (a lit halo it
                 # touched), and touches that halo still: its disc in what the box hid.
-                tol = max(1.5, p.circle_tol * self.radius)
                 ball = steps.ball_in_merged(hidden, region, candidates, self.radius, near, tol)
                 hidden_merged = ball is not None
             if ball is not None:
@@ -625,7 +631,6 @@ class BallTracker:
                 binary = steps.close_gaps(binary, p.kernel)
                 blobs = steps.find_blobs(binary, region, p.min_blob_area)
                 ball = steps.pick_ball(blobs, self.radius, near, p.ball_area, p.ball_box)
-        tol = max(1.5, p.circle_tol * self.radius)
         fitted = None
         if ball is not None and p.refine and not hidden_merged:  # a disc's centre already
             grid = hidden if ball_from_hidden else binary
@@ -666,8 +671,7 @@ class BallTracker:
             ball = steps.ball_from_arc(
                 blobs, self.radius, near, tol, edge if fmask is None else cv2.min(fmask, edge)
             )
-            u, v = ball.centroid if ball is not None else (-1.0, -1.0)
-            if not (0 <= u < self.shape[1] and 0 <= v < self.shape[0]):
+            if ball is not None and not _inside(ball.centroid, self.shape):
                 ball = None
             self._merged = ball is not None
         if new_track and ball is not None and not self._merged and not self._round(ball, fitted):
@@ -920,6 +924,11 @@ def _cut(box: Region, window: Region, shape: tuple[int, int]) -> bool:
         or (x + w >= wx + ww and wx + ww < shape[1])
         or (y + h >= wy + wh and wy + wh < shape[0])
     )
+
+
+def _inside(uv: tuple[float, float], shape: tuple[int, int]) -> bool:
+    """Whether pixel ``uv`` lies in the frame (``shape``)."""
+    return 0 <= uv[0] < shape[1] and 0 <= uv[1] < shape[0]
 
 
 def _at_edge(region: Region, shape: tuple[int, int]) -> bool:

@@ -314,6 +314,7 @@ stages:
       - camera
     outs:
       - datasets/tracking/frames.parquet
+      - datasets/tracking/rim_bias.json
     metrics:
       - reports/tracking.json:
           cache: false

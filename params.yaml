@@ -228,4 +228,8 @@ tracking:
   mog2: {history: 500, var_threshold: 6.25, learning_rate: -1.0, prime_frames: 100, every: 20,
          threads: 2}
   kalman: {sigma_a: 0.5, sigma_b: 0.0015, gate: 5.0}
+  # The chrome rim's outward centre offset (pipeline/vision/rim_bias.py): measured on
+  # `samples` balls at random places (rolling up to max_speed_mps) before the sequence, then
+  # taken off our tracker's centres (correct: false leaves them and measures nothing).
+  rim_bias: {correct: true, samples: 3000, seed: 31, max_speed_mps: 4.0}
   progress: true

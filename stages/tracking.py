@@ -26,6 +26,7 @@ from pipeline.camera.synthetic import SyntheticCamera, SyntheticCameraParams
 from pipeline.estimation.kalman import KalmanParams
 from pipeline.io import atomic_write, write_json
 from pipeline.params import load_section
+from pipeline.vision import rim_bias
 from pipeline.vision.background import load_background
 from pipeline.vision.evaluate import (
     FRAMES_SCHEMA,
@@ -38,11 +39,13 @@ from pipeline.vision.evaluate import (
 )
 from pipeline.vision.illumination import GainCompensated
 from pipeline.vision.peers import MOG2Background
+from pipeline.vision.rim_bias import RimBias
 from pipeline.vision.tracker import TrackerParams
 from stages._cli import stage_main
 from stages.background import AVERAGING_PATH, MODEL_PATH, BackgroundParams
 
 FRAMES_PATH = Path("datasets/tracking/frames.parquet")
+RIM_BIAS_PATH = Path("datasets/tracking/rim_bias.json")
 SUMMARY_PATH = Path("reports/tracking.json")
 Method = Literal["gmm", "averaging", "mog2"]
 
@@ -64,6 +67,18 @@ class KalmanSection(BaseModel):
     gate: float = Field(5.0, gt=0)
 
 
+class RimBiasSection(BaseModel):
+    """params.yaml ``tracking.rim_bias``: the chrome rim's centre offset, measured on balls at
+    random places before the sequence (``pipeline.vision.rim_bias``) and taken off our
+    tracker's centres (``correct``)."""
+
+    model_config = ConfigDict(extra="forbid")
+    correct: bool = True
+    samples: int = Field(3000, ge=20)
+    seed: int = 31
+    max_speed_mps: float = Field(4.0, ge=0)
+
+
 class TrackingParams(BaseModel):
     """params.yaml ``tracking:``."""
 
@@ -76,6 +91,7 @@ class TrackingParams(BaseModel):
     gi_compensation: bool = True  # our GMM and averaging models: GI gain and shadows
     mog2: MOG2Params = MOG2Params()
     kalman: KalmanSection = KalmanSection()
+    rim_bias: RimBiasSection = RimBiasSection()
     progress: bool = True  # tqdm bar on stderr
 
 
@@ -104,6 +120,7 @@ def run(
     n = int(round(p.duration_s * fps))
     kalman = KalmanParams(sigma_a=p.kalman.sigma_a, sigma_b=p.kalman.sigma_b, gate=p.kalman.gate)
     runs: list[MethodRun] = []
+    rim, rim_stats = None, None
     for name in p.methods:
         if name == "mog2":
             model = MOG2Background(
@@ -120,7 +137,13 @@ def run(
             model = load_background(path)
             if p.gi_compensation:
                 model = GainCompensated(model)
-        runs.append(MethodRun.of(name, tracker_for(camera, model, tp), kalman))
+        if name == "gmm" and p.rim_bias.correct:
+            rb = p.rim_bias
+            rim, rim_stats = rim_bias.measure(
+                camera, model, tp, rb.samples, rb.seed, rb.max_speed_mps, progress=p.progress
+            )
+        bias = rim if name == "gmm" else None  # ours; the peers as they come
+        runs.append(MethodRun.of(name, tracker_for(camera, model, tp, rim_bias=bias), kalman))
     if "mog2" in p.methods:
         _threads_for_mog2(runs, p.mog2.threads)
     timing = {r.name: 0.0 for r in runs}
@@ -149,8 +172,11 @@ def run(
         "wall_s": wall,
         "mog2_every": p.mog2.every,
     }
+    summary["rim_bias"] = {"correct": p.rim_bias.correct, **(rim_stats or {})}
     table = pa.Table.from_pandas(frames, schema=FRAMES_SCHEMA, preserve_index=False)
     atomic_write(root / FRAMES_PATH, lambda tmp: pq.write_table(table, tmp))
+    # Written even when not measured (zero), so the output always exists for dvc.
+    (rim or RimBias((0.0, 0.0), 1.0, (0.0, 0.0))).save(root / RIM_BIAS_PATH)
     write_json(root / SUMMARY_PATH, summary)
     return summary
 
@@ -196,7 +222,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _print(summary: dict) -> None:
     for name, m in summary.items():
-        if name == "sequence":
+        if "detection_rate" not in m:  # the sequence, the rim bias
             continue
         print(
             f"tracking {name}: detection {m['detection_rate']:.2%}, RMS "

@@ -920,3 +920,60 @@ def test_a_ball_moving_into_a_masked_halo_it_touches_is_found(tracker):
     ball = (224.0, 121.0)  # into the halo's box, over the halo's edge
     det = tracker.track(scene(rng, ball=ball, extra=halo))
     assert det.found and math.dist(det.uv, ball) < 1.5, det
+
+
+def _ringed(u: float, v: float, inner: float, outer: float, bridges: int = 3) -> np.ndarray:
+    """A binary with a disc of RADIUS at (u, v) inside a ring from ``inner`` to ``outer``
+    px around it (centred a little off, as a cast shadow is), joined to it at ``bridges``
+    places: what steps 1-4 see of a ball whose shadow over overlapping halos is foreground."""
+    yy, xx = np.mgrid[0:H, 0:W]
+    d = np.hypot(xx - u, yy - v)
+    ring_d = np.hypot(xx - u - 0.8, yy - v - 0.6)
+    out = (d <= RADIUS) | ((ring_d >= inner) & (ring_d <= outer))
+    angle = np.arctan2(yy - v, xx - u)
+    for k in range(bridges):
+        a = 2 * math.pi * k / bridges + 0.4
+        out |= (np.abs(np.angle(np.exp(1j * (angle - a)))) < 0.1) & (d <= inner + 3)
+    return out.astype(np.uint8) * 255
+
+
+def test_the_ball_in_a_ring_of_foreground_is_found_by_the_gaps_edges():
+    region = (0, 0, W, H)
+    ball = (200.4, 119.7)
+    binary = _ringed(*ball, inner=RADIUS + 2.0, outer=RADIUS + 9.0)
+    closed = steps.close_gaps(binary, 5)
+    blobs = steps.find_blobs(closed, region, 4.0)
+    # Step 5 joins the ball to its ring: one blob, not a ball, no disc on its outline.
+    assert len(blobs) == 1 and not steps.is_ball(blobs[0], RADIUS)
+    assert steps.ball_in_merged(closed, region, blobs, RADIUS, (201.0, 120.0), 1.5) is None
+    found = steps.ball_in_ring(binary, region, RADIUS, (203.0, 118.0), 1.5)
+    assert found is not None and math.dist(found.centroid, ball) < 0.5, found
+    # A solid disc of the ring's size holds no ball's edge: none is made up.
+    solid = (np.hypot(*np.mgrid[0:H, 0:W][::-1] - np.array(ball)[:, None, None]) <= 18) * 255
+    assert steps.ball_in_ring(solid.astype(np.uint8), region, RADIUS, ball, 1.5) is None
+
+
+def test_a_tracked_ball_ringed_by_foreground_is_found(tracker, monkeypatch):
+    """The ball's shadow over overlapping lamp halos reads as foreground around it (the
+    tracking stage's misses 5885-5887): the ball stays tracked."""
+
+    def frame(rng, ball, ringed):
+        img = scene(rng, ball=ball)
+        if ringed:  # the ring painted in the extra blob's colour, gaps and bridges kept
+            ring = _ringed(*ball, inner=RADIUS + 3.0, outer=RADIUS + 8.0) > 0
+            ring &= np.hypot(*(np.mgrid[0:H, 0:W][::-1] - np.array(ball)[:, None, None])) > RADIUS
+            img[ring] = (250, 30, 250)
+        return img
+
+    def run(tr):
+        rng = np.random.default_rng(41)
+        for u in (150.0, 165.0, 180.0):
+            assert tr.track(frame(rng, (u, 120.0), False)).found
+        return tr.track(frame(rng, (195.0, 121.0), True))
+
+    det = run(tracker)
+    assert det.found and math.dist(det.uv, (195.0, 121.0)) < 1.5, det
+    monkeypatch.setattr(steps, "ball_in_ring", lambda *a, **k: None)
+    tracker.reset()
+    det = run(tracker)
+    assert not (det.found and math.dist(det.uv, (195.0, 121.0)) < 1.5), det

@@ -11,6 +11,7 @@ import yaml
 
 from pipeline.vision.background import GMMBackground, load_background
 from pipeline.vision.evaluate import FRAMES_SCHEMA, GOALS
+from pipeline.vision.rim_bias import RimBias
 from stages import background as background_stage
 from stages import tracking as tracking_stage
 
@@ -22,6 +23,7 @@ PARAMS = {
         "seed": 4,
         "duration_s": 1.0,
         "mog2": {"every": 2, "prime_frames": 10, "threads": 1},
+        "rim_bias": {"samples": 100},
         "progress": False,
     },
 }
@@ -65,6 +67,14 @@ def test_tracking_stage_writes_frames_in_the_schema_and_a_summary(workdir):
     assert summary["gmm"]["detection_rate"] > 0.7
     gmm = df[df["method"] == "gmm"]
     assert gmm["truth_visible"].mean() > 0.9
+
+
+def test_tracking_stage_measures_the_rim_bias_and_saves_it(workdir):
+    summary = json.loads((workdir / tracking_stage.SUMMARY_PATH).read_text())
+    rim = summary["rim_bias"]
+    assert rim["correct"] and rim["samples"] == 100 and rim["used"] >= 20
+    saved = RimBias.load(workdir / tracking_stage.RIM_BIAS_PATH)
+    assert list(saved.coef) == rim["coef_px"] and list(saved.nadir_uv) == rim["nadir_uv"]
 
 
 def test_bad_params_name_the_key(tmp_path, capsys):

@@ -95,16 +95,31 @@ class PlayfieldMapping:
         image edges (parallax). The pose is recovered from the homography and the camera
         matrix: inv(H) = s K [r1 r2 t], and the plane z = h has K [r1 r2 (t + h r3)].
         """
+        r1, r2, r3, t = self._pose()
         k = self.camera.camera_matrix
-        m = np.linalg.inv(k) @ self._inverse
+        plane_to_ideal = k @ np.column_stack([r1, r2, t + float(height) * r3])
+        return PlayfieldMapping(self.camera, np.linalg.inv(plane_to_ideal), self.fit_rms_m)
+
+    def nadir(self) -> tuple[float, float]:
+        """The playfield point straight below the camera's centre (x, y metres).
+
+        Seen from there a ball is seen from straight above; elsewhere from the side, which
+        the tracker's centre correction (``pipeline.vision.rim_bias``) grows with.
+        """
+        r1, r2, r3, t = self._pose()
+        centre = -np.column_stack([r1, r2, r3]).T @ t  # the camera in playfield coordinates
+        return float(centre[0]), float(centre[1])
+
+    def _pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(r1, r2, r3, t) of the plane's pose, from the homography and the camera matrix:
+        inv(H) = s K [r1 r2 t] (r3 = r1 x r2, towards the camera)."""
+        m = np.linalg.inv(self.camera.camera_matrix) @ self._inverse
         scale = (np.linalg.norm(m[:, 0]) + np.linalg.norm(m[:, 1])) / 2
         if m[2, 2] < 0:  # the playfield lies in front of the camera: t_z > 0
             scale = -scale
         r1, r2, t = m[:, 0] / scale, m[:, 1] / scale, m[:, 2] / scale
         r3 = np.cross(r1, r2)
-        r3 /= np.linalg.norm(r3)
-        plane_to_ideal = k @ np.column_stack([r1, r2, t + float(height) * r3])
-        return PlayfieldMapping(self.camera, np.linalg.inv(plane_to_ideal), self.fit_rms_m)
+        return r1, r2, r3 / np.linalg.norm(r3), t
 
     # -- use ------------------------------------------------------------------------------
 

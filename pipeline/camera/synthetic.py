@@ -20,6 +20,7 @@ import math
 import os
 import time
 from collections import OrderedDict
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -510,20 +511,52 @@ class SyntheticCamera:
         if period_s is not None and not period_s > 0:
             raise ValueError(f"period_s = {period_s}: give a time > 0 between frames")
         rng = np.random.default_rng(self.seed if seed is None else seed)
-        saved = self._noise_rng
-        self._noise_rng = np.random.default_rng(rng.integers(2**63))
+        noise_seed = int(rng.integers(2**63))
         start = float(rng.uniform(0, 60))
-        rest = {s: math.radians(self.pf.flippers[s].rest_deg) for s in SIDES}
+        rest = self._rest_angles()
         frames = []
-        try:
+        with self.noise_stream(noise_seed):
             for k in range(n):
                 t = start + (k / self.params.fps if period_s is None else k * float(period_s))
                 image, _ = self._compose(t + self.params.clock_offset_s, rest, None, (0, 0), set())
                 truth = FrameTruth(False, None, None, None, dict.fromkeys(SIDES, False), dict(rest))
                 frames.append(Frame(image, self._t_ns(t), k, truth))
+        return frames
+
+    @contextmanager
+    def noise_stream(self, seed: int):
+        """Frames rendered in this context draw their noise from ``seed``'s stream; the
+        camera's own stream resumes after, as if they had not been taken (a calibration's
+        views then leave the sequence after them as it was)."""
+        saved = self._noise_rng
+        self._noise_rng = np.random.default_rng(seed)
+        try:
+            yield
         finally:
             self._noise_rng = saved
-        return frames
+
+    def ball_frame(self, ball: tuple[float, float, float, float], t: float) -> Frame:
+        """The frame at simulation time ``t`` of the table with the flippers at rest and a
+        ball at ``ball`` = (x, y, vx, vy) (m, m/s: the velocity blurs it), unshaken: a view
+        with exact truth for measuring the tracker at chosen places. Lamps, GI and noise are
+        those of time ``t``; the counter and the shake state are left alone."""
+        rest = self._rest_angles()
+        x, y, vx, vy = (float(c) for c in ball)
+        p = self.params
+        image, uv = self._compose(t + p.clock_offset_s, rest, (x, y, vx, vy), (0, 0), set())
+        visible = 0 <= uv[0] < p.width and 0 <= uv[1] < p.height
+        truth = FrameTruth(
+            ball_visible=visible,
+            ball_xy=(x, y),
+            ball_uv=uv if visible else None,
+            ball_velocity=(vx, vy),
+            flippers_up=dict.fromkeys(SIDES, False),
+            flipper_angles=rest,
+        )
+        return Frame(image, self._t_ns(t), 0, truth)
+
+    def _rest_angles(self) -> dict[str, float]:
+        return {s: math.radians(self.pf.flippers[s].rest_deg) for s in SIDES}
 
     def _t_ns(self, t: float) -> int:
         p = self.params

@@ -60,6 +60,23 @@ def tracking_section(summary: dict, frames: pd.DataFrame) -> Section:
         "a ball radius off.",
         note=True,
     )
+    rim = summary.get("rim_bias") or {}
+    if rim.get("coef_px"):
+        c1, c2 = rim["coef_px"]
+        sec.text(
+            "Our tracker's centres are corrected for the chrome rim's offset: the rim facing "
+            "the camera's nadir mirrors the floor beside the ball and reads as table, so the "
+            "blob's centre lies outward of the ball's. Fitted on "
+            f"{rim['used']} balls at random places before the sequence: "
+            f"b(t) = {c1:.3f} t {c2:+.3f} t^2 px outward, t the distance from the nadir over "
+            f"the focal length; centre RMS on those balls {rim['rms_px']['before']:.3f} px "
+            f"before, {rim['rms_px']['after']:.3f} px after."
+        )
+        if not frames.empty and methods:
+            sec.figure(_radial_figure(frames, methods, rim["nadir_uv"]), (
+                "Radial centre error (outward of the nadir: > 0) against the distance from "
+                "the nadir, per method, mean per 100 px (ours corrected)"
+            ))  # fmt: skip
     if not frames.empty and methods:
         fig, ax = plt.subplots(figsize=(7, 3.6))
         err = frames["error_px"].to_numpy()
@@ -77,3 +94,24 @@ def tracking_section(summary: dict, frames: pd.DataFrame) -> Section:
         ax.legend()
         sec.figure(fig, "Centroid error against the truth, per method (detections only)")
     return sec
+
+
+def _radial_figure(frames: pd.DataFrame, methods: list[str], nadir_uv) -> plt.Figure:
+    """Mean radial error of each method's detections on the ball per 100 px from the nadir."""
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    for m in methods:
+        f = frames[(frames["method"] == m) & frames["found"] & (frames["error_px"] < 10)]
+        if f.empty:
+            continue
+        ru, rv = f["truth_u"] - nadir_uv[0], f["truth_v"] - nadir_uv[1]
+        rho = np.hypot(ru, rv).to_numpy()
+        radial = ((f["det_u"] - f["truth_u"]) * ru + (f["det_v"] - f["truth_v"]) * rv).to_numpy()
+        radial = radial / np.maximum(rho, 1e-9)
+        bins = (rho // 100).astype(int)
+        xs = np.unique(bins)
+        ax.plot(100 * xs + 50, [radial[bins == b].mean() for b in xs], marker="o", label=m)
+    ax.axhline(0.0, color="k", linewidth=0.8)
+    ax.set_xlabel("distance from the nadir, px")
+    ax.set_ylabel("mean radial error, px")
+    ax.legend()
+    return fig

@@ -88,9 +88,10 @@ def make_camera(playfield: str, overrides: dict, seed: int):
     return SyntheticCamera(playfield, params, seed=seed)
 
 
-def tracker_for(camera, model, params=None, debug_dir=None) -> BallTracker:
+def tracker_for(camera, model, params=None, debug_dir=None, rim_bias=None) -> BallTracker:
     """A :class:`BallTracker` for ``camera`` (a ``SyntheticCamera`` or anything with ``pf``
-    and a posed ``model``) on the background ``model``, mapping to the playfield frame."""
+    and a posed ``model``) on the background ``model``, mapping to the playfield frame;
+    ``rim_bias`` (a :class:`~pipeline.vision.rim_bias.RimBias`) corrects its centres."""
     from pipeline.camera.mapping import PlayfieldMapping
 
     mapping = PlayfieldMapping.from_pose(camera.model)
@@ -98,7 +99,7 @@ def tracker_for(camera, model, params=None, debug_dir=None) -> BallTracker:
     geo = geometry_from_playfield(camera.pf, mapping, shape)
     # The ball's image centre is its centre's, one radius above the playfield (parallax).
     ball = mapping.at_height(camera.pf.ball.radius)
-    return BallTracker(model, geo, params, mapping=ball, debug_dir=debug_dir)
+    return BallTracker(model, geo, params, mapping=ball, debug_dir=debug_dir, rim_bias=rim_bias)
 
 
 # A ball that has moved less than this in this long has lodged: serve a new one.

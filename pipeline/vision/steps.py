@@ -647,6 +647,71 @@ def ball_in_merged(
     return min(found, key=lambda b: math.dist(b.centroid, near))
 
 
+def ball_in_ring(
+    binary: np.ndarray,
+    region: Region,
+    radius_px: float,
+    near: tuple[float, float],
+    tol: float,
+    min_arc: float = 0.35,
+    core: float = 0.6,
+    max_starts: int = 4,
+) -> Blob | None:
+    """Step 10 for a ball inside a ring of foreground that step 5 joined to it: its shadow
+    over overlapping lamp halos, which the K = 2 model cannot call shadow (a halo has two
+    states; where two overlap the table has four). Before step 5 the ball's outline is the
+    edge of the thin gaps between it and the ring (the rim mirrors the table). ``binary``
+    is the ``region`` crop before step 5.
+
+    Disc centres are where the distance to the background peaks (at least ``core`` times
+    the radius) within two radii of ``near``; from up to ``max_starts`` of them, nearest
+    first, a circle is fitted to the edges around (outer and hole outlines alike) that have
+    background just outside them, over at least ``min_arc`` of the circumference, and the
+    one the edges follow most is the ball."""
+    h, w = binary.shape
+    padded = cv2.copyMakeBorder(binary, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_5)[1:-1, 1:-1]
+    peaks = (dist >= core * radius_px) & (dist >= cv2.dilate(dist, np.ones((5, 5), np.uint8)))
+    ys, xs = np.nonzero(peaks)
+    us, vs = xs + region[0], ys + region[1]
+    d2 = (us - near[0]) ** 2 + (vs - near[1]) ** 2
+    close = d2 <= (2 * radius_px) ** 2
+    if not close.any():
+        return None
+    order = np.argsort(d2[close], kind="stable")
+    starts = np.column_stack([us[close][order], vs[close][order]]).astype(np.float64)
+    contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE, offset=region[:2])
+    edges = np.concatenate([c.reshape(-1, 2) for c in contours]).astype(np.float64)
+    best, support, tried = None, 0, []
+    for start in starts:
+        if any(math.dist(start, t) < 0.5 * radius_px for t in tried):
+            continue  # the same disc
+        tried.append(start)
+        # The disc's edges: about a radius away, with the gap (background) outside them,
+        # not the ring's inner edges across the gap, which have the ring outside.
+        rel = edges - start
+        d = np.hypot(rel[:, 0], rel[:, 1])
+        near_r = np.abs(d - radius_px) <= 0.5 * radius_px
+        out = np.rint(edges[near_r] + rel[near_r] / d[near_r, None]).astype(np.int64)
+        out -= region[:2]
+        inside = (out[:, 0] >= 0) & (out[:, 0] < w) & (out[:, 1] >= 0) & (out[:, 1] < h)
+        free = ~inside
+        free[inside] = binary[out[inside, 1], out[inside, 0]] == 0
+        fit = _fit_circle(edges[near_r][free], start, radius_px, tol, min_arc=min_arc)
+        if fit is not None and fit[2] > support:
+            best, support = fit[:2], fit[2]
+        if len(tried) >= max_starts:
+            break
+    if best is None:
+        return None
+    # The ball as the disc fitted: its outline a polygon of that circle.
+    centre = (int(round(best[0])), int(round(best[1])))
+    r = int(round(radius_px))
+    outline = cv2.ellipse2Poly(centre, (r, r), 0, 0, 360, 10).reshape(-1, 1, 2)
+    box = (centre[0] - r, centre[1] - r, 2 * r + 1, 2 * r + 1)
+    return Blob(math.pi * radius_px * radius_px, box, best, outline, (2 * radius_px, 2 * radius_px))
+
+
 def box_distance(point: tuple[float, float], box: Region) -> float:
     """The distance from ``point`` to the nearest pixel of ``box`` (0 inside it)."""
     x, y, w, h = box

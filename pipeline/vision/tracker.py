@@ -340,7 +340,8 @@ class BallTracker:
     centroid to the playfield frame: give the mapping onto the plane of the ball's centre
     (``PlayfieldMapping.at_height(ball radius)``), not the playfield's. With ``debug_dir``
     every frame is also written there annotated (the thesis' GUI mode), with its
-    search-region mask.
+    search-region mask. ``rim_bias`` (:class:`~pipeline.vision.rim_bias.RimBias`, optional)
+    takes the chrome rim's outward offset off each reported centre.
     """
 
     def __init__(
@@ -350,8 +351,10 @@ class BallTracker:
         params: TrackerParams | None = None,
         mapping=None,
         debug_dir: str | Path | None = None,
+        rim_bias=None,
     ):
         self.model = model
+        self.rim_bias = rim_bias
         self.geo = geometry
         self.p = params or TrackerParams()
         self.mapping = mapping
@@ -601,6 +604,7 @@ class BallTracker:
         before = binary.copy() if masked else None
         if masked:
             steps.apply_mask(binary, self.dynamic.allowed, region)
+        unclosed = binary  # step 5 makes a new array: this one stays for the ball in a ring
         binary = steps.close_gaps(binary, p.kernel)
         blobs = steps.find_blobs(binary, region, p.min_blob_area)
         ball = steps.pick_ball(blobs, self.radius, near, p.ball_area, p.ball_box)
@@ -659,6 +663,10 @@ class BallTracker:
                     # The ball over the raised bat's rest place, half of it masked: the
                     # part left still has the ball's outline along its free side.
                     merged = steps.ball_from_arc(blobs, self.radius, near, tol, fmask)
+            if merged is None and near is not None:
+                # The ball's shadow ringed it with foreground (over overlapping halos):
+                # its outline is the edge of the gaps step 5 closed.
+                merged = steps.ball_in_ring(unclosed, region, self.radius, near, tol)
             if merged is not None:
                 blobs = [b for b in blobs if not _overlaps(b.box, merged.box)]
                 ball = merged
@@ -900,6 +908,10 @@ class BallTracker:
             self.velocity_uv = None
         self.last_uv = uv
         self.missed = 0
+        if self.rim_bias is not None:
+            # The blob's centre lies outward of the ball's (its rim mirrors the floor):
+            # reported corrected; searched for where the blob will be (last_uv stays).
+            uv = self.rim_bias.correct(uv)
         # The playfield point from the still image's pixel; the reported pixel is where the
         # ball is in this (possibly shaken) frame.
         xy = steps.centroid_to_playfield(uv, self.mapping)

@@ -208,6 +208,22 @@ def test_a_ball_resting_on_a_held_flipper_is_cradled():
     assert rewards == [0.0] * 9 + [1.0]  # held still for 0.2 s = 10 steps at 50 Hz
 
 
+def test_cradled_ends_when_the_ball_leaves_the_cradle():
+    """The modular controller hands over on ``cradled`` in the direct task's long games: a
+    flag left True after the shot handed the flying ball straight back to the shooter."""
+    env = PinballEnv(task="direct", decision_hz=10)
+    env.reset(seed=0)
+    env.game.cradle("left")
+    env._remember_ball()
+    info = {}
+    for _ in range(3):  # held up, the ball still on the bat: cradled after 0.2 s
+        _, _, _, _, info = env.step(0)
+    assert info["cradled"]
+    env.step(2)  # release: the ball rolls off the lowered bat
+    _, _, _, _, info = env.step(0)  # flip it up the table
+    assert not info["cradled"]
+
+
 def test_cradle_task_charges_0_1_per_flip():
     env = PinballEnv(task="cradle")
     env.reset(seed=0)

@@ -361,7 +361,10 @@ class PinballEnv(gym.Env):
     def _update_cradle(self) -> bool:
         """Accumulate the time the ball has lain still on a held-up bat; True once cradled."""
         if self._cradle_side() is None:
+            # Off the cradle: no longer cradled (the modular controller reads this flag in
+            # the direct task's long games; a stale one handed a flying ball to the shooter).
             self._cradle_s = 0.0
+            self._cradled = False
             return False
         self._cradle_s += 1.0 / self.decision_hz
         # Half a step of slack: 0.2 s at 50 Hz must take 10 steps, not 11 by round-off.

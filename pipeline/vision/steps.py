@@ -624,19 +624,8 @@ def ball_in_merged(
             order = np.argsort((xs + bx - near[0]) ** 2 + (ys + by - near[1]) ** 2)
         else:
             order = np.argsort(-sub[ys, xs])
-        best, support = None, 0
-        tried: list[tuple[float, float]] = []
-        for k in order:
-            start = (float(xs[k] + bx), float(ys[k] + by))
-            if any(math.dist(start, t) < 0.5 * radius_px for t in tried):
-                continue  # the same disc
-            tried.append(start)
-            fit = _fit_circle(b.contour, start, radius_px, tol, min_arc=min_arc)
-            if fit is not None and fit[2] > support:
-                best, support = fit[:2], fit[2]
-            if len(tried) >= max_starts:
-                break
-        uv = best
+        starts = [(float(xs[k] + bx), float(ys[k] + by)) for k in order]
+        uv = _best_circle(starts, lambda _, c=b.contour: c, radius_px, tol, min_arc, max_starts)
         if uv is None:
             continue
         found.append(Blob(expected, b.box, uv, b.contour, (2 * radius_px, 2 * radius_px)))
@@ -645,6 +634,25 @@ def ball_in_merged(
     if near is None:
         return found[0]
     return min(found, key=lambda b: math.dist(b.centroid, near))
+
+
+def _best_circle(starts, points_for, radius_px, tol, min_arc, max_starts):
+    """Of the circles fitted (:func:`_fit_circle`) from up to ``max_starts`` of ``starts``
+    (in their order; one within half a radius of a start tried is the same disc) to the
+    outline points ``points_for(start)``, the centre (u, v) of the one they follow most,
+    or None when none fits."""
+    best, support = None, 0
+    tried: list[tuple[float, float]] = []
+    for start in starts:
+        if any(math.dist(start, t) < 0.5 * radius_px for t in tried):
+            continue  # the same disc
+        tried.append(start)
+        fit = _fit_circle(points_for(start), start, radius_px, tol, min_arc=min_arc)
+        if fit is not None and fit[2] > support:
+            best, support = fit[:2], fit[2]
+        if len(tried) >= max_starts:
+            break
+    return best
 
 
 def ball_in_ring(
@@ -679,14 +687,11 @@ def ball_in_ring(
     if not close.any():
         return None
     order = np.argsort(d2[close], kind="stable")
-    starts = np.column_stack([us[close][order], vs[close][order]]).astype(np.float64)
+    starts = [(float(u), float(v)) for u, v in zip(us[close][order], vs[close][order], strict=True)]
     contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE, offset=region[:2])
     edges = np.concatenate([c.reshape(-1, 2) for c in contours]).astype(np.float64)
-    best, support, tried = None, 0, []
-    for start in starts:
-        if any(math.dist(start, t) < 0.5 * radius_px for t in tried):
-            continue  # the same disc
-        tried.append(start)
+
+    def disc_edges(start: tuple[float, float]) -> np.ndarray:
         # The disc's edges: about a radius away, with the gap (background) outside them,
         # not the ring's inner edges across the gap, which have the ring outside.
         rel = edges - start
@@ -697,11 +702,9 @@ def ball_in_ring(
         inside = (out[:, 0] >= 0) & (out[:, 0] < w) & (out[:, 1] >= 0) & (out[:, 1] < h)
         free = ~inside
         free[inside] = binary[out[inside, 1], out[inside, 0]] == 0
-        fit = _fit_circle(edges[near_r][free], start, radius_px, tol, min_arc=min_arc)
-        if fit is not None and fit[2] > support:
-            best, support = fit[:2], fit[2]
-        if len(tried) >= max_starts:
-            break
+        return edges[near_r][free]
+
+    best = _best_circle(starts, disc_edges, radius_px, tol, min_arc, max_starts)
     if best is None:
         return None
     # The ball as the disc fitted: its outline a polygon of that circle.

@@ -96,6 +96,15 @@ def test_long_game_counts_ten_points_per_hit_and_is_deterministic():
     assert a["score"] == 10 * a["hits"] and a["seconds"] == 5.0
 
 
+def test_long_game_counts_the_time_the_ball_is_held_on_a_raised_bat():
+    def always(action):
+        return lambda obs: action
+
+    held = long_game(always(3), 20.0, seed=4, decision_hz=10)  # both bats up throughout
+    assert held["held_s"] > 10.0 and held["shoot_s"] == 0.0
+    assert long_game(always(2), 20.0, seed=4, decision_hz=10)["held_s"] == 0.0  # both down
+
+
 def test_samples_to_reach():
     h = [{"samples": 100, "eval_hit_rate": 0.1}, {"samples": 200, "eval_hit_rate": 0.5}]
     assert samples_to_reach(h, 0.4) == 200 and samples_to_reach(h, 0.9) is None

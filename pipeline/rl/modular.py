@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.sim.env import DURATION_S, PinballEnv
+from pipeline.sim.env import CRADLE_SPEED, DURATION_S, PinballEnv
 
 Policy = Callable[[np.ndarray], int]
 POINTS_PER_HIT = 10  # section 3.6.2: "just 10 points for each successful hit to the target"
@@ -79,7 +79,9 @@ def long_game(
     """Play ``seconds`` of simulated time with random targets and drops; hits x 10 points.
 
     ``agent`` is a policy (the direct agent) or a :class:`ModularController`; one without
-    ``max_shoot_steps`` gets its shoot agent's game length at ``decision_hz``.
+    ``max_shoot_steps`` gets its shoot agent's game length at ``decision_hz``. Besides the
+    score: balls drained, the controller's switches, the seconds the ball lay still on a
+    raised bat (``held_s``) and the seconds the shoot agent was in control (``shoot_s``).
     """
     env = PinballEnv(
         playfield=playfield,
@@ -95,15 +97,20 @@ def long_game(
         agent.max_shoot_steps = int(round(DURATION_S["shoot_from_cradle"] * decision_hz))
     fall_line = env.game.pf.flippers["left"].pivot[1] + FALL_LINE_M
     obs, info = env.reset(seed=seed)
-    steps = hits = drains = 0
+    steps = hits = drains = held = shooting = 0
     total = int(round(seconds * decision_hz))
     while steps < total:
         if modular:
             action = agent.act(obs, info, fall_line)
+            shooting += agent.mode == "shoot"
         else:
             action = agent(obs)
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
+        # The ball lying still on a raised bat: kept, not played (a policy from 4-5 s games
+        # may hold it for ever; its score then stays where it is).
+        _, _, vx, vy = info["ball"]
+        held += bool(math.hypot(vx, vy) < CRADLE_SPEED and (obs[4] or obs[5]))
         if info["target_hits"]:
             hits += info["target_hits"]
             env.target = env.targets[rng.integers(len(env.targets))]
@@ -120,4 +127,6 @@ def long_game(
         "score": hits * POINTS_PER_HIT,
         "drains": drains,
         "switches": agent.switches if modular else 0,
+        "held_s": held / decision_hz,  # the ball still on a raised bat
+        "shoot_s": shooting / decision_hz,  # the modular scheme's shoot agent in control
     }

@@ -147,6 +147,7 @@ stages:
       # background stage's model; unused, but declared, with truth_noise
       - stages/_machine.py
       - stages/background.py
+      - stages/tracking.py
       - pipeline/camera
       - pipeline/vision
       - datasets/background/model.npz
@@ -156,6 +157,7 @@ stages:
       - tracker
       - background.seed
       - background.gi_normalise
+      - tracking.rim_bias
     outs:
       - datasets/shots/shots.parquet
       - datasets/shots/tracks.parquet
@@ -258,6 +260,7 @@ stages:
       # background stage's model; unused, but declared, with truth_noise
       - stages/_machine.py
       - stages/background.py
+      - stages/tracking.py
       - pipeline/camera
       - pipeline/vision
       - datasets/background/model.npz
@@ -270,6 +273,7 @@ stages:
       - tracker
       - background.seed
       - background.gi_normalise
+      - tracking.rim_bias
     outs:
       - datasets/evaluation/shots.parquet
     metrics:

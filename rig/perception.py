@@ -113,6 +113,7 @@ def build_tracker_path(
     gi_compensation: bool = False,
     tracker: dict | None = None,
     empty_hz: float = 50.0,
+    rim_bias: dict | None = None,
 ):
     """The synthetic overhead camera of ``playfield`` and a :class:`TrackerPerception` on it:
     the full perception path of the simulator. Returns ``(renderer, perception)``.
@@ -126,8 +127,11 @@ def build_tracker_path(
     fitted to that same camera and seed).
     ``gi_compensation`` puts the per-frame GI gain correction and shadow test in front of
     the model (as the tracking stage does; a model fitted here is then fitted on
-    GI-normalised frames). ``tracker`` sets ``TrackerParams`` fields. Building takes tens of
-    seconds (the lens warp of the art, the per-pixel EM): build once, share between shots.
+    GI-normalised frames). ``tracker`` sets ``TrackerParams`` fields. ``rim_bias`` (keyword
+    arguments of :func:`pipeline.vision.rim_bias.measure`: samples, seed, max_speed_mps)
+    measures the chrome rim's centre offset on this camera and model and corrects the
+    tracker by it, as the tracking stage does. Building takes tens of seconds (the lens warp
+    of the art, the per-pixel EM, the rim bias): build once, share between shots.
     """
     from pipeline.vision.background import AveragingBackground, GMMBackground, load_background
     from pipeline.vision.evaluate import make_camera, tracker_for
@@ -152,7 +156,13 @@ def build_tracker_path(
             ) from None
     if gi_compensation:
         model = GainCompensated(model)
-    bt = tracker_for(renderer, model, TrackerParams.model_validate(tracker or {}))
+    tp = TrackerParams.model_validate(tracker or {})
+    bias = None
+    if rim_bias is not None:
+        from pipeline.vision.rim_bias import measure
+
+        bias, _ = measure(renderer, model, tp, **rim_bias)
+    bt = tracker_for(renderer, model, tp, rim_bias=bias)
     return renderer, TrackerPerception(bt, bt.mapping)
 
 

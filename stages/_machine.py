@@ -3,7 +3,8 @@ that run shots with ``collect.perception: tracker`` (collect, evaluate).
 
 It is the machine the tracking stage measures: the synthetic camera of ``camera:`` with the
 background stage's seed (its lamp patterns and art), the background stage's saved GMM, the
-GI compensation when that model was fitted on GI-normalised frames, and ``tracker:``. The
+GI compensation when that model was fitted on GI-normalised frames, ``tracker:``, and the
+rim-bias correction of ``tracking.rim_bias`` (measured when the path is built). The
 result is a JSON string of :func:`rig.perception.build_tracker_path` keyword arguments:
 hashable and picklable, so each worker process builds the path once
 (:func:`rig.perception.shared_tracker_path`, tens of seconds).
@@ -18,6 +19,7 @@ from pipeline.camera.synthetic import SyntheticCameraParams
 from pipeline.params import load_section
 from pipeline.vision.tracker import TrackerParams
 from stages.background import MODEL_PATH, BackgroundParams
+from stages.tracking import TrackingParams
 
 
 def tracker_machine(params_path: Path, root: Path) -> str:
@@ -32,13 +34,16 @@ def tracker_machine(params_path: Path, root: Path) -> str:
         )
     cam = load_section(params_path, "camera", SyntheticCameraParams)
     tracker = load_section(params_path, "tracker", TrackerParams)
-    return json.dumps(
-        {
-            "seed": bg.seed,
-            "camera": cam.model_dump(mode="json"),
-            "background": str(model),
-            "gi_compensation": bg.gi_normalise,
-            "tracker": tracker.model_dump(mode="json"),
-        },
-        sort_keys=True,
-    )
+    rim = load_section(params_path, "tracking", TrackingParams).rim_bias
+    machine = {
+        "seed": bg.seed,
+        "camera": cam.model_dump(mode="json"),
+        "background": str(model),
+        "gi_compensation": bg.gi_normalise,
+        "tracker": tracker.model_dump(mode="json"),
+    }
+    if rim.correct:  # the tracker as the tracking stage measures it: corrected alike
+        machine["rim_bias"] = {
+            "samples": rim.samples, "seed": rim.seed, "max_speed_mps": rim.max_speed_mps
+        }  # fmt: skip
+    return json.dumps(machine, sort_keys=True)

@@ -223,3 +223,31 @@ def test_the_tracker_path_flips_and_is_recorded(tmp_path):
         # the tracked launch: frames after the flip, measured by the tracker
         flip = float(s.loc[s.shot_id == sid, "flip_time"].iloc[0])
         assert (t[(t.shot_id == sid)].t > flip).sum() >= 5
+
+
+def test_the_tracker_path_is_corrected_for_the_rim_bias_as_the_tracking_stage(tmp_path):
+    """perception: tracker is our tracker as the tracking stage measures it: with the chrome
+    rim's offset measured on its own camera and taken off (tracking.rim_bias)."""
+    import json
+
+    from rig.perception import build_tracker_path
+    from stages._machine import tracker_machine
+    from stages.background import MODEL_PATH
+
+    (tmp_path / MODEL_PATH).parent.mkdir(parents=True)
+    (tmp_path / MODEL_PATH).write_bytes(b"")  # only its presence is checked here
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump({"tracking": {"rim_bias": {"samples": 200, "seed": 5}}}))
+    machine = json.loads(tracker_machine(path, tmp_path))
+    assert machine["rim_bias"] == {"samples": 200, "seed": 5, "max_speed_mps": 4.0}
+    path.write_text(yaml.safe_dump({"tracking": {"rim_bias": {"correct": False}}}))
+    assert "rim_bias" not in json.loads(tracker_machine(path, tmp_path))
+    _, perception = build_tracker_path(
+        "default",
+        50.0,
+        camera=SMALL_CAMERA,
+        empty_frames=8,
+        gi_compensation=True,
+        rim_bias={"samples": 100, "seed": 5},
+    )
+    assert perception.tracker.rim_bias is not None and perception.tracker.rim_bias.coef != (0, 0)

@@ -43,7 +43,5 @@ def tracker_machine(params_path: Path, root: Path) -> str:
         "tracker": tracker.model_dump(mode="json"),
     }
     if rim.correct:  # the tracker as the tracking stage measures it: corrected alike
-        machine["rim_bias"] = {
-            "samples": rim.samples, "seed": rim.seed, "max_speed_mps": rim.max_speed_mps
-        }  # fmt: skip
+        machine["rim_bias"] = rim.measure_kwargs()
     return json.dumps(machine, sort_keys=True)

@@ -39,7 +39,6 @@ from pipeline.vision.evaluate import (
 )
 from pipeline.vision.illumination import GainCompensated
 from pipeline.vision.peers import MOG2Background
-from pipeline.vision.rim_bias import RimBias
 from pipeline.vision.tracker import TrackerParams
 from stages._cli import stage_main
 from stages.background import AVERAGING_PATH, MODEL_PATH, BackgroundParams
@@ -77,6 +76,10 @@ class RimBiasSection(BaseModel):
     samples: int = Field(3000, ge=20)
     seed: int = 31
     max_speed_mps: float = Field(4.0, ge=0)
+
+    def measure_kwargs(self) -> dict:
+        """The keyword arguments of :func:`pipeline.vision.rim_bias.measure`."""
+        return self.model_dump(exclude={"correct"})
 
 
 class TrackingParams(BaseModel):
@@ -138,9 +141,8 @@ def run(
             if p.gi_compensation:
                 model = GainCompensated(model)
         if name == "gmm" and p.rim_bias.correct:
-            rb = p.rim_bias
             rim, rim_stats = rim_bias.measure(
-                camera, model, tp, rb.samples, rb.seed, rb.max_speed_mps, progress=p.progress
+                camera, model, tp, **p.rim_bias.measure_kwargs(), progress=p.progress
             )
         bias = rim if name == "gmm" else None  # ours; the peers as they come
         runs.append(MethodRun.of(name, tracker_for(camera, model, tp, rim_bias=bias), kalman))
@@ -175,8 +177,9 @@ def run(
     summary["rim_bias"] = {"correct": p.rim_bias.correct, **(rim_stats or {})}
     table = pa.Table.from_pandas(frames, schema=FRAMES_SCHEMA, preserve_index=False)
     atomic_write(root / FRAMES_PATH, lambda tmp: pq.write_table(table, tmp))
-    # Written even when not measured (zero), so the output always exists for dvc.
-    (rim or RimBias((0.0, 0.0), 1.0, (0.0, 0.0))).save(root / RIM_BIAS_PATH)
+    # Written even when not measured (no offset), so the output always exists for dvc.
+    rim = rim or rim_bias.for_mapping(runs[0].tracker.mapping, (0.0, 0.0))
+    rim.save(root / RIM_BIAS_PATH)
     write_json(root / SUMMARY_PATH, summary)
     return summary
 

@@ -922,13 +922,19 @@ def test_a_ball_moving_into_a_masked_halo_it_touches_is_found(tracker):
     assert det.found and math.dist(det.uv, ball) < 1.5, det
 
 
+def _distance(u: float, v: float) -> np.ndarray:
+    """Each pixel's distance (H, W) from (u, v)."""
+    yy, xx = np.mgrid[0:H, 0:W]
+    return np.hypot(xx - u, yy - v)
+
+
 def _ringed(u: float, v: float, inner: float, outer: float, bridges: int = 3) -> np.ndarray:
     """A binary with a disc of RADIUS at (u, v) inside a ring from ``inner`` to ``outer``
     px around it (centred a little off, as a cast shadow is), joined to it at ``bridges``
     places: what steps 1-4 see of a ball whose shadow over overlapping halos is foreground."""
     yy, xx = np.mgrid[0:H, 0:W]
-    d = np.hypot(xx - u, yy - v)
-    ring_d = np.hypot(xx - u - 0.8, yy - v - 0.6)
+    d = _distance(u, v)
+    ring_d = _distance(u + 0.8, v + 0.6)
     out = (d <= RADIUS) | ((ring_d >= inner) & (ring_d <= outer))
     angle = np.arctan2(yy - v, xx - u)
     for k in range(bridges):
@@ -949,8 +955,8 @@ def test_the_ball_in_a_ring_of_foreground_is_found_by_the_gaps_edges():
     found = steps.ball_in_ring(binary, region, RADIUS, (203.0, 118.0), 1.5)
     assert found is not None and math.dist(found.centroid, ball) < 0.5, found
     # A solid disc of the ring's size holds no ball's edge: none is made up.
-    solid = (np.hypot(*np.mgrid[0:H, 0:W][::-1] - np.array(ball)[:, None, None]) <= 18) * 255
-    assert steps.ball_in_ring(solid.astype(np.uint8), region, RADIUS, ball, 1.5) is None
+    solid = (_distance(*ball) <= 18).astype(np.uint8) * 255
+    assert steps.ball_in_ring(solid, region, RADIUS, ball, 1.5) is None
 
 
 def test_a_tracked_ball_ringed_by_foreground_is_found(tracker, monkeypatch):
@@ -961,7 +967,7 @@ def test_a_tracked_ball_ringed_by_foreground_is_found(tracker, monkeypatch):
         img = scene(rng, ball=ball)
         if ringed:  # the ring painted in the extra blob's colour, gaps and bridges kept
             ring = _ringed(*ball, inner=RADIUS + 3.0, outer=RADIUS + 8.0) > 0
-            ring &= np.hypot(*(np.mgrid[0:H, 0:W][::-1] - np.array(ball)[:, None, None])) > RADIUS
+            ring &= _distance(*ball) > RADIUS
             img[ring] = (250, 30, 250)
         return img
 

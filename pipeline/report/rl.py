@@ -127,9 +127,9 @@ def rl_section(root: Path) -> Section | None:
                 ["samples", "modular score", "modular drains", "switches", "modular held s",
                  "shoot agent s", "direct score", "direct drains", "direct held s"],
                 [[g["samples"], g["modular"]["score"], g["modular"]["drains"],
-                  g["modular"]["switches"], _held(g["modular"], "held_s"),
-                  _held(g["modular"], "shoot_s"), g["direct"]["score"], g["direct"]["drains"],
-                  _held(g["direct"], "held_s")]
+                  g["modular"]["switches"], f"{g['modular']['held_s']:.0f}",
+                  f"{g['modular']['shoot_s']:.0f}", g["direct"]["score"], g["direct"]["drains"],
+                  f"{g['direct']['held_s']:.0f}"]
                  for g in lg],
                 caption=f"Long games of {modular['long_game_s']:.0f} s: score (10 per hit), "
                 "balls drained (a new one is dropped at once), seconds the ball lay still on a "
@@ -146,15 +146,14 @@ def rl_section(root: Path) -> Section | None:
                 "ahead early)."
             )
             last = lg[-1]
-            if last["modular"].get("held_s") is not None:
-                s.text(
-                    f"At the last save point ({last['samples']:,} samples) the ball lay still "
-                    f"on a raised bat for {last['modular']['held_s']:.0f} of the modular "
-                    f"game's {modular['long_game_s']:.0f} s (the shoot agent in control for "
-                    f"{last['modular']['shoot_s']:.0f} s) and for "
-                    f"{last['direct']['held_s']:.0f} s of the direct agent's: agents trained "
-                    "in 4-5 s games may keep the ball rather than play it."
-                )
+            s.text(
+                f"At the last save point ({last['samples']:,} samples) the ball lay still on a "
+                f"raised bat for {last['modular']['held_s']:.0f} of the modular game's "
+                f"{modular['long_game_s']:.0f} s (the shoot agent in control for "
+                f"{last['modular']['shoot_s']:.0f} s) and for {last['direct']['held_s']:.0f} s "
+                "of the direct agent's: agents trained in 4-5 s games may keep the ball rather "
+                "than play it."
+            )
     if peer:
         fig = _curve_figure(peer["runs"], "Ours vs Stable-Baselines3 DQN")
         s.figure(fig, "Same env, budget, seeds and evaluation games.")
@@ -175,9 +174,3 @@ def rl_section(root: Path) -> Section | None:
             f"{sm['speed_ratio_ours_over_sb3']:.2f}",
         )
     return s
-
-
-def _held(game: dict, key: str) -> str:
-    """A long game's seconds of ``key`` (n/a in results from before it was counted)."""
-    v = game.get(key)
-    return "n/a" if v is None else f"{v:.0f}"

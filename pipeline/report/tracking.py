@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.report.html import Section
+from pipeline.vision.rim_bias import radial_error
 
 _ROWS = [
     # (summary key, label, goal text, format)
@@ -103,10 +104,9 @@ def _radial_figure(frames: pd.DataFrame, methods: list[str], nadir_uv) -> plt.Fi
         f = frames[(frames["method"] == m) & frames["found"] & (frames["error_px"] < 10)]
         if f.empty:
             continue
-        ru, rv = f["truth_u"] - nadir_uv[0], f["truth_v"] - nadir_uv[1]
-        rho = np.hypot(ru, rv).to_numpy()
-        radial = ((f["det_u"] - f["truth_u"]) * ru + (f["det_v"] - f["truth_v"]) * rv).to_numpy()
-        radial = radial / np.maximum(rho, 1e-9)
+        radial, rho = radial_error(
+            f[["truth_u", "truth_v"]].to_numpy(), f[["det_u", "det_v"]].to_numpy(), nadir_uv
+        )
         bins = (rho // 100).astype(int)
         xs = np.unique(bins)
         ax.plot(100 * xs + 50, [radial[bins == b].mean() for b in xs], marker="o", label=m)

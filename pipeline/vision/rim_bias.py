@@ -18,6 +18,7 @@ the angle the ball is seen at). :class:`RimBias` takes it back off each detectio
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -160,15 +161,13 @@ def measure(
             "before measuring the rim bias"
         )
     zero = for_mapping(mapping, (0.0, 0.0))
-    rad = truth_a[ok] - zero.nadir_uv
-    rho = np.hypot(rad[:, 0], rad[:, 1])
-    unit = rad / np.maximum(rho, 1e-9)[:, None]
-    radial = np.einsum("ij,ij->i", err[ok], unit)
+    radial, rho = radial_error(truth_a[ok], det_a[ok], zero.nadir_uv)
     tt = rho / zero.focal_px
     coef, *_ = np.linalg.lstsq(np.column_stack([tt, tt * tt]), radial, rcond=None)
-    bias = for_mapping(mapping, (float(coef[0]), float(coef[1])))
-    fixed = np.array([bias.correct(tuple(d)) for d in det_a[ok]]) - truth_a[ok]
-    after = np.einsum("ij,ij->i", fixed, unit)
+    bias = dataclasses.replace(zero, coef=(float(coef[0]), float(coef[1])))
+    corrected = np.array([bias.correct(tuple(d)) for d in det_a[ok]])
+    fixed = corrected - truth_a[ok]
+    after, _ = radial_error(truth_a[ok], corrected, zero.nadir_uv)
     stats = {
         "samples": len(truth),
         "used": int(ok.sum()),
@@ -179,6 +178,17 @@ def measure(
         "max_t": float(tt.max()),
     }
     return bias, stats
+
+
+def radial_error(truth_uv, detected_uv, nadir_uv) -> tuple[np.ndarray, np.ndarray]:
+    """The component of each detection's error (``detected_uv`` - ``truth_uv``, (N, 2) px)
+    along the line from the nadir out through the truth (outward: > 0), and the truth's
+    distance from the nadir (px): (radial (N,), distance (N,))."""
+    truth = np.asarray(truth_uv, np.float64).reshape(-1, 2)
+    err = np.asarray(detected_uv, np.float64).reshape(-1, 2) - truth
+    out = truth - np.asarray(nadir_uv, np.float64)
+    rho = np.hypot(out[:, 0], out[:, 1])
+    return np.einsum("ij,ij->i", err, out) / np.maximum(rho, 1e-9), rho
 
 
 def _rms(e: np.ndarray) -> float:

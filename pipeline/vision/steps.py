@@ -616,15 +616,9 @@ def ball_in_merged(
         peak = float(sub.max())
         if peak < core[0] * radius_px or (near is None and peak > core[1] * radius_px):
             continue  # (near the expected place, a disc beside a bigger blob counts too)
-        # Disc centres: the distance's local maxima of at least core[0] r; tried nearest to
-        # where the ball should be first (a few), the fit the outline follows most wins.
-        peaks = (sub >= core[0] * radius_px) & (sub >= cv2.dilate(sub, np.ones((5, 5), np.uint8)))
-        ys, xs = np.nonzero(peaks)
-        if near is not None:
-            order = np.argsort((xs + bx - near[0]) ** 2 + (ys + by - near[1]) ** 2)
-        else:
-            order = np.argsort(-sub[ys, xs])
-        starts = [(float(xs[k] + bx), float(ys[k] + by)) for k in order]
+        # Disc centres of at least core[0] r; tried nearest to where the ball should be
+        # first (a few), the fit the outline follows most wins.
+        starts = _disc_starts(sub, bx, by, core[0] * radius_px, near)
         uv = _best_circle(starts, lambda _, c=b.contour: c, radius_px, tol, min_arc, max_starts)
         if uv is None:
             continue
@@ -634,6 +628,19 @@ def ball_in_merged(
     if near is None:
         return found[0]
     return min(found, key=lambda b: math.dist(b.centroid, near))
+
+
+def _disc_starts(
+    dist: np.ndarray, x0: int, y0: int, depth: float, near: tuple[float, float] | None
+) -> list[tuple[float, float]]:
+    """Where discs may be centred: the local maxima of ``dist`` (a crop's distance to the
+    background, its corner at full-frame (``x0``, ``y0``)) at least ``depth`` deep, in
+    full-frame pixels, nearest ``near`` first (without it, deepest first)."""
+    peaks = (dist >= depth) & (dist >= cv2.dilate(dist, np.ones((5, 5), np.uint8)))
+    ys, xs = np.nonzero(peaks)
+    us, vs = xs + x0, ys + y0
+    key = -dist[ys, xs] if near is None else (us - near[0]) ** 2 + (vs - near[1]) ** 2
+    return [(float(us[k]), float(vs[k])) for k in np.argsort(key, kind="stable")]
 
 
 def _best_circle(starts, points_for, radius_px, tol, min_arc, max_starts):
@@ -679,15 +686,10 @@ def ball_in_ring(
     h, w = binary.shape
     padded = cv2.copyMakeBorder(binary, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
     dist = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_5)[1:-1, 1:-1]
-    peaks = (dist >= core * radius_px) & (dist >= cv2.dilate(dist, np.ones((5, 5), np.uint8)))
-    ys, xs = np.nonzero(peaks)
-    us, vs = xs + region[0], ys + region[1]
-    d2 = (us - near[0]) ** 2 + (vs - near[1]) ** 2
-    close = d2 <= (2 * radius_px) ** 2
-    if not close.any():
+    starts = [c for c in _disc_starts(dist, region[0], region[1], core * radius_px, near)
+              if math.dist(c, near) <= 2 * radius_px]  # fmt: skip
+    if not starts:
         return None
-    order = np.argsort(d2[close], kind="stable")
-    starts = [(float(u), float(v)) for u, v in zip(us[close][order], vs[close][order], strict=True)]
     contours, _ = cv2.findContours(binary, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE, offset=region[:2])
     edges = np.concatenate([c.reshape(-1, 2) for c in contours]).astype(np.float64)
 

@@ -820,13 +820,12 @@ class BallTracker:
             region = steps.search_region(self.last_uv, side, self.shape, vel)
         self._reach(image, up, region)
         fmask = self._flipper_mask(up, self.reach)
-        if self.last_uv is not None:
-            if region is not None:
-                allow = self.missed == 0 and self.merged_run < self.p.max_merged_frames
-                # After a miss, as in the whole-frame search: only a blob with a round outline.
-                ball, others, region = self._search(
-                    image, region, fmask, near, allow, new_track=self.missed > 0
-                )
+        if region is not None:  # (a region only where the ball was)
+            allow = self.missed == 0 and self.merged_run < self.p.max_merged_frames
+            # After a miss, as in the whole-frame search: only a blob with a round outline.
+            ball, others, region = self._search(
+                image, region, fmask, near, allow, new_track=self.missed > 0
+            )
         merged = self._merged and ball is not None
         if ball is None and (self.last_uv is None or self.p.reacquire_same_frame):
             ball, others, acq_region = self._acquire(image, fmask, near)

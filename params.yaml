@@ -203,6 +203,13 @@ tracker:
   search_speed_gain: 2.0
   search_stride: 4  # step 9a: the square at every 4th px, the ball then at full res around it
   acquire_stride: 8  # step 9b: the whole frame at every 8th px (a ball is ~3.5 cells in radius)
+  # Step 9a for a ball tracked last frame: first a window around where its velocity puts it
+  # (its radius x 1.1 + 0.05 x its travel, + the kernel), the square only when it is not
+  # found there whole. 6000-frame stage: per-frame time ~0.29 -> ~0.24 ms, detection 99.61
+  # -> 99.60% (the square's rule 4(a) masked a halo that a later frame needed), no false.
+  window_first: true
+  window_margin: 0.1
+  window_travel: 0.05
   ball_area: [0.55, 1.8]  # the ball's blob is ~0.9 (its mirrored rim reads as table); a
   # flashed lamp insert the size of a ball ~0.45 (0.4 let 3/4 of the false detections in)
   ball_box: [0.6, 1.6]

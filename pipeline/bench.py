@@ -292,7 +292,8 @@ def run_rl_bench(quick: bool = False) -> dict:
 # that the simulator bench runs even where a part (e.g. the AVR toolchain) is missing.
 SUITES: list[tuple[str, list[tuple[str, str, dict, dict]]]] = [
     ("vision.json", [
-        ("tracker", "pipeline.vision.bench:bench", {}, {"frames": 10, "background_frames": 20}),
+        ("tracker", "pipeline.vision.bench:bench", {},
+         {"frames": 10, "background_frames": 20, "passes": 2}),
         ("render", "pipeline.camera.synthetic:bench", {"frames": 200}, {"frames": 20}),
     ]),
     ("mpc.json", [

@@ -38,6 +38,15 @@ def test_from_pose_matches_projection(pf, camera):
     assert np.abs(mapping.to_playfield(uv) - xy).max() < 1e-9
 
 
+def test_one_point_maps_as_the_array_does(pf, camera):
+    """The tracker's one centroid a frame: point_to_playfield is to_playfield's answer."""
+    mapping = PlayfieldMapping.from_pose(camera).at_height(0.0135)
+    uv = camera.project(_grid(pf, 7))
+    many = mapping.to_playfield(uv)
+    one = np.array([mapping.point_to_playfield(u, v) for u, v in uv])
+    assert np.abs(one - many).max() < 1e-12
+
+
 def test_lower_playfield_in_frame_at_thesis_scale(pf):
     camera = overhead_camera(pf)
     mapping = PlayfieldMapping.from_pose(camera)

@@ -316,7 +316,9 @@ def test_rule_4a_masks_other_blobs_and_rule_4b_unmasks_the_ball(gmm):
     assert len(tracker.dynamic) == 0
 
 
-def test_a_ball_sized_object_beside_the_ball_stays_masked_while_the_ball_is_tracked(tracker):
+def test_a_ball_sized_object_beside_the_ball_stays_masked_while_the_ball_is_tracked(gmm):
+    # The square searched each frame (no window first: it would not read the decoy).
+    tracker = BallTracker(gmm, geometry(), TrackerParams(kernel=3, window_first=False))
     rng = np.random.default_rng(7)
     assert tracker.track(scene(rng, ball=(150.0, 100.0))).uv == pytest.approx((150, 100), abs=1)
     decoy = (190.0, 100.0, RADIUS)  # appears inside the search square, a ball's twin
@@ -324,6 +326,65 @@ def test_a_ball_sized_object_beside_the_ball_stays_masked_while_the_ball_is_trac
         det = tracker.track(scene(rng, ball=(150.0 + 2 * k, 100.0), extra=decoy))
         assert det.found and det.uv == pytest.approx((150.0 + 2 * k, 100.0), abs=1.0)
     assert len(tracker.dynamic) == 1 and tracker.dynamic.allowed[100, 190] == 0
+
+
+def _squares_searched(tracker, monkeypatch) -> list:
+    """The regions the tracker's strided square pass reads from now on."""
+    seen = []
+    strided = tracker._search_strided
+
+    def spy(image, region, *args):
+        seen.append(region)
+        return strided(image, region, *args)
+
+    monkeypatch.setattr(tracker, "_search_strided", spy)
+    return seen
+
+
+def test_a_tracked_ball_is_found_in_a_window_around_its_prediction(gmm, monkeypatch):
+    """Steady motion: the ball is where its last velocity puts it, so each frame reads a
+    window about a ball's size there, not the square; the centres are those the square's
+    search gives."""
+    rng = np.random.default_rng(41)
+    path = [(120.0 + 4.3 * i, 90.0 + 2.1 * i) for i in range(13)]
+    frames = [scene(rng, ball=uv) for uv in path]
+    square = BallTracker(gmm, geometry(), TrackerParams(kernel=3, window_first=False))
+    windowed = BallTracker(gmm, geometry(), TrackerParams(kernel=3))
+    squares = _squares_searched(windowed, monkeypatch)
+    for frame, uv in zip(frames, path, strict=True):
+        a, b = square.track(frame), windowed.track(frame)
+        assert a.found and b.found
+        assert b.uv == pytest.approx(a.uv, abs=0.05) and b.uv == pytest.approx(uv, abs=0.5)
+    # Frame 0 is found in the whole frame; frame 1 has no velocity yet (the ball moved
+    # half a radius from where the window looks) and is found in the square.
+    assert len(squares) == 1
+
+
+def test_a_ball_away_from_its_prediction_is_found_in_the_square(gmm, monkeypatch):
+    """A bounce: the ball is two diameters off where its velocity put it, outside the
+    window, and the square's search finds it."""
+    rng = np.random.default_rng(42)
+    tracker = BallTracker(gmm, geometry(), TrackerParams(kernel=3))
+    for i in range(3):
+        assert tracker.track(scene(rng, ball=(150.0 + 3 * i, 120.0))).found
+    squares = _squares_searched(tracker, monkeypatch)
+    det = tracker.track(scene(rng, ball=(159.0, 120.0 + 4 * RADIUS)))
+    assert det.found and det.uv == pytest.approx((159.0, 120.0 + 4 * RADIUS), abs=1.0)
+    assert len(squares) == 1
+
+
+def test_no_window_over_a_masked_box(gmm, monkeypatch):
+    """A box masked beside the ball (rule 4(a)) that the window would take in: the square's
+    search, which measures the ball only around its own blob, is used instead."""
+    rng = np.random.default_rng(43)
+    tracker = BallTracker(gmm, geometry(), TrackerParams(kernel=3))
+    for i in range(3):
+        assert tracker.track(scene(rng, ball=(150.0 + 3 * i, 120.0))).found
+    tracker.dynamic.add((170, 110, 4, 4), tracker.frame_index)  # inside the next window
+    squares = _squares_searched(tracker, monkeypatch)
+    det = tracker.track(scene(rng, ball=(159.0, 120.0)))
+    assert det.found and det.uv == pytest.approx((159.0, 120.0), abs=1.0)
+    assert len(squares) == 1
 
 
 # --- bad frames ----------------------------------------------------------------------------
@@ -907,10 +968,13 @@ def test_a_ball_part_out_of_the_frame_is_found_by_its_arc_one_centred_out_is_not
     assert not det.found, det
 
 
-def test_a_ball_moving_into_a_masked_halo_it_touches_is_found(tracker):
+def test_a_ball_moving_into_a_masked_halo_it_touches_is_found(gmm):
     """Rule 4(a) masks a lit halo beside the ball; next frame the ball has moved into that
     box and touches the halo: what the box hid holds the ball's disc merged with the halo
-    (2 of the tracking stage's misses)."""
+    (2 of the tracking stage's misses). The square is searched each frame: a window around
+    the ball alone would not read the halo, nor mask it."""
+    tracker = BallTracker(gmm, geometry(), TrackerParams(kernel=3, acquire_stride=2,
+                                                         window_first=False))  # fmt: skip
     rng = np.random.default_rng(31)
     halo = (236.0, 120.0, 12)
     for u in (170.0, 185.0, 200.0):

@@ -46,6 +46,7 @@ class PlayfieldMapping:
             raise MappingError("homography is singular: the points it came from are degenerate")
         self.homography = h / h[2, 2]
         self._inverse = np.linalg.inv(self.homography)
+        self._rows = self.homography.tolist()  # (Python floats: point_to_playfield)
         self.fit_rms_m = float(self.fit_rms_m)
 
     # -- construction ---------------------------------------------------------------------
@@ -126,6 +127,16 @@ class PlayfieldMapping:
     def to_playfield(self, uv: np.ndarray) -> np.ndarray:
         """(N, 2) distorted pixels -> (N, 2) playfield x, y in metres."""
         return self._apply(self.homography, self.camera.undistort_points(_points(uv, "uv")))
+
+    def point_to_playfield(self, u: float, v: float) -> tuple[float, float]:
+        """One distorted pixel -> playfield (x, y) metres: :meth:`to_playfield` for the
+        tracker's one centroid a frame, without its array handling (most of its cost)."""
+        iu, iv = self.camera.undistort_points(np.array(((u, v),), np.float64))[0].tolist()
+        h = self._rows
+        w = h[2][0] * iu + h[2][1] * iv + h[2][2]
+        return (h[0][0] * iu + h[0][1] * iv + h[0][2]) / w, (
+            h[1][0] * iu + h[1][1] * iv + h[1][2]
+        ) / w
 
     def to_pixels(self, xy: np.ndarray) -> np.ndarray:
         """(N, 2) playfield x, y in metres -> (N, 2) distorted pixels."""

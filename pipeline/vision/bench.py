@@ -1,15 +1,17 @@
 """Benchmark of the vision hot paths (issue 3 item 8): ``python -m pipeline.vision.bench``.
 
 At the camera's 2048x1140, on one OpenCV thread (the thesis ran its tracker on the CPU):
-the tracked frame (search square and flipper zones), the full-frame acquisition (ball lost),
+the tracked frame (the tracker alone over a stream of frames, as in the rig's loop: search
+window or square and flipper zones), the full-frame acquisition (ball lost),
 a Kalman step, the GMM build from 100 empty frames (GI normalisation and EM), and our
 full-frame foreground step (the GMM's interval test) against OpenCV MOG2's ``apply`` on the
 same frames. Render time is the camera's own bench
 (``pipeline.camera.synthetic.bench``). Writes ``reports/bench/vision.json``.
 
 Speed is measured here and only here, never asserted in a test: these machines are shared.
-Each time is the median wall time; beside it the median CPU time of the process
-(``*_cpu``), which a busy machine inflates less, and the load average when the run began.
+Each time is the median wall time (the tracked frame's: the best of several passes'
+medians); beside it the median CPU time of the process (``*_cpu``), which a busy machine
+inflates less, and the load average when the run began.
 """
 
 from __future__ import annotations
@@ -56,9 +58,32 @@ def _kalman_step_us(steps: int = 2000, clock=time.perf_counter) -> float:
     return 1e6 * (clock() - start) / steps
 
 
-def bench(frames: int = 60, background_frames: int = 100, seed: int = 0) -> dict:
+def _track_pass(tracker, images, cpu) -> tuple[list[float], list[float]]:
+    """One pass of ``tracker`` over ``images`` from a fresh start: (wall, CPU) seconds of
+    each frame it tracked (searched around the last position and found the ball there)."""
+    tracker.reset()
+    wall, used = [], []
+    for img in images:
+        searching = tracker.last_uv is not None
+        c0, start = cpu(), time.perf_counter()
+        det = tracker.track(img)
+        dt, dc = time.perf_counter() - start, cpu() - c0
+        if searching and det.found and det.region is not None:
+            wall.append(dt)
+            used.append(dc)
+    return wall, used
+
+
+def bench(frames: int = 120, background_frames: int = 100, seed: int = 0, passes: int = 12) -> dict:
     """Measure the vision hot paths on ``frames`` frames of synthetic play; returns the
-    figures, each beside its goal with whether it is met."""
+    figures, each beside its goal with whether it is met.
+
+    The tracked frame is timed as the rig runs the tracker: alone, frame after frame, on
+    frames already in memory (rendered first, as a camera's buffers are filled before they
+    are read), so what it keeps between frames (the model around the ball) stays as warm
+    as in the loop. The figure is the best of ``passes`` passes' medians (timeit's rule:
+    a shared machine only adds time), beside every pass's median and the CPU time; the
+    passes are spread over the acquisition and foreground timings that follow."""
     from pipeline.camera.synthetic import SyntheticCamera
     from pipeline.vision.background import GMMBackground
     from pipeline.vision.evaluate import play_frames, tracker_for
@@ -78,20 +103,21 @@ def bench(frames: int = 60, background_frames: int = 100, seed: int = 0) -> dict
         model = GainCompensated(gmm)
         mog2 = MOG2Background(empty.shape[1:]).prime(empty[:20])
         del empty
+        images = [f.image for f in play_frames(camera, "default", seed, frames, camera.params.fps)]
         tracked = tracker_for(camera, model)
+        medians, cpu_medians = [], []
         lost = tracker_for(camera, GainCompensated(gmm))
-        t_track, t_acq, t_fg, t_comp, t_mog2 = [], [], [], [], []
-        c_track, c_acq = [], []
+        t_acq, c_acq, t_fg, t_comp, t_mog2 = [], [], [], [], []
         found = 0
-        for frame in play_frames(camera, "default", seed, frames, camera.params.fps):
-            img = frame.image
-            searching = tracked.last_uv is not None
-            c0, start = cpu(), time.perf_counter()
-            det = tracked.track(img)
-            dt, dc = time.perf_counter() - start, cpu() - c0
-            if searching and det.found and det.region is not None:
-                t_track.append(dt)
-                c_track.append(dc)
+        # The tracked passes (~40 ms each) spread over the frame-by-frame part (seconds):
+        # a spell of load on a shared machine then spoils a few of them, not all.
+        every = max(1, len(images) // max(1, passes))
+        for k, img in enumerate(images):
+            if k % every == 0 and len(medians) < passes:
+                wall, used = _track_pass(tracked, images, cpu)
+                if wall:
+                    medians.append(float(np.median(wall)))
+                    cpu_medians.append(float(np.median(used)))
             lost.reset()
             c0, start = cpu(), time.perf_counter()
             found += lost.track(img).found
@@ -110,14 +136,16 @@ def bench(frames: int = 60, background_frames: int = 100, seed: int = 0) -> dict
     finally:
         cv2.setNumThreads(threads)
     med = lambda xs: float(np.median(xs)) if xs else float("nan")  # noqa: E731
+    best = lambda xs: min(xs) if xs else float("nan")  # noqa: E731
     fg_ms, mog2_ms = 1e3 * med(t_fg), 1e3 * med(t_mog2)
     return {
         "image": [camera.params.width, camera.params.height],
         "frames": frames,
         "opencv_threads": 1,
-        "tracked_frame_ms": _goal(1e3 * med(t_track), "tracked_frame_ms"),
-        "tracked_frame_ms_cpu": 1e3 * med(c_track),
-        "tracked_frames": len(t_track),
+        "tracked_frame_ms": _goal(1e3 * best(medians), "tracked_frame_ms"),
+        "tracked_frame_ms_passes": [round(1e3 * m, 4) for m in medians],
+        "tracked_frame_ms_cpu": 1e3 * best(cpu_medians),
+        "tracked_frames": len(wall) if medians else 0,
         "acquisition_ms": _goal(1e3 * med(t_acq), "acquisition_ms"),
         "acquisition_ms_cpu": 1e3 * med(c_acq),
         "acquisition_found_fraction": found / max(1, frames),
@@ -139,10 +167,11 @@ def bench(frames: int = 60, background_frames: int = 100, seed: int = 0) -> dict
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="pipeline.vision.bench", description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--passes", type=int, default=12, help="passes of the tracked-frame timing")
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)
-    result = bench(frames=args.frames)
+    result = bench(frames=args.frames, passes=args.passes)
     write_json(args.out, result)
     for key, v in result.items():
         if isinstance(v, dict):

@@ -200,13 +200,14 @@ class GainCompensated:
             self._edge_x, self._edge_y, self._edge_ref = _edge_samples(
                 mean, steady & near_rows, self.max_shift, n, seed
             )
+        self._edges = self._gains = None  # the C kernel's copies of the samples
         self.shadows = shadows
         self.shadow_spread = shadow_spread
         self.shadow_ratio = shadow_ratio
         self._scratch = np.zeros(model.shape, np.uint8)
         self.gain = np.ones(model.shape[2], np.float32)
         self._inverse_gain = np.ones(model.shape[2], np.float32)
-        self._inverse = np.diag(self._inverse_gain)
+        self._diagonal = None
         # The C kernel's copy of the model (None: the numpy path), and the frame's gain as
         # a look-up table of corrected values, which it reads; the lit lamps' shadow test
         # reads the inverse gain itself (updated in place: the kernel holds its address).
@@ -217,12 +218,16 @@ class GainCompensated:
                 m.lower, m.upper, m.gap_lower, m.gap_upper, self.shadow_bounds, shadow_spread,
                 _SHADOW_LIT, shadow_ratio, _SHADOW_DARK_SLACK,
             )  # fmt: skip
+            if self._pixels is not None:
+                self._gains = kernel.GainSamples(self._pixels, self._pixel_ref)
+            if self.max_shift:
+                self._edges = kernel.EdgeSamples(self._edge_x, self._edge_y, self._edge_ref)
         self._lut = kernel.IDENTITY_LUT
 
     def begin_frame(self, image: np.ndarray) -> None:
         """Measure ``image``'s GI gain and camera shake (the tracker calls this once per frame)."""
-        if self.compiled is not None and self._pixels is not None:
-            self.gain, self._lut = kernel.gain(image, self._pixels, self._pixel_ref)
+        if self._gains is not None:
+            self.gain, self._lut = self._gains.measure(image)
         elif self._pixels is not None:
             v = np.ascontiguousarray(image).reshape(-1, image.shape[2]).take(self._pixels, axis=0)
             # The upper median (one partition: np.median's overhead is most of its cost).
@@ -232,12 +237,19 @@ class GainCompensated:
             self.gain = estimate_gain(image, self.reference, self.idx)
         # float32 throughout: the kernel's look-up table is computed from the same values.
         self._inverse_gain = (1.0 / np.maximum(self.gain, 1e-3)).astype(np.float32)
-        self._inverse = np.diag(self._inverse_gain)
+        self._diagonal = None  # (the numpy path's transform, made when it is read)
         if self.compiled is not None:
             self.compiled.lamp_gain[:] = self._inverse_gain
             if self._pixels is None:
                 self._lut = kernel.gain_lut(self._inverse_gain)
         self.shift = self._estimate_shift(image) if self.max_shift else (0, 0)
+
+    @property
+    def _inverse(self) -> np.ndarray:
+        """The frame's inverse gain as the diagonal matrix ``undo_gain`` applies."""
+        if self._diagonal is None:
+            self._diagonal = np.diag(self._inverse_gain)
+        return self._diagonal
 
     def _estimate_shift(self, image: np.ndarray) -> tuple[int, int]:
         """The whole-pixel shift (dx, dy) of ``image`` against the background: the one that
@@ -247,9 +259,8 @@ class GainCompensated:
         inv = self._inverse_gain
 
         def cost(dx: int, dy: int) -> float:
-            if self.compiled is not None:
-                return kernel.edge_cost(image, self._edge_x, self._edge_y, (dx, dy), inv,
-                                        self._edge_ref)  # fmt: skip
+            if self._edges is not None:
+                return self._edges.cost(image, (dx, dy), inv)
             idx = (self._edge_y + dy) * w + (self._edge_x + dx)
             v = image.reshape(-1, c)[idx].astype(np.float32) @ inv / c
             # The mean, not the median: a shift along an edge changes nothing there, so

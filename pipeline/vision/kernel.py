@@ -144,6 +144,7 @@ class CompiledModel:
         if self.shape[:2] != (len(xs), 1) or len(ys) != len(xs):
             raise ValueError(f"a {self.shape[:2]} grid is not {len(xs)} pixels")
         self.pixels = (np.ascontiguousarray(xs, np.int32), np.ascontiguousarray(ys, np.int32))
+        self._pixel_bufs = tuple(ffi.from_buffer("int32_t[]", a) for a in self.pixels)
         return self
 
     def _grid(self, image: np.ndarray, region: Region, stride: int, shift: tuple[int, int]):
@@ -222,14 +223,10 @@ class CompiledModel:
         away (clamped) and corrected by ``lut``."""
         if self.pixels is None:
             raise ValueError("test_pixels needs the grid's pixels: samples() or locate()")
-        xs, ys = self.pixels
-        n = xs.size
+        n = self.pixels[0].size
         out = np.empty(n, np.uint8)
-        lib.vk_samples(
-            self._m, _image(image), image.shape[0], image.shape[1],
-            ffi.from_buffer("int32_t[]", xs), ffi.from_buffer("int32_t[]", ys), n,
-            shift[0], shift[1], _ro(lut), _rw(out),
-        )  # fmt: skip
+        lib.vk_samples(self._m, _image(image), image.shape[0], image.shape[1],
+                       *self._pixel_bufs, n, shift[0], shift[1], _ro(lut), _rw(out))  # fmt: skip
         return out
 
 
@@ -241,8 +238,19 @@ def _rw(a: np.ndarray):
     return ffi.from_buffer("uint8_t[]", a)
 
 
+# Pointer arrays of the mask lists the passes were given last (the fixed mask, with each
+# flipper mask): a tracked frame passes the same two or three lists every frame. Each entry
+# holds its masks, so an id is not reused while it is kept.
+_MASK_LISTS_KEPT = 16
+_mask_lists: dict[tuple[int, ...], tuple] = {}
+
+
 def _masks(masks: list[np.ndarray], shape: tuple[int, int]):
-    """(const uint8_t *[], the buffers it points into) of full-frame uint8 masks."""
+    """(const uint8_t *[], the number of masks) for full-frame uint8 masks."""
+    key = tuple(id(m) for m in masks)
+    hit = _mask_lists.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], masks, strict=True)):
+        return hit[1], len(masks)
     held = []
     for mask in masks:
         if mask.shape != shape or not mask.flags.c_contiguous or mask.dtype != np.uint8:
@@ -251,15 +259,18 @@ def _masks(masks: list[np.ndarray], shape: tuple[int, int]):
     ptrs = ffi.new("const uint8_t *[]", len(held) or 1)
     for k, p in enumerate(held):
         ptrs[k] = p
-    return ptrs, held
+    if len(_mask_lists) >= _MASK_LISTS_KEPT:
+        _mask_lists.clear()
+    _mask_lists[key] = (tuple(masks), ptrs, held)  # held: the buffers live as long as ptrs
+    return ptrs, len(masks)
 
 
 def _masked_call(fn, head: tuple, masks: list[np.ndarray], image_hw, shape) -> np.ndarray:
     """``fn(*head, masks, n_masks, scratch, out)``, the tail the fused passes share, with
     ``out`` and its scratch of ``shape`` made here; returns ``out`` (0 / 255)."""
     out, scratch = np.empty(shape, np.uint8), np.empty(shape, np.uint8)
-    ptrs, held = _masks(masks, image_hw)  # held: the mask buffers stay alive for the call
-    _checked(fn(*head, ptrs, len(held), _rw(scratch), _rw(out)))
+    ptrs, n = _masks(masks, image_hw)
+    _checked(fn(*head, ptrs, n, _rw(scratch), _rw(out)))
     return out
 
 
@@ -315,44 +326,46 @@ def fit_circle(points: np.ndarray, centre, radius: float, tol: float, iterations
     return None if support < 0 else (out[0], out[1], out[2], support)
 
 
-def gain(image: np.ndarray, pixels: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The illumination gain per channel, the upper median of ``image``'s values at the flat
-    pixel indices ``pixels`` (int64) over ``ref`` ((n, 3) float32), and its :func:`gain_lut`."""
-    n = pixels.size
-    g, lut = np.empty(3, np.float32), np.empty((3, 256), np.uint8)
-    lib.vk_gain(
-        _image(image),
-        ffi.from_buffer("int64_t[]", pixels),
-        n,
-        ffi.from_buffer("float[]", ref),
-        ffi.from_buffer("float[]", g),
-        ffi.new("float[]", n),
-        ffi.from_buffer("uint8_t[]", lut),
-    )
-    return g, lut
+class GainSamples:
+    """The frame's illumination gain per channel from fixed sample pixels: the upper median
+    over the flat pixel indices ``pixels`` (int64) of the value over ``ref`` ((n, 3)
+    float32). The kernel's buffers are made once: a frame's call is ~6 us, and wrapping the
+    arrays anew each time cost a third of it."""
+
+    def __init__(self, pixels: np.ndarray, ref: np.ndarray):
+        self.pixels = np.ascontiguousarray(pixels, np.int64)
+        self.ref = np.ascontiguousarray(ref, np.float32)
+        self._args = (ffi.from_buffer("int64_t[]", self.pixels), self.pixels.size,
+                      ffi.from_buffer("float[]", self.ref))  # fmt: skip
+        self._scratch = ffi.new("float[]", max(1, self.pixels.size))
+
+    def measure(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(gain (3,) float32, its :func:`gain_lut`) of ``image``."""
+        g, lut = np.empty(3, np.float32), np.empty((3, 256), np.uint8)
+        lib.vk_gain(_image(image), *self._args, ffi.from_buffer("float[]", g), self._scratch,
+                    _rw(lut))  # fmt: skip
+        return g, lut
 
 
-def edge_cost(
-    image: np.ndarray,
-    xs: np.ndarray,
-    ys: np.ndarray,
-    shift: tuple[int, int],
-    inverse_gain: np.ndarray,
-    ref: np.ndarray,
-) -> float:
-    """The mean absolute grey difference of the (int64) pixels (``xs``, ``ys``) read from
-    ``shift`` away, gain divided out, against ``ref`` (float32): see GainCompensated."""
-    return lib.vk_edge_cost(
-        _image(image),
-        image.shape[1],
-        ffi.from_buffer("int64_t[]", xs),
-        ffi.from_buffer("int64_t[]", ys),
-        xs.size,
-        shift[0],
-        shift[1],
-        ffi.from_buffer("float[]", inverse_gain),
-        ffi.from_buffer("float[]", ref),
-    )
+class EdgeSamples:
+    """The print's edge pixels (``xs``, ``ys``, int64) and their grey ``ref`` (float32),
+    against which a shift of the camera is measured (see GainCompensated)."""
+
+    def __init__(self, xs: np.ndarray, ys: np.ndarray, ref: np.ndarray):
+        self.xs, self.ys = np.ascontiguousarray(xs, np.int64), np.ascontiguousarray(ys, np.int64)
+        self.ref = np.ascontiguousarray(ref, np.float32)
+        self._args = (ffi.from_buffer("int64_t[]", self.xs), ffi.from_buffer("int64_t[]", self.ys),
+                      self.xs.size)  # fmt: skip
+        self._ref = ffi.from_buffer("float[]", self.ref)
+        self._inverse = np.ones(3, np.float32)
+        self._inverse_buf = ffi.from_buffer("float[]", self._inverse)
+
+    def cost(self, image: np.ndarray, shift: tuple[int, int], inverse_gain: np.ndarray) -> float:
+        """The mean absolute grey difference of the pixels read from ``shift`` away, the
+        gain divided out (``inverse_gain``, 3), against the reference."""
+        self._inverse[:] = inverse_gain
+        return lib.vk_edge_cost(_image(image), image.shape[1], *self._args, shift[0], shift[1],
+                                self._inverse_buf, self._ref)  # fmt: skip
 
 
 # The last frame read and its buffer, one tuple (threads read it whole): a tracked frame

@@ -29,10 +29,11 @@ Region = tuple[int, int, int, int]  # (x, y, width, height), OpenCV's Rect conve
 
 def clip_region(region: Region | None, shape: tuple[int, ...]) -> Region:
     """``region`` clipped to an image of ``shape`` (H, W, ...); None is the whole image."""
-    h, w = shape[:2]
+    h, w = shape[0], shape[1]
     if region is None:
         return 0, 0, w, h
-    x, y, rw, rh = (int(v) for v in region)
+    x, y, rw, rh = region
+    x, y, rw, rh = int(x), int(y), int(rw), int(rh)  # (no generator: called ~10 times a frame)
     x0, y0 = min(max(x, 0), w), min(max(y, 0), h)
     x1, y1 = min(max(x + rw, x0), w), min(max(y + rh, y0), h)
     return x0, y0, x1 - x0, y1 - y0
@@ -782,5 +783,8 @@ def centroid_to_playfield(uv: tuple[float, float], mapping) -> tuple[float, floa
     """
     if mapping is None:
         return None
+    one = getattr(mapping, "point_to_playfield", None)
+    if one is not None:
+        return one(float(uv[0]), float(uv[1]))
     xy = np.asarray(mapping.to_playfield(np.asarray([uv], np.float64)), np.float64).reshape(-1)
     return float(xy[0]), float(xy[1])

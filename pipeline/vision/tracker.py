@@ -83,6 +83,10 @@ class TrackerParams(BaseModel):
     # (at most: a ball of radius r is read at r / 2 at the finest)
     acquire_candidates: int = Field(4, ge=1)  # step 9b: candidates confirmed at full res
     reacquire_same_frame: bool = True  # a miss in the square searches the frame at once
+    window_first: bool = True  # step 9a: a ball tracked last frame looked for first in a
+    # window around where it should be; the square only when it is not there, whole, alone
+    window_margin: float = Field(0.1, ge=0)  # the window: this x r beyond the ball's radius
+    window_travel: float = Field(0.05, ge=0)  # and this x the px it moved last frame
     ball_area: Range = (0.55, 1.8)  # step 10: x pi r^2 (a lit lamp insert: ~0.45)
     ball_box: Range = (0.6, 1.6)  # step 10: x 2r, width and height
     mask_min_area: float = Field(40.0, ge=0)  # rule 4(a): blobs this big are masked, px^2
@@ -493,15 +497,23 @@ class BallTracker:
         allow_merged: bool = False,
         new_track: bool = False,
     ) -> tuple[Blob | None, list[Blob], Region]:
-        """Step 9a's search of ``region``: at every ``search_stride``-th pixel first, and
-        steps 1-6 and 10 at full resolution only in a window around the ball-like blob that
-        pass finds where the ball should be (a sixteenth of the square's pixels at stride 4,
-        plus the window). When the strided pass finds no ball there (hidden by the dynamic
-        mask, touching another blob, too blurred), the full-resolution search of ``region``
-        decides.
+        """Step 9a's search of ``region``; for a ball tracked in the last frame, first of a
+        window around where it should be (:meth:`_search_window`). The square is searched
+        at every ``search_stride``-th pixel first, and steps 1-6 and 10 at full resolution
+        only in a window around the ball-like blob that pass finds where the ball should be
+        (a sixteenth of the square's pixels at stride 4, plus the window). When the strided
+        pass finds no ball there (hidden by the dynamic mask, touching another blob, too
+        blurred), the full-resolution search of ``region`` decides.
 
-        Returns (ball, the other blobs, region)."""
+        Returns (ball, the other blobs, the region searched: the window or ``region``)."""
         g = self.p.search_stride
+        if self.p.window_first and near is not None and not new_track and not self.merged_run:
+            # The ball tracked in the last frame: first a square about the ball's size around
+            # where it should be (step 9(a) narrowed to the prediction). Found there whole,
+            # the wider square is not searched; rule 4(a) masks what else the window holds.
+            found = self._search_window(image, fmask, near, allow_merged)
+            if found is not None:
+                return found
         if g > 1:
             coarse, others, extent = self._search_strided(image, region, fmask, near, g)
             if coarse is not None and near is not None:
@@ -544,6 +556,32 @@ class BallTracker:
                     ball = again
             return ball, others, region
         return self._search_full(image, region, fmask, near, allow_merged, new_track)
+
+    def _search_window(self, image, fmask, near, allow_merged: bool):
+        """Steps 1-6 and 10 in a window around ``near`` that holds the ball with a margin
+        for the prediction's error (``window_margin`` radii and ``window_travel`` times the
+        last frame's travel) and step 5's kernel: (ball, the other blobs, the window) when
+        the ball is there, whole (its box not at the window's edge) and not merged with
+        another blob; else None. About a quarter of the square's pixels at full resolution,
+        and no strided pass: most of a tracked frame's cost saved."""
+        p = self.p
+        speed = math.hypot(*(self.velocity_uv or (0.0, 0.0)))
+        reach = (1 + p.window_margin) * self.radius + p.window_travel * speed
+        half = int(math.ceil(reach)) + p.kernel
+        u, v = int(round(near[0])), int(round(near[1]))
+        window = steps.clip_region((u - half, v - half, 2 * half + 1, 2 * half + 1), self.shape)
+        if window[2] <= p.kernel or window[3] <= p.kernel:  # predicted off the frame
+            return None
+        if self.dynamic.covers(window):
+            # A masked box beside the ball (rule 4(a)): the square's search, which finds the
+            # ball's own blob first and looks at full resolution only around it, keeps the box
+            # off the ball's window where the predicted one would take it in.
+            return None
+        ball, others, _ = self._search_full(image, window, fmask, near, allow_merged)
+        if ball is None or self._merged or _cut(ball.box, window, self.shape):
+            self._merged = False
+            return None
+        return ball, others, window
 
     def _search_strided(self, image, region: Region, fmask, near, g: int):
         """Steps 1-6, 4, 8 and 10's blob test on every ``g``-th pixel of ``region``:

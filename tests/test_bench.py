@@ -33,3 +33,8 @@ def test_every_suite_reports_each_part(tmp_path):
         for key, *_ in parts:
             # A part that raised is recorded with its error: that is a failure here.
             assert "error" not in result[key], f"{name} {key}: {result[key]}"
+    # The tracked frame: the best of its passes' medians, each pass listed.
+    tracker = json.loads(written["vision.json"].read_text())["tracker"]
+    passes = tracker["tracked_frame_ms_passes"]
+    assert len(passes) == 2 and tracker["tracked_frames"] > 0
+    assert tracker["tracked_frame_ms"]["value"] == pytest.approx(min(passes), abs=1e-3)

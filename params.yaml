@@ -205,8 +205,9 @@ tracker:
   acquire_stride: 8  # step 9b: the whole frame at every 8th px (a ball is ~3.5 cells in radius)
   # Step 9a for a ball tracked last frame: first a window around where its velocity puts it
   # (its radius x 1.1 + 0.05 x its travel, + the kernel), the square only when it is not
-  # found there whole. 6000-frame stage: per-frame time ~0.29 -> ~0.24 ms, detection 99.61
-  # -> 99.60% (the square's rule 4(a) masked a halo that a later frame needed), no false.
+  # found there whole. Tracked frame (the bench's loop, one process): ~0.29 -> ~0.22 ms;
+  # 6000-frame stage: detection 99.61 -> 99.60% (the square's rule 4(a) had masked a halo
+  # that a later frame needed), still no false detection.
   window_first: true
   window_margin: 0.1
   window_travel: 0.05

@@ -105,7 +105,7 @@ def bench(frames: int = 120, background_frames: int = 100, seed: int = 0, passes
         del empty
         images = [f.image for f in play_frames(camera, "default", seed, frames, camera.params.fps)]
         tracked = tracker_for(camera, model)
-        medians, cpu_medians = [], []
+        medians, cpu_medians, tracked_frames = [], [], 0
         lost = tracker_for(camera, GainCompensated(gmm))
         t_acq, c_acq, t_fg, t_comp, t_mog2 = [], [], [], [], []
         found = 0
@@ -115,6 +115,7 @@ def bench(frames: int = 120, background_frames: int = 100, seed: int = 0, passes
         for k, img in enumerate(images):
             if k % every == 0 and len(medians) < passes:
                 wall, used = _track_pass(tracked, images, cpu)
+                tracked_frames = len(wall)
                 if wall:
                     medians.append(float(np.median(wall)))
                     cpu_medians.append(float(np.median(used)))
@@ -145,7 +146,7 @@ def bench(frames: int = 120, background_frames: int = 100, seed: int = 0, passes
         "tracked_frame_ms": _goal(1e3 * best(medians), "tracked_frame_ms"),
         "tracked_frame_ms_passes": [round(1e3 * m, 4) for m in medians],
         "tracked_frame_ms_cpu": 1e3 * best(cpu_medians),
-        "tracked_frames": len(wall) if medians else 0,
+        "tracked_frames": tracked_frames,
         "acquisition_ms": _goal(1e3 * med(t_acq), "acquisition_ms"),
         "acquisition_ms_cpu": 1e3 * med(c_acq),
         "acquisition_found_fraction": found / max(1, frames),

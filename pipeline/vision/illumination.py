@@ -221,7 +221,9 @@ class GainCompensated:
             if self._pixels is not None:
                 self._gains = kernel.GainSamples(self._pixels, self._pixel_ref)
             if self.max_shift:
-                self._edges = kernel.EdgeSamples(self._edge_x, self._edge_y, self._edge_ref)
+                self._edges = kernel.EdgeSamples(
+                    self._edge_x, self._edge_y, self._edge_ref, self.compiled.lamp_gain
+                )  # (the inverse gain, which begin_frame writes there before the shift)
         self._lut = kernel.IDENTITY_LUT
 
     def begin_frame(self, image: np.ndarray) -> None:
@@ -260,7 +262,7 @@ class GainCompensated:
 
         def cost(dx: int, dy: int) -> float:
             if self._edges is not None:
-                return self._edges.cost(image, (dx, dy), inv)
+                return self._edges.cost(image, (dx, dy))
             idx = (self._edge_y + dy) * w + (self._edge_x + dx)
             v = image.reshape(-1, c)[idx].astype(np.float32) @ inv / c
             # The mean, not the median: a shift along an edge changes nothing there, so

@@ -249,7 +249,7 @@ def _masks(masks: list[np.ndarray], shape: tuple[int, int]):
     """(const uint8_t *[], the number of masks) for full-frame uint8 masks."""
     key = tuple(id(m) for m in masks)
     hit = _mask_lists.get(key)
-    if hit is not None and all(a is b for a, b in zip(hit[0], masks, strict=True)):
+    if hit is not None:  # (the entry holds its masks: the same ids are the same arrays)
         return hit[1], len(masks)
     held = []
     for mask in masks:
@@ -329,8 +329,7 @@ def fit_circle(points: np.ndarray, centre, radius: float, tol: float, iterations
 class GainSamples:
     """The frame's illumination gain per channel from fixed sample pixels: the upper median
     over the flat pixel indices ``pixels`` (int64) of the value over ``ref`` ((n, 3)
-    float32). The kernel's buffers are made once: a frame's call is ~6 us, and wrapping the
-    arrays anew each time cost a third of it."""
+    float32). The kernel's buffers of the fixed arrays are made once, not each frame."""
 
     def __init__(self, pixels: np.ndarray, ref: np.ndarray):
         self.pixels = np.ascontiguousarray(pixels, np.int64)
@@ -349,23 +348,28 @@ class GainSamples:
 
 class EdgeSamples:
     """The print's edge pixels (``xs``, ``ys``, int64) and their grey ``ref`` (float32),
-    against which a shift of the camera is measured (see GainCompensated)."""
+    against which a shift of the camera is measured (see GainCompensated), with the frame's
+    ``inverse_gain`` (float32, 3), which the owner updates in place each frame (a
+    :class:`CompiledModel`'s ``lamp_gain``)."""
 
-    def __init__(self, xs: np.ndarray, ys: np.ndarray, ref: np.ndarray):
+    def __init__(self, xs: np.ndarray, ys: np.ndarray, ref: np.ndarray, inverse_gain: np.ndarray):
+        if inverse_gain.dtype != np.float32 or inverse_gain.shape != (3,):
+            raise ValueError("inverse_gain must be a float32 array of 3 (the inverse gain)")
         self.xs, self.ys = np.ascontiguousarray(xs, np.int64), np.ascontiguousarray(ys, np.int64)
         self.ref = np.ascontiguousarray(ref, np.float32)
-        self._args = (ffi.from_buffer("int64_t[]", self.xs), ffi.from_buffer("int64_t[]", self.ys),
+        self.inverse_gain = inverse_gain
+        self._tail = (ffi.from_buffer("int64_t[]", self.xs), ffi.from_buffer("int64_t[]", self.ys),
                       self.xs.size)  # fmt: skip
-        self._ref = ffi.from_buffer("float[]", self.ref)
-        self._inverse = np.ones(3, np.float32)
-        self._inverse_buf = ffi.from_buffer("float[]", self._inverse)
+        self._gain_ref = (
+            ffi.from_buffer("float[]", inverse_gain),
+            ffi.from_buffer("float[]", self.ref),
+        )
 
-    def cost(self, image: np.ndarray, shift: tuple[int, int], inverse_gain: np.ndarray) -> float:
+    def cost(self, image: np.ndarray, shift: tuple[int, int]) -> float:
         """The mean absolute grey difference of the pixels read from ``shift`` away, the
-        gain divided out (``inverse_gain``, 3), against the reference."""
-        self._inverse[:] = inverse_gain
-        return lib.vk_edge_cost(_image(image), image.shape[1], *self._args, shift[0], shift[1],
-                                self._inverse_buf, self._ref)  # fmt: skip
+        frame's gain divided out, against the reference."""
+        return lib.vk_edge_cost(_image(image), image.shape[1], *self._tail, shift[0], shift[1],
+                                *self._gain_ref)  # fmt: skip
 
 
 # The last frame read and its buffer, one tuple (threads read it whole): a tracked frame

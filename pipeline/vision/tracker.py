@@ -562,15 +562,14 @@ class BallTracker:
         for the prediction's error (``window_margin`` radii and ``window_travel`` times the
         last frame's travel) and step 5's kernel: (ball, the other blobs, the window) when
         the ball is there, whole (its box not at the window's edge) and not merged with
-        another blob; else None. About a quarter of the square's pixels at full resolution,
-        and no strided pass: most of a tracked frame's cost saved."""
+        another blob; else None. About a sixth of the square's pixels, read once at full
+        resolution, instead of the square's strided pass and the window around its blob."""
         p = self.p
         speed = math.hypot(*(self.velocity_uv or (0.0, 0.0)))
         reach = (1 + p.window_margin) * self.radius + p.window_travel * speed
         half = int(math.ceil(reach)) + p.kernel
-        u, v = int(round(near[0])), int(round(near[1]))
-        window = steps.clip_region((u - half, v - half, 2 * half + 1, 2 * half + 1), self.shape)
-        if window[2] <= p.kernel or window[3] <= p.kernel:  # predicted off the frame
+        window = steps.search_region(near, 2 * half + 1, self.shape)
+        if window is None or window[2] <= p.kernel or window[3] <= p.kernel:  # off the frame
             return None
         if self.dynamic.covers(window):
             # A masked box beside the ball (rule 4(a)): the square's search, which finds the

@@ -114,7 +114,7 @@ walls:
 - name: shooter_lane_wall
   points:
   - [0.309, -0.12]
-  - [0.309, 0.6]
+  - [0.309, 0.57]
   thickness: 0.008
   material: wood
 - name: orbit_deflector
@@ -172,10 +172,13 @@ walls:
   thickness: 0.01
   material: wood
 gates:
+# The lane's top (its wall and this gate) sits 3 cm below ramp D's rail: a ball coming down
+# the right orbit onto the gate rolls off it between the two. With the top at 0.60 m the gap
+# was narrower than the ball, and the ball lay wedged on the gate for good.
 - name: shooter_gate
   points:
-  - [0.313, 0.6]
-  - [0.354, 0.64]
+  - [0.313, 0.57]
+  - [0.354, 0.61]
   pass_deg: 90.0
   material: metal
 slingshots:

@@ -242,6 +242,48 @@ def test_gate_is_one_way(playfield):
             p = game.ball_state()[:2]
             assert not _within(p, a, b) or _side(p, a, b) * _side(above, a, b) > 0
 
+    # ...and a ball on its face rolling or bouncing along it (partly along the pass
+    # direction) stays on the face's side: it used to drop through into the shooter lane.
+    (ux, uy) = ((bx - ax), (by - ay))
+    n = math.hypot(ux, uy)
+    for along in (0.1, 0.3, -0.3):
+        game.reset(1)
+        r = game.pf.ball.radius + 0.0035  # touching the 4 mm gate
+        on_face = (mx + r * px, my + r * py)
+        game.place_ball(on_face, (along * ux / n, along * uy / n), rolling=False)
+        for _ in range(300):
+            game.advance(0.001)
+            p = game.ball_state()[:2]
+            assert not _within(p, a, b) or _side(p, a, b) * _side(on_face, a, b) > 0, along
+
+
+@pytest.mark.parametrize("playfield", PLAYFIELDS)
+def test_random_play_never_traps_the_ball(playfield):
+    """In 10 min of random flipping the ball never lies still for 3 s off the flippers.
+
+    A ball at rest elsewhere is lost to the agents (four flipper actions, no plunger): the
+    default table had a pocket between ramp D's rail and the shooter gate that caught one
+    ball every ~40 s of random play, and the gate let balls drop back into the lane."""
+    from pipeline.sim.env import PinballEnv
+
+    env = PinballEnv(playfield, task="direct", decision_hz=10, max_steps=10**9)
+    rng = np.random.default_rng(0)
+    env.reset(seed=1)
+    (lx, _), (rx, _) = (env.game.pf.flippers[s].pivot for s in ("left", "right"))
+    still, trapped = 0, []
+    for _ in range(6000):
+        action = int(rng.integers(4)) if rng.random() < 0.3 else 2  # 2: both bats down
+        _, _, terminated, _, info = env.step(action)
+        x, y, vx, vy = info["ball"]
+        by_the_bats = y < 0.06 and lx - 0.05 < x < rx + 0.05
+        still = still + 1 if math.hypot(vx, vy) < 0.01 and not by_the_bats else 0
+        if still == 30:
+            trapped.append((round(x, 3), round(y, 3)))
+        if terminated or still == 30:
+            env.reset(seed=int(rng.integers(2**31)))
+            still = 0
+    assert not trapped, f"ball trapped at {trapped[:5]}"
+
 
 def _dist_to_line(p, a, b):
     return abs(_side(p, a, b)) / math.hypot(b[0] - a[0], b[1] - a[1])

@@ -274,9 +274,14 @@ class PinballGame:
         vn = v.x * n.x + v.y * n.y  # speed into the shape, > 0 when approaching
         self._emit(ev.CONTACT, name, vn)
         if ctype == GATE:
-            px, py = self.table.gates[other]
-            if v.x * px + v.y * py > 0:
-                arbiter.process_collision = False  # swings open: ignored until separated
+            # The gate swings open for a ball coming from behind it (ignored until they
+            # separate). Which side the ball is on decides, not which way it moves: a ball
+            # on the gate's face bouncing or rolling along it moves partly along the pass
+            # direction too, and a velocity test let it drop through the wrong way.
+            (gx, gy), (nx, ny) = self.table.gates[other]
+            p = body.position
+            if (p.x - gx) * nx + (p.y - gy) * ny < 0:
+                arbiter.process_collision = False
             return
         if ctype == TARGET:
             self._target_contact(name, vn)

@@ -34,7 +34,11 @@ class Table:
 
     names: dict[pymunk.Shape, str] = field(default_factory=dict)
     kickers: dict[pymunk.Shape, Kicker] = field(default_factory=dict)
-    gates: dict[pymunk.Shape, tuple[float, float]] = field(default_factory=dict)  # pass dir
+    # One-way gates: a point on the gate and its unit normal towards the side it lets the ball
+    # out to (the pass direction's side).
+    gates: dict[pymunk.Shape, tuple[tuple[float, float], tuple[float, float]]] = field(
+        default_factory=dict
+    )
     min_half_thickness: float = math.inf
 
 
@@ -80,7 +84,12 @@ def build_table(pf: Playfield, space: pymunk.Space) -> Table:
     for g in pf.gates:
         seg = add(_segments(space, list(g.points), 0.004), g.name, g.material, GATE)[0]
         a = math.radians(g.pass_deg)
-        table.gates[seg] = (math.cos(a), math.sin(a))
+        (ax, ay), (bx, by) = g.points
+        nx, ny = ay - by, bx - ax
+        norm = math.hypot(nx, ny)
+        if nx * math.cos(a) + ny * math.sin(a) < 0:
+            nx, ny = -nx, -ny
+        table.gates[seg] = ((ax, ay), (nx / norm, ny / norm))
 
     rubber_r = 0.004  # slingshot rubbers are ~8 mm thick
     for s in pf.slingshots:

@@ -17,6 +17,10 @@ rl:
   playfield: default
   decision_hz: 50
   modular_decision_hz: 10  # section 3.6: cradling holds a flipper 0.2 s, 2 decisions at 10 Hz
+  # true: section 3.6's agents are told the random target (its centre after the six
+  # features). The thesis' six do not include it; at 1.5e5 samples per agent it did not
+  # change the long games' picture (modular behind direct either way).
+  modular_target_obs: false
   target: A
   incentive_c: 1.0
   image: {samples: 4000, save_every: 1000, eval_games: 5}
@@ -24,6 +28,7 @@ rl:
   modular: {samples: 6000, save_every: 2000, eval_games: 5}
   long_game_s: 60
   long_game_points: 3
+  long_game_epsilon: 0.05  # the long games again with the Nature DQN's evaluation epsilon (0: off)
 
 # Camera calibration from ChArUco views (stage calibrate). source: synthetic renders views of
 # the board from synthetic_camera (a wide-angle 2048x1140 overhead camera) at random poses;
@@ -206,8 +211,9 @@ tracker:
   # Step 9a for a ball tracked last frame: first a window around where its velocity puts it
   # (its radius x 1.1 + 0.05 x its travel, + the kernel), the square only when it is not
   # found there whole. Tracked frame (the bench's loop, one process): ~0.29 -> ~0.22 ms;
-  # 6000-frame stage: detection 99.61 -> 99.60% (the square's rule 4(a) had masked a halo
-  # that a later frame needed), still no false detection.
+  # 6000-frame stage (its game before the table's trap fix, 8dfca8e): detection 99.61 ->
+  # 99.60% (the square's rule 4(a) had masked a halo that a later frame needed), still no
+  # false detection.
   window_first: true
   window_margin: 0.1
   window_travel: 0.05

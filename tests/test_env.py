@@ -62,6 +62,26 @@ def test_make_and_spaces():
     assert feat.high[:2] == pytest.approx([tb.x_max, tb.y_max])
 
 
+def test_target_obs_appends_the_wanted_targets_centre():
+    made = gym.make(ENV_ID, task="direct", decision_hz=10, target_obs=True)
+    assert made.observation_space.shape == (8,)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(made.unwrapped)
+    env = made.unwrapped
+    wanted = set()
+    for seed in range(12):
+        obs, info = env.reset(seed=seed)
+        assert tuple(obs[6:]) == pytest.approx(env.game.pf.targets[info["target"]].center)
+        wanted.add(info["target"])
+    assert len(wanted) > 1  # random targets, each told
+    env.target = "B"  # a long game's new target after a hit
+    obs, *_ = env.step(BOTH_DOWN)
+    assert tuple(obs[6:]) == pytest.approx(env.game.pf.targets["B"].center)
+    with pytest.raises(ValueError, match="target_obs"):
+        PinballEnv(obs="pixels", target_obs=True)
+
+
 def test_bad_arguments_are_refused_with_the_allowed_values():
     with pytest.raises(ValueError, match="task='shoot'.*target"):
         PinballEnv(task="shoot")

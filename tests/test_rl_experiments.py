@@ -62,6 +62,8 @@ def test_feature_and_modular_stages_write_results_metrics_and_a_report(tmp_path)
     mod = json.loads((tmp_path / "datasets/rl/modular/results.json").read_text())
     assert {r["name"] for r in mod["runs"]} == {"cradle", "shoot_from_cradle", "direct"}
     assert mod["long_games"] and {"modular", "direct"} <= set(mod["long_games"][0])
+    # Each compared save point played greedily and with the evaluation epsilon.
+    assert sorted(g["epsilon"] for g in mod["long_games"]) == [0.0, 0.0, 0.05, 0.05]
     metrics = json.loads((tmp_path / "reports/metrics/rl_features.json").read_text())
     assert set(metrics) == {"features_none", "features_field", "features_horizontal"}
     section = rl_section(tmp_path)
@@ -103,6 +105,19 @@ def test_long_game_counts_the_time_the_ball_is_held_on_a_raised_bat():
     held = long_game(always(3), 20.0, seed=4, decision_hz=10)  # both bats up throughout
     assert held["held_s"] > 10.0 and held["shoot_s"] == 0.0
     assert long_game(always(2), 20.0, seed=4, decision_hz=10)["held_s"] == 0.0  # both down
+
+
+def test_long_game_epsilon_lets_a_held_ball_go_and_keeps_the_drops():
+    def always(action):
+        return lambda obs: action
+
+    greedy = long_game(always(3), 20.0, seed=4, decision_hz=10)
+    assert long_game(always(3), 20.0, seed=4, decision_hz=10, epsilon=0.0) == greedy
+    explored = long_game(always(3), 20.0, seed=4, decision_hz=10, epsilon=0.3)
+    assert explored == long_game(always(3), 20.0, seed=4, decision_hz=10, epsilon=0.3)
+    assert explored["held_s"] < greedy["held_s"] - 5.0  # random actions drop the bats
+    with pytest.raises(ValueError, match="epsilon"):
+        long_game(always(3), 1.0, seed=4, epsilon=1.5)
 
 
 def test_samples_to_reach():

@@ -107,12 +107,17 @@ def rl_section(root: Path) -> Section | None:
             ),
             "The modular scheme's two agents and the direct agent, each on its own task.",
         )
-        lg = modular["long_games"]
+        every = modular["long_games"]
+        lg = [g for g in every if not g.get("epsilon")]  # greedy
+        explored = [g for g in every if g.get("epsilon")]
         if lg:
             fig, ax = plt.subplots(figsize=(6, 3.4))
-            xs = [g["samples"] for g in lg]
-            ax.plot(xs, [g["modular"]["score"] for g in lg], marker="o", label="modular")
-            ax.plot(xs, [g["direct"]["score"] for g in lg], marker="s", label="direct")
+            for games, style, tag in ((lg, "-", ""), (explored, "--", " (epsilon)")):
+                if games:
+                    xs = [g["samples"] for g in games]
+                    for scheme, marker, colour in (("modular", "o", "C0"), ("direct", "s", "C1")):
+                        ax.plot(xs, [g[scheme]["score"] for g in games], style, marker=marker,
+                                color=colour, label=scheme + tag)  # fmt: skip
             ax.set(xlabel="training samples of each agent",
                    ylabel=f"score in {modular['long_game_s']:.0f} s (10 per hit)",
                    title="Modular vs direct (cf. Figure 3.8)")  # fmt: skip
@@ -121,29 +126,40 @@ def rl_section(root: Path) -> Section | None:
             s.figure(
                 fig,
                 "Long games with random targets: the rule-based modular combination "
-                "against the direct agent, at save points of their training.",
+                "against the direct agent, at save points of their training; greedy (solid) "
+                "and with a random action at each decision with probability epsilon "
+                "(dashed, rl.long_game_epsilon).",
             )
             s.table(
-                ["samples", "modular score", "modular drains", "switches", "modular held s",
-                 "shoot agent s", "direct score", "direct drains", "direct held s"],
-                [[g["samples"], g["modular"]["score"], g["modular"]["drains"],
-                  g["modular"]["switches"], f"{g['modular']['held_s']:.0f}",
-                  f"{g['modular']['shoot_s']:.0f}", g["direct"]["score"], g["direct"]["drains"],
-                  f"{g['direct']['held_s']:.0f}"]
-                 for g in lg],
+                ["samples", "epsilon", "modular score", "modular drains", "switches",
+                 "modular held s", "shoot agent s", "direct score", "direct drains",
+                 "direct held s"],
+                [[g["samples"], g.get("epsilon", 0.0), g["modular"]["score"],
+                  g["modular"]["drains"], g["modular"]["switches"],
+                  f"{g['modular']['held_s']:.0f}", f"{g['modular']['shoot_s']:.0f}",
+                  g["direct"]["score"], g["direct"]["drains"], f"{g['direct']['held_s']:.0f}"]
+                 for g in every],
                 caption=f"Long games of {modular['long_game_s']:.0f} s: score (10 per hit), "
                 "balls drained (a new one is dropped at once), seconds the ball lay still on a "
                 "raised bat (held, not played) and seconds the shoot agent was in control",
             )  # fmt: skip
             first = lg[0]
             hz = modular["params"].get("modular_decision_hz", modular["params"]["decision_hz"])
+            told = modular["params"].get("modular_target_obs", False)
+            sees = " and see the wanted target's centre (rl.modular_target_obs)" if told else ""
             s.text(
-                f"Section 3.6's agents decide {hz:g} times a second (rl.modular_decision_hz). "
+                f"Section 3.6's agents decide {hz:g} times a second (rl.modular_decision_hz)"
+                f"{sees}. "
                 f"At the first compared save point ({first['samples']:,} samples) the modular "
                 f"scheme scored {first['modular']['score']} and drained "
                 f"{first['modular']['drains']} balls, the direct agent "
                 f"{first['direct']['score']} and {first['direct']['drains']} (thesis: modular "
                 "ahead early)."
+                + "".join(
+                    f" With epsilon {g['epsilon']:g}: modular {g['modular']['score']}, direct "
+                    f"{g['direct']['score']}."
+                    for g in explored[:1]
+                )
             )
             last = lg[-1]
             s.text(
@@ -151,8 +167,10 @@ def rl_section(root: Path) -> Section | None:
                 f"raised bat for {last['modular']['held_s']:.0f} of the modular game's "
                 f"{modular['long_game_s']:.0f} s (the shoot agent in control for "
                 f"{last['modular']['shoot_s']:.0f} s) and for {last['direct']['held_s']:.0f} s "
-                "of the direct agent's: agents trained in 4-5 s games may keep the ball rather "
-                "than play it."
+                "of the direct agent's. A still ball on a raised bat is the same state at "
+                "every decision, so a greedy agent that holds it once holds it for ever: "
+                "holding costs nothing in Table 3.2, and waiting one decision loses only "
+                "1 - gamma of the value, less than the network's error."
             )
     if peer:
         fig = _curve_figure(peer["runs"], "Ours vs Stable-Baselines3 DQN")

@@ -45,6 +45,9 @@ class RLParams(BaseModel):
     # 50 Hz, which epsilon-greedy exploration never strings together (the thesis budget at
     # 50 Hz: the cradle agent's return was 0 at all 20 save points); at 10 Hz it is 2.
     modular_decision_hz: float = Field(10.0, gt=0)
+    # Section 3.6's random target in its agents' observation (two more features, the target's
+    # centre; see PinballEnv's target_obs). False: the thesis' six features.
+    modular_target_obs: bool = False
     target: str = "A"  # the one scoring target of section 3.3
     incentive_c: float = 1.0  # C of eqs 3.7 and 3.8
     image: RunSize
@@ -52,6 +55,9 @@ class RLParams(BaseModel):
     modular: RunSize
     long_game_s: float = Field(100.0, gt=0)  # small budget; the thesis budget plays 1000 s
     long_game_points: int = Field(4, ge=1)  # save points at which the long games are played
+    # Each long game is played greedily and, when > 0, again with this epsilon (the Nature
+    # DQN's evaluation): a greedy agent can hold a still ball for ever (modular.long_game).
+    long_game_epsilon: float = Field(0.05, ge=0.0, le=1.0)
 
 
 def config(p: RLParams, size: RunSize, obs: str, task: str, **env: Any) -> DQNConfig:
@@ -117,7 +123,8 @@ def modular_vs_direct(p: RLParams, checkpoints: Path | None = None) -> dict:
     the rule-based modular combination against the direct agent in long games."""
     runs, nets = [], {}
     for task in ("cradle", "shoot_from_cradle", "direct"):
-        cfg = config(p, p.modular, "features", task, decision_hz=p.modular_decision_hz)
+        cfg = config(p, p.modular, "features", task, decision_hz=p.modular_decision_hz,
+                     target_obs=p.modular_target_obs)  # fmt: skip
         record, kept, _ = _run(cfg, task, checkpoints, keep_nets=True)
         runs.append(record)
         nets[task] = kept
@@ -135,10 +142,14 @@ def modular_vs_direct(p: RLParams, checkpoints: Path | None = None) -> dict:
                       "config": runs[0]["config"]}  # fmt: skip
             policies[task] = greedy_policy(load_q_network(bundle))
         seed = p.seed + 10_000 + k
-        modular = ModularController(policies["cradle"], policies["shoot_from_cradle"])
-        m = long_game(modular, seconds, seed, p.playfield, p.modular_decision_hz)
-        d = long_game(policies["direct"], seconds, seed, p.playfield, p.modular_decision_hz)
-        comparison.append({"samples": samples, "modular": m, "direct": d})
+        for eps in sorted({0.0, p.long_game_epsilon}):
+            play = dict(seconds=seconds, seed=seed, playfield=p.playfield,
+                        decision_hz=p.modular_decision_hz, epsilon=eps,
+                        target_obs=p.modular_target_obs)  # fmt: skip
+            modular = ModularController(policies["cradle"], policies["shoot_from_cradle"])
+            comparison.append({"samples": samples, "epsilon": eps,
+                               "modular": long_game(modular, **play),
+                               "direct": long_game(policies["direct"], **play)})  # fmt: skip
     return {"runs": runs, "long_games": comparison, "long_game_s": seconds}
 
 

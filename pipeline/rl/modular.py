@@ -75,6 +75,8 @@ def long_game(
     seed: int,
     playfield: str = "default",
     decision_hz: float = 50.0,
+    epsilon: float = 0.0,
+    target_obs: bool = False,
 ) -> dict:
     """Play ``seconds`` of simulated time with random targets and drops; hits x 10 points.
 
@@ -82,7 +84,16 @@ def long_game(
     ``max_shoot_steps`` gets its shoot agent's game length at ``decision_hz``. Besides the
     score: balls drained, the controller's switches, the seconds the ball lay still on a
     raised bat (``held_s``) and the seconds the shoot agent was in control (``shoot_s``).
+
+    ``epsilon`` > 0 replaces each decision by a uniformly random action with that
+    probability, from a stream of its own (the drops and targets stay those of ``seed``):
+    the Nature DQN's evaluation (epsilon 0.05). A greedy policy on a ball lying still sees
+    the same state at every decision and keeps the ball for ever once it holds it there;
+    a random action now and then lets it go. ``target_obs``: the agents were trained on
+    observations that include the wanted target (:class:`PinballEnv`'s ``target_obs``).
     """
+    if not 0.0 <= epsilon <= 1.0:
+        raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")
     env = PinballEnv(
         playfield=playfield,
         obs="features",
@@ -90,8 +101,10 @@ def long_game(
         decision_hz=decision_hz,
         max_steps=int(round(seconds * decision_hz)),
         end_on_hit=False,
+        target_obs=target_obs,
     )
     rng = np.random.default_rng(seed)
+    explore = np.random.default_rng([seed, 1])
     modular = isinstance(agent, ModularController)
     if modular and agent.max_shoot_steps is None:
         agent.max_shoot_steps = int(round(DURATION_S["shoot_from_cradle"] * decision_hz))
@@ -105,6 +118,8 @@ def long_game(
             shooting += agent.mode == "shoot"
         else:
             action = agent(obs)
+        if epsilon and explore.random() < epsilon:
+            action = int(explore.integers(env.action_space.n))
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         # The ball lying still on a raised bat: kept, not played (a policy from 4-5 s games

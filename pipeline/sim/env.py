@@ -115,7 +115,9 @@ class PinballEnv(gym.Env):
 
     Neither observation shows which target is wanted, as in the thesis: the six features
     have no slot for it and the targets lie outside the camera's view. Tasks with random
-    targets put it in ``info["target"]``, for agents that condition on it.
+    targets put it in ``info["target"]``; ``target_obs=True`` also appends the wanted
+    target's centre ``(x, y)`` (m) to the features, for section 3.6's random targets: an
+    agent that is not told the target cannot aim at it.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -136,6 +138,7 @@ class PinballEnv(gym.Env):
         end_on_hit: bool | None = None,
         cradle_side: str = "random",
         render_size: tuple[int, int] = (256, 570),
+        target_obs: bool = False,
     ):
         _choose("obs", obs, OBS_KINDS)
         _choose("task", task, TASKS)
@@ -147,6 +150,8 @@ class PinballEnv(gym.Env):
             raise ValueError(f"decision_hz must be > 0, got {decision_hz}")
         if noise < 0:
             raise ValueError(f"noise must be >= 0 m, got {noise}")
+        if target_obs and obs != "features":
+            raise ValueError("target_obs appends the target to the features; obs is 'pixels'")
         pf = playfield if isinstance(playfield, Playfield) else load_playfield(playfield)
         self.game = PinballGame(pf, seed=0)
         if target not in (None, "random") and target not in pf.targets:
@@ -178,10 +183,14 @@ class PinballEnv(gym.Env):
         self.targets = sorted(pf.targets)
 
         self.action_space = spaces.Discrete(len(ACTIONS))
+        self.target_obs = bool(target_obs)
         if obs == "features":
             tb = pf.table
-            low = np.array([tb.x_min, tb.y_min, -_MAX_SPEED, -_MAX_SPEED, 0, 0], np.float32)
-            high = np.array([tb.x_max, tb.y_max, _MAX_SPEED, _MAX_SPEED, 1, 1], np.float32)
+            low = [tb.x_min, tb.y_min, -_MAX_SPEED, -_MAX_SPEED, 0, 0]
+            high = [tb.x_max, tb.y_max, _MAX_SPEED, _MAX_SPEED, 1, 1]
+            if self.target_obs:
+                low, high = low + [tb.x_min, tb.y_min], high + [tb.x_max, tb.y_max]
+            low, high = np.array(low, np.float32), np.array(high, np.float32)
             self.observation_space = spaces.Box(low, high, dtype=np.float32)
         else:
             shape = (FRAME_STACK, FRAME_SIZE, FRAME_SIZE)
@@ -420,7 +429,10 @@ class PinballEnv(gym.Env):
         # The table keeps the position in bounds; only the speeds can pass theirs.
         m = _MAX_SPEED
         vx, vy = min(max(vx, -m), m), min(max(vy, -m), m)
-        return np.array([x, y, vx, vy, g.flipper_up("left"), g.flipper_up("right")], np.float32)
+        features = [x, y, vx, vy, g.flipper_up("left"), g.flipper_up("right")]
+        if self.target_obs:
+            features += g.pf.targets[self.target].center
+        return np.array(features, np.float32)
 
     def _info(self, events, target_hits: int) -> dict[str, Any]:
         g = self.game

@@ -138,7 +138,8 @@ class Wall(_Strict):
 
 
 class Gate(_Strict):
-    """A one-way gate: the ball passes moving along ``pass_deg`` and bounces the other way."""
+    """A one-way gate: a ball coming from its back passes it towards ``pass_deg``; on its
+    face (the ``pass_deg`` side) the ball bounces, whichever way it moves."""
 
     name: str
     points: tuple[Point, Point]

@@ -244,7 +244,7 @@ def test_gate_is_one_way(playfield):
 
     # ...and a ball on its face rolling or bouncing along it (partly along the pass
     # direction) stays on the face's side: it used to drop through into the shooter lane.
-    (ux, uy) = ((bx - ax), (by - ay))
+    ux, uy = bx - ax, by - ay
     n = math.hypot(ux, uy)
     for along in (0.1, 0.3, -0.3):
         game.reset(1)

@@ -108,8 +108,8 @@ def rl_section(root: Path) -> Section | None:
             "The modular scheme's two agents and the direct agent, each on its own task.",
         )
         every = modular["long_games"]
-        lg = [g for g in every if not g.get("epsilon")]  # greedy
-        explored = [g for g in every if g.get("epsilon")]
+        lg = [g for g in every if not g["epsilon"]]  # greedy
+        explored = [g for g in every if g["epsilon"]]
         if lg:
             fig, ax = plt.subplots(figsize=(6, 3.4))
             for games, style, tag in ((lg, "-", ""), (explored, "--", " (epsilon)")):
@@ -134,7 +134,7 @@ def rl_section(root: Path) -> Section | None:
                 ["samples", "epsilon", "modular score", "modular drains", "switches",
                  "modular held s", "shoot agent s", "direct score", "direct drains",
                  "direct held s"],
-                [[g["samples"], g.get("epsilon", 0.0), g["modular"]["score"],
+                [[g["samples"], g["epsilon"], g["modular"]["score"],
                   g["modular"]["drains"], g["modular"]["switches"],
                   f"{g['modular']['held_s']:.0f}", f"{g['modular']['shoot_s']:.0f}",
                   g["direct"]["score"], g["direct"]["drains"], f"{g['direct']['held_s']:.0f}"]
@@ -145,7 +145,7 @@ def rl_section(root: Path) -> Section | None:
             )  # fmt: skip
             first = lg[0]
             hz = modular["params"].get("modular_decision_hz", modular["params"]["decision_hz"])
-            told = modular["params"].get("modular_target_obs", False)
+            told = modular["params"]["modular_target_obs"]
             sees = " and see the wanted target's centre (rl.modular_target_obs)" if told else ""
             s.text(
                 f"Section 3.6's agents decide {hz:g} times a second (rl.modular_decision_hz)"

@@ -84,12 +84,10 @@ def build_table(pf: Playfield, space: pymunk.Space) -> Table:
     for g in pf.gates:
         seg = add(_segments(space, list(g.points), 0.004), g.name, g.material, GATE)[0]
         a = math.radians(g.pass_deg)
-        (ax, ay), (bx, by) = g.points
-        nx, ny = ay - by, bx - ax
-        norm = math.hypot(nx, ny)
+        nx, ny = _unit_normal(*g.points)
         if nx * math.cos(a) + ny * math.sin(a) < 0:
             nx, ny = -nx, -ny
-        table.gates[seg] = ((ax, ay), (nx / norm, ny / norm))
+        table.gates[seg] = (tuple(g.points[0]), (nx, ny))
 
     rubber_r = 0.004  # slingshot rubbers are ~8 mm thick
     for s in pf.slingshots:
@@ -165,12 +163,16 @@ def build_table(pf: Playfield, space: pymunk.Space) -> Table:
     return table
 
 
+def _unit_normal(a, b) -> tuple[float, float]:
+    """A unit normal of segment a-b (which of the two is the caller's to orient)."""
+    ex, ey = b[0] - a[0], b[1] - a[1]
+    length = math.hypot(ex, ey)
+    return ey / length, -ex / length
+
+
 def _outward_normal(a, b, triangle) -> tuple[float, float]:
     """Unit normal of edge a-b pointing away from the triangle's third vertex."""
-    ex, ey = b[0] - a[0], b[1] - a[1]
-    n = (ey, -ex)
-    length = math.hypot(*n)
-    n = (n[0] / length, n[1] / length)
+    n = _unit_normal(a, b)
     cx = sum(p[0] for p in triangle) / 3
     cy = sum(p[1] for p in triangle) / 3
     if (a[0] - cx) * n[0] + (a[1] - cy) * n[1] < 0:

@@ -15,11 +15,8 @@ from pipeline.camera.charuco import BoardSpec, board_image, detect
 from pipeline.camera.views import board_views
 
 REPO = Path(__file__).parents[1]
-PHOTOS = Path(__file__).parents[2] / "shared" / "data" / "charuco-opencv-tutorial"
-needs_photos = pytest.mark.skipif(
-    not (PHOTOS / "img_00.jpg").is_file(),
-    reason=f"real ChArUco photos not found at {PHOTOS} (the shared data folder)",
-)
+# OpenCV's tutorial photos, vendored (their README.md gives source and licence)
+PHOTOS = Path(__file__).parent / "data" / "charuco-opencv-tutorial"
 # The board in the photos, from their README: 5 x 7, 0.04 m squares, 0.02 m markers.
 TUTORIAL_BOARD = BoardSpec(5, 7, 0.04, 0.02, "DICT_6X6_250", legacy=False)
 OPENCV_RMS = 0.182  # OpenCV's own result on these four photos (reference_calibration.yml)
@@ -30,7 +27,6 @@ def photos():
     return load_images(PHOTOS)
 
 
-@needs_photos
 def test_every_photo_gives_all_24_corners(photos):
     board = TUTORIAL_BOARD.build()
     for name, gray in photos:
@@ -40,7 +36,6 @@ def test_every_photo_gives_all_24_corners(photos):
         assert sorted(ids) == list(range(24)), name
 
 
-@needs_photos
 @pytest.mark.parametrize("second_pass", [False, True])
 def test_real_photos_rms_matches_opencv(photos, second_pass):
     model, errors, report = calibrate(photos, TUTORIAL_BOARD, second_pass=second_pass)
@@ -100,7 +95,6 @@ def test_synthetic_views_recover_known_intrinsics():
     assert len(errors) == 8
 
 
-@needs_photos
 def test_rig_calibrate_command_writes_a_loadable_model(tmp_path):
     out = tmp_path / "camera.yaml"
     cmd = [sys.executable, "-m", "rig.cli", "calibrate", "--images", str(PHOTOS)]

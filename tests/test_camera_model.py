@@ -10,8 +10,8 @@ import pytest
 
 from pipeline.camera import CameraModel, CameraModelError
 
-SHARED = Path(__file__).parents[2] / "shared"
-REFERENCE = SHARED / "data" / "charuco-opencv-tutorial" / "reference_calibration.yml"
+# OpenCV's own calibration of its tutorial photos, vendored (README.md there: source, licence)
+REFERENCE = Path(__file__).parent / "data" / "charuco-opencv-tutorial" / "reference_calibration.yml"
 
 
 def wide_angle() -> CameraModel:
@@ -104,7 +104,6 @@ def test_model_without_pose_round_trips(tmp_path):
     assert loaded.rvec is None and loaded.tvec is None and np.isnan(loaded.rms)
 
 
-@pytest.mark.skipif(not REFERENCE.is_file(), reason=f"OpenCV reference file missing: {REFERENCE}")
 def test_load_reads_opencvs_own_calibration_file():
     model = CameraModel.load(REFERENCE)
     assert model.image_size == (640, 480)

@@ -2,6 +2,8 @@
 compiler (``make -C firmware host-test`` builds and runs firmware/test/test_host.c), and the
 host's side of the same protocol in rig/protocol.py."""
 
+import ctypes
+import random
 import re
 import shutil
 import subprocess
@@ -38,6 +40,52 @@ def test_crc_matches_the_firmware_check_value():
     # firmware/test/test_host.c asserts the same value for src/crc16.c.
     assert P.crc16(b"123456789") == 0x29B1
     assert P.crc16(b"") == 0xFFFF
+
+
+def crc16_bitwise(data: bytes, crc: int = 0xFFFF) -> int:
+    """CRC-16/CCITT-FALSE by its definition, one bit at a time: the host's implementation
+    before it became binascii.crc_hqx, kept as the reference it must equal."""
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else crc << 1
+            crc &= 0xFFFF
+    return crc
+
+
+def random_inputs(n: int, max_len: int, seed: int) -> list[bytes]:
+    rng = random.Random(seed)
+    # Lengths from 0, a few of them all zeros or all ones (the CRC's corner cases).
+    inputs = [b"", b"\x00" * 20, b"\xff" * 20]
+    inputs += [rng.randbytes(rng.randint(0, max_len)) for _ in range(n)]
+    return inputs
+
+
+def test_crc_equals_the_bitwise_division_on_random_inputs():
+    rng = random.Random(2)
+    for data in random_inputs(5000, 300, seed=1):
+        assert P.crc16(data) == crc16_bitwise(data), data.hex()
+        start = rng.randrange(0x10000)  # a CRC carried on from an earlier chunk
+        assert P.crc16(data, start) == crc16_bitwise(data, start), (data.hex(), start)
+
+
+def test_crc_equals_the_firmware_crc16_c_on_random_inputs(tmp_path):
+    # The firmware's own src/crc16.c, compiled for the host and called through ctypes: the
+    # host must compute exactly what the MCU checks.
+    if shutil.which("cc") is None:
+        pytest.fail("cc is missing: `make debs` installs the build tools")
+    lib = tmp_path / "libcrc16.so"
+    subprocess.run(
+        ["cc", "-O2", "-shared", "-fPIC", f"-I{FIRMWARE / 'src'}", "-o", str(lib)]
+        + [str(FIRMWARE / "src" / "crc16.c")],
+        check=True,
+        capture_output=True,
+    )
+    firmware_crc16 = ctypes.CDLL(str(lib)).crc16
+    firmware_crc16.argtypes = [ctypes.c_char_p, ctypes.c_uint8]
+    firmware_crc16.restype = ctypes.c_uint16
+    for data in random_inputs(5000, 255, seed=3):  # the firmware takes a u8 length
+        assert P.crc16(data) == firmware_crc16(data, len(data)), data.hex()
 
 
 @pytest.mark.parametrize("data", [b"", b"\x00", b"\x00\x00\x00", bytes(range(256)) * 2, b"a" * 300])

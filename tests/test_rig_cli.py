@@ -20,7 +20,8 @@ from rig.cli import main
 from rig.recorder import read_recording
 
 ROOT = Path(__file__).resolve().parent.parent
-PHOTOS = ROOT.parent / "shared" / "data" / "charuco-opencv-tutorial"
+# OpenCV's tutorial photos, vendored (their README.md gives source and licence)
+PHOTOS = ROOT / "tests" / "data" / "charuco-opencv-tutorial"
 COMMANDS = ("play", "calibrate", "background", "collect", "control", "infer", "replay", "status")
 
 
@@ -193,7 +194,6 @@ def test_background_from_a_file_camera(tmp_path, capsys):
     assert "no pixels" in capsys.readouterr().err
 
 
-@pytest.mark.skipif(not (PHOTOS / "img_00.jpg").is_file(), reason=f"no ChArUco photos at {PHOTOS}")
 def test_calibrate_capture_from_a_camera(tmp_path, capsys):
     stream = tmp_path / "stream"
     stream.mkdir()

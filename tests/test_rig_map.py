@@ -13,7 +13,8 @@ from pipeline.camera.overhead import overhead_camera
 from pipeline.playfield import load_playfield
 from rig.cli import main
 
-PHOTOS = Path(__file__).parents[2] / "shared" / "data" / "charuco-opencv-tutorial"
+# OpenCV's tutorial photos, vendored (their README.md gives source and licence)
+PHOTOS = Path(__file__).parent / "data" / "charuco-opencv-tutorial"
 BOARD = BoardSpec(5, 7, 0.04, 0.02, "DICT_6X6_250", legacy=False)  # the photos' board
 
 

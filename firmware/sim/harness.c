@@ -10,10 +10,13 @@
  *   pulse M W      ICP1 high at cycle M for W cycles ("pulse CYCLE ICR1" is printed when it
  *                  rises, with the Timer1 value the capture latched)
  *   drop_tx N      discard the next N bytes the firmware sends (a lost acknowledgement)
+ *   hang [irq]     make the firmware hang now: the CPU spins in place, interrupts off (with
+ *                  "irq": interrupts stay on, only the main loop is stuck); a reset ends it
  *   quit
- * and it prints "edge CYCLE NAME LEVEL" as outputs switch. With --realtime it runs free,
- * paced to the wall clock (a firmware's 1 s heartbeat timeout then is 1 s for the host),
- * and --sync-hz F adds a free-running camera of F frames per second.
+ * and it prints "edge CYCLE NAME LEVEL" as outputs switch and "reset CYCLE" when the chip
+ * resets (its watchdog). With --realtime it runs free, paced to the wall clock (a
+ * firmware's 1 s heartbeat timeout then is 1 s for the host), and --sync-hz F adds a
+ * free-running camera of F frames per second.
  * HARNESS_TRACE_PORTB=1 in the environment logs every PORTB write (cycle, value, PC) on
  * stderr, to debug output glitches against the disassembly.
  */
@@ -56,6 +59,7 @@ static struct {
 static size_t n_events;
 static avr_cycle_count_t sync_period; /* --sync-hz: cycles between free-running pulses */
 static avr_cycle_count_t sync_width;
+static avr_cycle_count_t run_target; /* the cycle the "run" in progress stops at */
 
 static void say(const char *fmt, ...)
 {
@@ -235,8 +239,47 @@ static avr_cycle_count_t stop_timer(avr_t *a, avr_cycle_count_t when, void *para
     return 0; /* only there to end a sleep exactly at the requested cycle */
 }
 
+/* ---- resets and hangs ------------------------------------------------------------------ */
+
+/* simavr 1.6's avr_reset (which its watchdog calls when it fires) empties the whole
+ * cycle-timer pool, the harness's timers included: without them the pty is never read
+ * again (the chip came back but answered nothing), pulses stop and a "run" could sleep past
+ * its target. An io module's reset hook runs after that, on every reset: it re-arms them. */
+static void on_reset(avr_io_t *io)
+{
+    (void)io;
+    uart_xoff = 0; /* the reset emptied the UART's receive FIFO */
+    avr_cycle_timer_register(avr, POLL_CYCLES, poll_timer, NULL);
+    schedule_next_event();
+    if (run_target > avr->cycle)
+        avr_cycle_timer_register(avr, run_target - avr->cycle, stop_timer, NULL);
+    say("reset %llu\n", (unsigned long long)avr->cycle);
+}
+
+static avr_io_t reset_hook = {.kind = "harness", .reset = on_reset};
+
+/* A hung firmware, whatever the bug: the CPU leaves the firmware's code for a loop written
+ * into the last flash words (a 328P without a bootloader leaves them unused) that only a
+ * reset leaves: "cli" then "rjmp" to itself; with "irq", "sei" then "rjmp" to itself, so
+ * interrupts keep running and return into the loop, as when the main loop is stuck waiting
+ * for something that never comes. (The words stay, unreached, after the reset.) */
+#define HANG_PC 0x7FF8u /* byte address, as avr->pc */
+
+static void hang(int interrupts_on)
+{
+    static const uint8_t loops[8] = {
+        0xF8, 0x94, 0xFF, 0xCF, /* cli; rjmp .-2 (little endian) */
+        0x78, 0x94, 0xFF, 0xCF, /* sei; rjmp .-2 */
+    };
+    memcpy(avr->flash + HANG_PC, loops, sizeof loops);
+    avr->pc = interrupts_on ? HANG_PC + 4 : HANG_PC;
+    if (avr->state == cpu_Sleeping)
+        avr->state = cpu_Running;
+}
+
 static int run_until(avr_cycle_count_t target)
 {
+    run_target = target;
     if (target > avr->cycle)
         avr_cycle_timer_register(avr, target - avr->cycle, stop_timer, NULL);
     while (avr->cycle < target) {
@@ -270,10 +313,14 @@ static int handle_line(char *line)
     } else if (sscanf(line, "drop_tx %llu", &a) == 1) {
         drop_tx = a;
         say("ok\n");
+    } else if (strncmp(line, "hang", 4) == 0) {
+        hang(strstr(line + 4, "irq") != NULL);
+        say("ok\n");
     } else if (strncmp(line, "quit", 4) == 0) {
         return 1;
     } else {
-        say("error unknown command %s (run N | pulse M W | drop_tx N | quit)\n", line);
+        say("error unknown command %s (run N | pulse M W | drop_tx N | hang [irq] | quit)\n",
+            line);
     }
     return 0;
 }
@@ -328,6 +375,7 @@ int main(int argc, char **argv)
     avr->frequency = HZ;
     avr->sleep = no_sleep;
     avr->log = LOG_WARNING;
+    avr_register_io(avr, &reset_hook);
 
     int slave = -1;
     char name[256];

@@ -42,6 +42,12 @@ enum { OUT_LEFT = 0, OUT_RIGHT = 1, OUT_START = 2, N_OUT = 3 };
 #define MIN_HOLD_TICKS (1UL * TICKS_PER_MS)
 #define MIN_GAP_TICKS (1UL * TICKS_PER_MS)
 
+/* Test-only builds, each with one protection removed: NO_WATCHDOG (no hardware watchdog),
+ * NO_CRC_CHECK (frames are taken whatever their CRC), NO_HEARTBEAT_TIMEOUT (host silence
+ * releases nothing). tests/test_firmware_sim.py builds them (rig.actuators.simavr
+ * build_firmware_without) to show that each safety test fails once its protection is gone,
+ * i.e. that the test does test it. Never flash one: main.c says so when one is compiled. */
+
 #define DEFAULT_HB_TIMEOUT_MS 1000u
 #define MIN_HB_TIMEOUT_MS 10u
 #define MAX_HB_TIMEOUT_MS 60000u

@@ -31,8 +31,10 @@ int8_t framer_feed(framer_t *f, uint8_t byte, uint8_t *payload, uint8_t *len)
         return FRAME_BAD;
     uint8_t body = (uint8_t)(raw - 2);
     uint16_t got = (uint16_t)(payload[body] | ((uint16_t)payload[body + 1] << 8));
+#ifndef NO_CRC_CHECK /* removed only in a test build (config.h) */
     if (crc16(payload, body) != got)
         return FRAME_BAD;
+#endif
     f->crc = got;
     *len = body;
     return FRAME_OK;

@@ -12,6 +12,10 @@
 #include "timer.h"
 #include "uart.h"
 
+#if defined(NO_WATCHDOG) || defined(NO_CRC_CHECK) || defined(NO_HEARTBEAT_TIMEOUT)
+#pragma message "test build with a protection removed (config.h): never flash it"
+#endif
+
 fw_t g_fw;
 
 static uint8_t reset_cause __attribute__((section(".noinit")));
@@ -35,7 +39,9 @@ int main(void)
     uart_init();
     set_sleep_mode(SLEEP_MODE_IDLE);
     /* The 1 kHz tick wakes the loop, so a loop that stops for 120 ms has hung. */
+#ifndef NO_WATCHDOG
     wdt_enable(WDTO_120MS);
+#endif
     sei();
 
     static framer_t rx;

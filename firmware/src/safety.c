@@ -19,6 +19,11 @@ void safety_release_all(fw_t *fw, tick_t now)
 
 void safety_poll(fw_t *fw, tick_t now)
 {
+#ifdef NO_HEARTBEAT_TIMEOUT /* a test build (config.h): host silence releases nothing */
+    (void)fw;
+    (void)now;
+    return;
+#endif
     if (fw->hb_expired)
         return;
     if ((tick_t)(now - fw->hb_last) >= (tick_t)fw->hb_timeout_ms * TICKS_PER_MS) {

@@ -41,9 +41,9 @@ PULSE_WIDTH_S = 1e-3
 BOOT_S = 0.002  # camera strobe width (any width above the noise canceller works)
 
 
-def build_firmware() -> tuple[Path, Path]:
-    """Runs ``make -C firmware``; returns (firmware ELF, harness). ActuatorError, saying how to
-    install the tools, when the build fails."""
+def _make(*args: str) -> None:
+    """``make -s -C firmware ARGS``, one at a time; ActuatorError, saying how to install the
+    tools, when it fails."""
     lock_path = FIRMWARE_DIR / "build" / ".lock"
     lock_path.parent.mkdir(parents=True, exist_ok=True)
     # Parallel test workers build at once: one make at a time in the shared build folder.
@@ -51,7 +51,7 @@ def build_firmware() -> tuple[Path, Path]:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
             done = subprocess.run(
-                ["make", "-s", "-C", str(FIRMWARE_DIR)],
+                ["make", "-s", "-C", str(FIRMWARE_DIR), *args],
                 capture_output=True,
                 text=True,
                 timeout=300,
@@ -63,7 +63,32 @@ def build_firmware() -> tuple[Path, Path]:
             "building the firmware failed (make -C firmware); if a tool is missing, "
             f"`make debs` at the top level installs it:\n{done.stdout[-2000:]}{done.stderr[-2000:]}"
         )
+
+
+def build_firmware() -> tuple[Path, Path]:
+    """Runs ``make -C firmware``; returns (firmware ELF, harness). ActuatorError, saying how to
+    install the tools, when the build fails."""
+    _make()
     return FIRMWARE_ELF, HARNESS_BIN
+
+
+# The firmware's protections that a test build can leave out (firmware/src/config.h), each
+# with its compile flag: a safety test is shown to test its protection by failing on it.
+PROTECTION_FLAGS = {
+    "watchdog": "NO_WATCHDOG",
+    "crc_check": "NO_CRC_CHECK",
+    "heartbeat_timeout": "NO_HEARTBEAT_TIMEOUT",
+}
+
+
+def build_firmware_without(protection: str) -> Path:
+    """Builds a test-only firmware with one protection removed (a key of
+    :data:`PROTECTION_FLAGS`) into ``firmware/build/without-<protection>/``; returns its ELF.
+    Never flash it: it exists to show that a safety test fails without that protection."""
+    flag = PROTECTION_FLAGS[protection]
+    build = f"build/without-{protection}"
+    _make(f"B={build}", f"EXTRA_CFLAGS=-D{flag}", f"{build}/firmware.elf")
+    return FIRMWARE_DIR / build / "firmware.elf"
 
 
 class Harness:
@@ -123,6 +148,7 @@ class Harness:
         self.pulses: list[int] = []
         # ICR1 as each pulse's capture latched it: the firmware's tick of that edge (low 16 bits).
         self.captures: list[int] = []
+        self.resets: list[int] = []  # cycles at which the chip reset (its watchdog fired)
         self._cond = threading.Condition()
         self._replies: list[str] = []
         self._reader = threading.Thread(target=self._read_loop, name="simavr-harness", daemon=True)
@@ -139,6 +165,8 @@ class Harness:
                 elif parts[0] == "pulse":
                     self.pulses.append(int(parts[1]))
                     self.captures.append(int(parts[2]))
+                elif parts[0] == "reset":
+                    self.resets.append(int(parts[1]))
                 else:
                     self._replies.append(line.strip())
                 self._cond.notify_all()
@@ -173,6 +201,11 @@ class Harness:
     def drop_tx(self, n_bytes: int) -> None:
         """Discards the next ``n_bytes`` the firmware sends (a lost acknowledgement)."""
         self.command(f"drop_tx {int(n_bytes)}")
+
+    def hang(self, interrupts: bool = False) -> None:
+        """Fault injection: the firmware hangs now, its CPU spinning in place with interrupts
+        off (``interrupts=True``: on, only the main loop stuck) until a reset ends it."""
+        self.command("hang irq" if interrupts else "hang")
 
     def take_edges(self) -> list[tuple[int, str, int]]:
         """Edges reported since the last call."""

@@ -12,7 +12,7 @@ RUN_ENV := PATH="$(abspath $(VENV))/bin:$$PATH" DVC_NO_ANALYTICS=1
 # pygame must never try to open a window or a sound card on a headless machine.
 TEST_ENV := $(RUN_ENV) SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy
 
-.PHONY: install repro test debs bench lint clean
+.PHONY: install repro test debs bench lint clean rehearsal
 
 install: $(STAMP)
 
@@ -50,6 +50,12 @@ test: $(STAMP) debs
 	@rc=0; $(TEST_ENV) $(PY) -m pytest -n auto $(PYTEST_ARGS) || rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests (exit 5)"; fi; \
 	exit $$rc
+
+# The real-machine workflow through the rig CLI, the simulator standing in for the machine
+# (rendered camera, firmware in simavr): README "On a real machine". Writes
+# reports/rehearsal.json; its workspace is build/rehearsal. Tens of minutes on 2 cores.
+rehearsal: $(STAMP) debs
+	$(TEST_ENV) $(PY) -m rig.rehearsal $(REHEARSAL_ARGS)
 
 bench: $(STAMP)
 	$(RUN_ENV) $(PY) -m pipeline.bench

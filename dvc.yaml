@@ -105,12 +105,15 @@ stages:
       - datasets/pca/points.parquet
       - reports/metrics/tune.json
       - reports/metrics/train.json
-      - datasets/models/polynomial.pkl
-      - datasets/models/svr.pkl
-      - datasets/models/mlp.pkl
+      - datasets/models/polynomial.npz
+      - datasets/models/svr.npz
+      - datasets/models/mlp.npz
       - datasets/models/curves.json
       - datasets/evaluation/shots.parquet
       - reports/metrics.json
+      - pipeline/report/rehearsal.py
+      # the dress rehearsal's figures (make rehearsal; kept in git)
+      - reports/rehearsal.json
     outs:
       - reports/index.html:
           cache: false
@@ -128,36 +131,32 @@ stages:
     cmd: python -m stages.collect
     deps:
       - stages/collect.py
-      - pipeline/shots/scenario.py
-      - pipeline/shots/schema.py
-      - pipeline/sim
-      - pipeline/playfield.py
-      - pipeline/estimation
-      - pipeline/control/base.py
+      - rig/session.py
       - rig/loop.py
       - rig/perception.py
-      - rig/actuators/base.py
-      - rig/actuators/sim.py
+      - rig/actuators
       - rig/cameras/sim.py
       - rig/recorder.py
       - rig/schemas.py
-      - rig/commands/shots.py
+      - pipeline/profile.py
+      - pipeline/shots
+      - pipeline/control
+      - pipeline/sim
+      - pipeline/playfield.py
+      - pipeline/estimation
       - playfields
-      # perception: tracker (stages/_machine.py): the synthetic camera, the tracker and the
-      # background stage's model; unused, but declared, with truth_noise
-      - stages/_machine.py
-      - stages/background.py
-      - stages/tracking.py
+      # source sessions: the recorded sessions (collect.sessions lives under sessions/)
+      - sessions
+      # loop.perception.kind tracker: the synthetic camera, the tracker and the background
+      # stage's model (declared with truth_noise too)
       - pipeline/camera
       - pipeline/vision
       - datasets/background/model.npz
     params:
+      - loop
       - collect
       - camera
-      - tracker
       - background.seed
-      - background.gi_normalise
-      - tracking.rim_bias
     outs:
       - datasets/shots/shots.parquet
       - datasets/shots/tracks.parquet
@@ -169,6 +168,7 @@ stages:
     cmd: python -m stages.label
     deps:
       - stages/label.py
+      - pipeline/profile.py
       - pipeline/shots/labels.py
       - pipeline/shots/launch.py
       - pipeline/shots/deming.py
@@ -179,7 +179,7 @@ stages:
       - datasets/shots/shots.parquet
       - datasets/shots/tracks.parquet
     params:
-      - label
+      - loop
     outs:
       - datasets/labels/shots.parquet
       - datasets/labels/tracks.parquet
@@ -221,15 +221,19 @@ stages:
     cmd: python -m stages.train
     deps:
       - stages/train.py
+      - stages/label.py
       - pipeline/models
+      - pipeline/datafile.py
+      - pipeline/profile.py
       - datasets/labels/shots.parquet
       - datasets/tune/best.json
     params:
       - train
     outs:
-      - datasets/models/polynomial.pkl
-      - datasets/models/svr.pkl
-      - datasets/models/mlp.pkl
+      # controller bundles: predictor + the labels' loop profile + playfield + provenance
+      - datasets/models/polynomial.npz
+      - datasets/models/svr.npz
+      - datasets/models/mlp.npz
       - datasets/models/curves.json
     metrics:
       - reports/metrics/train.json:
@@ -240,40 +244,38 @@ stages:
       - stages/evaluate.py
       - stages/collect.py
       - stages/train.py
+      - rig/session.py
+      - rig/loop.py
+      - rig/perception.py
+      - rig/actuators
+      - rig/cameras/sim.py
+      - pipeline/profile.py
       - pipeline/control
       - pipeline/shots
       - pipeline/sim
       - pipeline/estimation
       - pipeline/models
+      - pipeline/datafile.py
       - pipeline/playfield.py
-      - rig/loop.py
-      - rig/perception.py
-      - rig/actuators
-      - rig/cameras/sim.py
       - playfields
-      - datasets/models/polynomial.pkl
-      - datasets/models/svr.pkl
-      - datasets/models/mlp.pkl
+      # the controller bundles carry the loop profile every shot runs under
+      - datasets/models/polynomial.npz
+      - datasets/models/svr.npz
+      - datasets/models/mlp.npz
       - datasets/labels/shots.parquet
       - datasets/tune/best.json
-      # perception: tracker (stages/_machine.py): the synthetic camera, the tracker and the
-      # background stage's model; unused, but declared, with truth_noise
-      - stages/_machine.py
-      - stages/background.py
-      - stages/tracking.py
+      # recorded rig control sessions to judge (evaluate.sessions lives under sessions/)
+      - sessions
+      # loop.perception.kind tracker: the synthetic camera, the tracker and the background
+      # stage's model (declared with truth_noise too)
       - pipeline/camera
       - pipeline/vision
       - datasets/background/model.npz
     params:
       - evaluate
-      - collect
-      - label
       - train
       - camera
-      - tracker
       - background.seed
-      - background.gi_normalise
-      - tracking.rim_bias
     outs:
       - datasets/evaluation/shots.parquet
     metrics:
@@ -283,6 +285,7 @@ stages:
     cmd: python -m stages.background
     deps:
       - stages/background.py
+      - pipeline/profile.py
       - pipeline/vision/background.py
       - pipeline/vision/illumination.py
       - pipeline/vision/steps.py
@@ -292,6 +295,9 @@ stages:
     params:
       - background
       - camera
+      - loop.playfield
+      - loop.camera_hz
+      - loop.perception.gi_compensation
     outs:
       - datasets/background/model.npz
       - datasets/background/averaging.npz
@@ -313,7 +319,9 @@ stages:
       - datasets/background/averaging.npz
     params:
       - tracking
-      - tracker
+      - loop.playfield
+      - loop.camera_hz
+      - loop.perception
       - background
       - camera
     outs:

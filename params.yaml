@@ -42,39 +42,108 @@ calibrate:
   synthetic_camera: {width: 2048, height: 1140, fx: 1150.0, fy: 1150.0, cx: 1024.0, cy: 570.0,
                      distortion: [-0.30, 0.10, 0.0, 0.0, -0.015]}
 
-# Rolling-shot collection through the rig loop with simulated camera and actuator (stage
-# collect, thesis 5.1.2). perception: truth_noise (simulator truth + noise_sigma_m per axis)
-# or tracker (rendered frames through the ball tracker; slower). The flip is aimed at a
-# distance along the left bat from its pivot, swept evenly over sweep_m (m) per start and
-# split; it fires at a frame edge plus a delay (Figure 5.6), with +-actuator_jitter_s timing
-# error (one 0.5 us firmware tick). A shot that never fires is retried (max_attempts).
+# The loop profile (pipeline/profile.py LoopProfile): everything that shapes what the
+# controller sees and does, for the simulator and a real machine alike. The collect, label,
+# train and evaluate stages and every rig command read it from here; a trained controller
+# bundle (datasets/models/*.npz) carries the profile it was trained under, and `rig control`
+# and the evaluate stage drive it with that one.
 # camera_hz 50: the thesis ran its whole loop at 50 Hz (a 20 ms frame period, section 5.2.3);
-# keep the period a whole number of 1 ms physics steps, or rendered frames show the game up to
-# 1 ms before their sync edge (118 Hz works, with that caveat).
-# The default noise profile (collect and evaluate alike): tracking noise noise_sigma_m = 0.5 mm
-# per axis per frame (truth_noise), the measured error of our tracker (perception: tracker) on
-# the collect shots: std 0.35 / 0.49 mm in x / y, bias -0.23 / -0.26 mm over the 97% of its
-# detections within 5 mm (its 2.8% gross false detections are not modelled; the loop's
-# Kalman gate drops them); the earlier, unmeasured 1.5 mm was 3-4x the tracker's error and
-# left cradled B at 29/30 (its z noise smooths a kink in the launch direction there); coil
-# strength spread 2% per flip (playfield
-# coil.strength_sigma 0.02); ball entry spread 1.5 mm std of the ramp drop point (playfield
-# ramps.left.spread 0.0015; a cradled ball settles where the held bat puts it); actuator
-# jitter uniform in +-actuator_jitter_s = +-0.5 us on every fire.
-collect:
-  seed: 20261214
+# the period must be a whole number of 1 ms physics steps. lead_frames 1: a decision on frame
+# k fires at the sync edge of frame k + 1 plus its delay (Figure 5.6), and z_F of the labels
+# comes from the frames up to k. hold_s: how long a flip holds the bat up. actuator_jitter_s:
+# the simulated actuator's timing error, uniform in +-0.5 us (one firmware tick). A simulated
+# shot keeps after_flip_s of track after the flip (the launch and its first hit) and ends after
+# timeout_s otherwise.
+loop:
   playfield: default
-  perception: truth_noise
-  noise_sigma_m: 0.0005
   camera_hz: 50
+  lead_frames: 1
+  hold_s: 0.3
   actuator_jitter_s: 5.0e-7
+  after_flip_s: 0.4
+  timeout_s: 4.0
+  # Kalman, eqs 4.12-4.13: sigma_a 0.005 and gate 50 (not the generic 0.5 and 5): a stiff
+  # filter that follows the ball from the inlane onto the bat without restarting gives a
+  # smooth, consistent z_F (gate 5 restarted it there with no velocity).
+  kalman: {sigma_a: 0.005, sigma_b: 0.0015, gate: 50.0}
+  # kind: truth_noise (simulator truth + sigma_m per axis; the tracker's measured error on the
+  # collect shots is ~0.5 mm) or tracker (the ball tracker of thesis Figure 4.9 on camera
+  # pixels; on the simulator the synthetic camera of section camera and the background stage's
+  # model). gi_compensation: the per-frame GI gain correction in front of the background model
+  # (the model is then fitted on GI-normalised frames: background stage, `rig background`).
+  # rim_bias: the chrome rim's outward centre offset, measured on `samples` rendered balls and
+  # taken off the tracker's centres (correct: false leaves them). min_detection: a session in
+  # which the tracker finds the ball in fewer of the frames with a ball in view says so loudly.
+  perception:
+    kind: truth_noise
+    sigma_m: 0.0005
+    gi_compensation: true
+    rim_bias: {correct: true, samples: 3000, seed: 31, max_speed_mps: 4.0}
+    min_detection: 0.9
+    # The ball and flipper tracker (pipeline/vision/tracker.py TrackerParams; thesis Figure
+    # 4.9). Areas are px^2, ranges are multiples of the expected ball (pi r^2, 2r) or bat zone.
+    tracker:
+      threshold: 200
+      vote: 5
+      kernel: 5
+      min_blob_area: 12.0
+      flipper_area: [0.5, 1.4]
+      flipper_box: [0.7, 1.3]
+      flipper_grow: 3
+      search_diameters: 3.5
+      search_speed_gain: 2.0
+      search_stride: 4  # step 9a: the square at every 4th px, the ball then at full res around it
+      acquire_stride: 8  # step 9b: the whole frame at every 8th px (a ball is ~3.5 cells in radius)
+      # Step 9a for a ball tracked last frame: first a window around where its velocity puts it
+      # (its radius x 1.1 + 0.05 x its travel, + the kernel), the square only when it is not
+      # found there whole (cheaper per frame; reports/bench/vision.json has the timings).
+      window_first: true
+      window_margin: 0.1
+      window_travel: 0.05
+      ball_area: [0.55, 1.8]  # the ball's blob is ~0.9 (its mirrored rim reads as table); a
+      # flashed lamp insert the size of a ball ~0.45 (0.4 let 3/4 of the false detections in)
+      ball_box: [0.6, 1.6]
+      mask_min_area: 40.0
+      mask_ttl_frames: 250
+      circle_fit: true  # step 10: centre of the circle the ball's outline follows (bitten rims)
+      circle_tol: 0.1  # outline points within this x r of the circle count
+      max_merged_frames: 10  # a ball touching a bat/bumper is found by its disc this many frames
+      min_roundness: 0.55  # a new track's blob: 4 pi A / P^2 at least this (a lit arrow insert ~0.45)
+      static_frames: 3  # a "ball" the whole-frame search found that stays put this long: masked
+      static_shadow: 0.1  # ...unless this much of the ring around it is shadow (a ball at rest)
+  # The launch phase starts swing_s after the flip once the ball is clearance (m) clear of the
+  # raised bat, and ends at the first frame more than max_offset (m) off the launch line or
+  # slower than min_speed (m/s); its Deming fit (delta = var(x errors) / var(y errors)) gives
+  # beta1, beta0 (eq 5.5); fewer than min_points launch frames: no line. A shot hits when
+  # |e_d| <= tolerance_in: 0.95 in for the stand targets A, B, 1.1 in for the ramp entrances
+  # C, D (thesis 5.5.3).
+  judging:
+    flipper: left
+    delta: 1.0
+    swing_s: 0.03
+    clearance: 0.004
+    min_speed: 0.5
+    max_offset: 0.006
+    min_points: 3
+    tolerance_in: {A: 0.95, B: 0.95, C: 1.1, D: 1.1}
+  # The MPC's solver (eqs 5.9-5.13): sampling (samples N in one batched call) or secant.
+  mpc: {solver: sampling, samples: 20}
+
+# Rolling-shot collection (stage collect, thesis 5.1.2), through the rig's collection session
+# with the loop of section loop. source: sim runs the shots on the simulator (the rendered
+# camera or truth + noise, per loop.perception; the simulated or emulated actuator); sessions
+# reads the folders `rig collect --record` wrote on a machine (listed in sessions, relative to
+# the repository) into the same tables, refusing sessions of another loop or playfield. The
+# flip is aimed at a distance along the left bat from its pivot, swept evenly over sweep_m (m)
+# per start and split. A shot that never fires is retried (max_attempts).
+collect:
+  source: sim
+  sessions: []
+  seed: 20261214
   train_shots: 120
   validation_shots: 80
   starts: [ramp_upper, ramp_middle, ramp_lower, cradled]
   sweep_m: [0.0, 0.07]
-  hold_s: 0.3
-  after_flip_s: 0.4
-  timeout_s: 4.0
   max_attempts: 3
   processes: 2
   record: true  # each shot's MCAP recording (rig recorder) in datasets/shots/recordings/<shot_id>
@@ -82,12 +151,11 @@ collect:
 
 # Synthetic overhead camera (pipeline/camera/synthetic.py, SyntheticCameraParams; every key
 # is optional). overhead: the thesis' wide-angle camera above the lower playfield, ~0.019
-# in/px at the image centre (pipeline/camera/overhead.py). fps 118 works too (exposure_s
-# must fit in 1/fps).
+# in/px at the image centre (pipeline/camera/overhead.py). Its frame rate is loop.camera_hz
+# (exposure_s must fit in one frame period).
 camera:
   width: 2048
   height: 1140
-  fps: 50
   exposure_s: 0.001
   clock_offset_s: 1000.0
   overhead: {in_per_px: 0.019, distance_m: 0.9, distortion: [-0.22, 0.06, 0.0, 0.0, -0.008],
@@ -103,35 +171,9 @@ camera:
   motion_blur: true
   art_seed: 0
 
-# Labels of the collected shots (stage label, thesis 5.1.2): z_F from the Kalman filter
-# (sigma_a, sigma_b as eqs 4.12-4.13) at the flip; the launch phase starts swing_s after the
-# flip once the ball is clearance (m) clear of the raised bat, and ends at the first frame
-# more than max_offset (m) off the launch line or slower than min_speed (m/s); its Deming
-# fit (delta = var(x errors) / var(y errors)) gives beta1, beta0 (eq 5.5). Shots with fewer
-# than min_points launch frames are flagged and kept. The Kalman settings are the evaluation's
-# loop filter too (the MPC must see the states the predictors learned from). sigma_a 0.005
-# and gate 50 (not the generic 0.5 and 5): a stiff filter that follows the ball from the
-# inlane onto the bat without restarting gives a smooth, consistent z_F (gate 5 restarted it
-# there with no velocity: 1.6 mm, 4.5 cm/s median z_F error for ramp starts at 50 Hz; at
-# sigma_a 0.005 a gate of 20 still does). decision_lead_frames 1: z_F from the frames up to
-# the one the flip was decided on (rig.loop fires on the next edge), the frames the MPC has.
-# Measured with 1.5 mm tracking noise (the earlier profile), share of MLP validation lines near
-# the targets within 2.4 cm:
-# sigma_a 0.02, gate 5, lead 0: 91%; gate 20, lead 1: 97%; sigma_a 0.005, gate 50, lead 1:
-# 98%. Closed loop, MLP + A-SAC: 64% -> 97-98% of the models trial (with target D moved).
-label:
-  playfield: default
-  flipper: left
-  delta: 1.0
-  swing_s: 0.03
-  clearance: 0.004
-  min_speed: 0.5
-  max_offset: 0.006
-  min_points: 3
-  sigma_a: 0.005
-  sigma_b: 0.0015
-  gate: 50.0
-  decision_lead_frames: 1
+# Labels of the collected shots (stage label, thesis 5.1.2) are made with the loop profile
+# (section loop): z_F from its Kalman filter at the flip, the launch segmented and fitted as
+# loop.judging says; the stage has no section of its own.
 
 # Principal components of the standardised z_F (stage pca, thesis 5.3.1: > 90% in two).
 pca:
@@ -158,92 +200,51 @@ train:
   n_train: null
   mlp_epochs: null
 
-# Closed-loop evaluation (stage evaluate, thesis 5.5) through the rig loop, with the rig of
-# the collect section (perception, noise, camera rate, jitter) and the launch judging of
-# label. shots: per target per start of each trial (0 skips it): sac_vs_asac (MLP, SAC vs
-# A-SAC, Fig 5.16), models (polynomial / SVR / MLP with A-SAC, Figs 5.17-5.19), oracle (the
-# floor: true state, exact timing), train_size (the MLP refitted on train_sizes training
-# shots per start condition, as collect counts them: 120 is the whole train split).
-# solver: sampling (samples N in one batched call) or secant. oracle_step_m: ball travel
-# between the oracle's coarse forks. The noise profile is collect's (see there): 0.5 mm
-# tracking noise, 2% coil strength spread, 1.5 mm ramp entry spread, +-0.5 us actuator jitter.
+# Closed-loop evaluation (stage evaluate, thesis 5.5) through the rig's control session, with
+# the loop profile each controller bundle was trained under (datasets/models/*.npz; the
+# judging of loop.judging). shots: per target per start of each trial (0 skips it):
+# sac_vs_asac (MLP, SAC vs A-SAC, Fig 5.16), models (polynomial / SVR / MLP with A-SAC,
+# Figs 5.17-5.19), oracle (the floor: true state, exact timing), train_size (the MLP refitted
+# on train_sizes training shots per start condition, as collect counts them: 120 is the whole
+# train split). oracle_step_m: ball travel between the oracle's coarse forks. sessions:
+# folders of recorded `rig control --record` sessions to score beside the trials (the same
+# judging; rows with trial "session").
 evaluate:
   seed: 20261215
   targets: [A, B, C, D]
   starts: [ramp_middle, cradled]
   models: [polynomial, svr, mlp]
-  solver: sampling
-  samples: 20
   shots: {sac_vs_asac: 20, models: 30, oracle: 10, train_size: 20}
   train_sizes: [30, 40, 60, 120]
   oracle_step_m: 0.003
   processes: 2
+  sessions: []
 
 # Background models (stage background, thesis 4.2.2): N empty-table frames from the
 # synthetic camera of section camera (its seed: the machine's lamp patterns), each frame's
-# GI gain divided out (gi_normalise), then the K = 2 GMM of eq 4.3 (foreground beyond k_sigma;
+# GI gain divided out when loop.perception.gi_compensation, then the K = 2 GMM of eq 4.3 (foreground beyond k_sigma;
 # sigmas floored at min_sigma, MOG2's floor; background_ratio 0 is the thesis' one-component
 # rule) and the eq 4.2 average as a peer.
 background:
   seed: 21
-  playfield: default
   frames: 100
   k_sigma: 2.5
   min_sigma: 2.0
   background_ratio: 0.9
   averaging_threshold: 25.0
-  gi_normalise: true
-
-# Ball and flipper tracker (pipeline/vision/tracker.py, TrackerParams; thesis Figure 4.9).
-# Areas are px^2, ranges are multiples of the expected ball (pi r^2, 2r) or bat zone.
-tracker:
-  threshold: 200
-  vote: 5
-  kernel: 5
-  min_blob_area: 12.0
-  flipper_area: [0.5, 1.4]
-  flipper_box: [0.7, 1.3]
-  flipper_grow: 3
-  search_diameters: 3.5
-  search_speed_gain: 2.0
-  search_stride: 4  # step 9a: the square at every 4th px, the ball then at full res around it
-  acquire_stride: 8  # step 9b: the whole frame at every 8th px (a ball is ~3.5 cells in radius)
-  # Step 9a for a ball tracked last frame: first a window around where its velocity puts it
-  # (its radius x 1.1 + 0.05 x its travel, + the kernel), the square only when it is not
-  # found there whole. Tracked frame (the bench's loop, one process): ~0.29 -> ~0.22 ms;
-  # 6000-frame stage (its game before the table's trap fix, 8dfca8e): detection 99.61 ->
-  # 99.60% (the square's rule 4(a) had masked a halo that a later frame needed), still no
-  # false detection.
-  window_first: true
-  window_margin: 0.1
-  window_travel: 0.05
-  ball_area: [0.55, 1.8]  # the ball's blob is ~0.9 (its mirrored rim reads as table); a
-  # flashed lamp insert the size of a ball ~0.45 (0.4 let 3/4 of the false detections in)
-  ball_box: [0.6, 1.6]
-  mask_min_area: 40.0
-  mask_ttl_frames: 250
-  circle_fit: true  # step 10: centre of the circle the ball's outline follows (bitten rims)
-  circle_tol: 0.1  # outline points within this x r of the circle count
-  max_merged_frames: 10  # a ball touching a bat/bumper is found by its disc this many frames
-  min_roundness: 0.55  # a new track's blob: 4 pi A / P^2 at least this (a lit arrow insert ~0.45)
-  static_frames: 3  # a "ball" the whole-frame search found that stays put this long: masked
-  static_shadow: 0.1  # ...unless this much of the ring around it is shadow (a ball at rest)
 
 # Tracking evaluation (stage tracking): duration_s of scripted play tracked by each method;
 # MOG2 (OpenCV's, ~75 ms a 2048x1140 frame) tracks every mog2.every-th frame to keep the
-# stage within make repro's ~2.5 min; learning_rate -1 is OpenCV's automatic rate.
+# stage within make repro's ~2.5 min; learning_rate -1 is OpenCV's automatic rate. Our tracker
+# is the loop's (loop.perception: its settings, GI compensation and rim-bias correction);
+# kalman is this evaluation's own velocity filter (the generic one), not the loop's.
 tracking:
   seed: 23
   duration_s: 120
   methods: [gmm, averaging, mog2]
   detect_px: 3.0
   in_per_px: 0.019
-  gi_compensation: true
   mog2: {history: 500, var_threshold: 6.25, learning_rate: -1.0, prime_frames: 100, every: 20,
          threads: 2}
   kalman: {sigma_a: 0.5, sigma_b: 0.0015, gate: 5.0}
-  # The chrome rim's outward centre offset (pipeline/vision/rim_bias.py): measured on
-  # `samples` balls at random places (rolling up to max_speed_mps) before the sequence, then
-  # taken off our tracker's centres (correct: false leaves them and measures nothing).
-  rim_bias: {correct: true, samples: 3000, seed: 31, max_speed_mps: 4.0}
   progress: true

@@ -22,18 +22,27 @@ import sys
 import time
 from pathlib import Path
 
+from pipeline.camera.synthetic import SyntheticCameraParams
+from pipeline.control.sweep import SweepController
 from pipeline.io import write_json
 from pipeline.playfield import load_playfield
-from pipeline.shots.scenario import SweepController, start_shot
+from pipeline.profile import load_profile
+from pipeline.shots.scenario import start_shot
 from pipeline.sim.game import PinballGame
 from rig.actuators.sim import SimActuator
 from rig.cameras.sim import ReplayCamera, SimCamera
 from rig.loop import RigLoop, ThreadedRunner, latency_percentiles
-from rig.perception import DEFAULT_SIGMA_M, TruthNoisePerception, build_tracker_path
+from rig.perception import SimCameraSpec, TruthNoisePerception, sim_tracker_path
 
 OUT = Path("reports/bench/rig_loop.json")
 GOAL_P99_US = 2000.0
-RATE_HZ = 118.0
+RATE_HZ = 118.0  # the thesis camera's top rate: the loop's hardest real-time case
+PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
+
+
+def bench_profile():
+    """The project's loop profile at the bench's 118 Hz."""
+    return load_profile(PARAMS).model_copy(update={"camera_hz": RATE_HZ})
 
 
 class _Rearmed(SweepController):
@@ -57,8 +66,8 @@ def shot_frames(n: int, rate_hz: float, renderer=None, seed: int = 0) -> list:
     start_shot(game, "ramp_middle")
     act = SimActuator(game, seed=seed)
     cam = SimCamera(game, act, rate_hz)
-    ctl = SweepController(pf, 0.04)
-    loop = RigLoop(TruthNoisePerception(0.0, seed), ctl, act, cam.period_s)
+    ctl = SweepController(pf, 0.04, lead_frames=1)
+    loop = RigLoop(TruthNoisePerception(0.0, seed), ctl, act, bench_profile())
     frames = []
     # Find the flip on truth-only frames first, then film the n frames around it.
     while not act.fired and game.t < 4.0:
@@ -81,7 +90,7 @@ def _loop(perception, every: int) -> RigLoop:
     pf = load_playfield("default")
     act = SimActuator(PinballGame(pf, seed=0))
     ctl = _Rearmed(pf, 0.04, every=every)
-    return RigLoop(perception, ctl, act, 1.0 / RATE_HZ, keep_records=False, clock_every=0)
+    return RigLoop(perception, ctl, act, bench_profile(), keep_records=False, clock_every=0)
 
 
 def bench(seconds: float = 60.0, frames: int = 64, passes: int = 5, seed: int = 0) -> dict:
@@ -89,15 +98,20 @@ def bench(seconds: float = 60.0, frames: int = 64, passes: int = 5, seed: int = 
     of the threaded runner at 118 fps replaying them; returns the report."""
     path = "tracker"
     try:
-        # The stages' path: the GMM on GI-normalised empty frames, GI compensation in front.
-        renderer, perception = build_tracker_path(
-            "default", RATE_HZ, seed, background="gmm", gi_compensation=True
+        # The stages' path: a GMM fitted here as the background stage fits it, and the
+        # tracker as the loop profile builds it (no rim-bias measurement: latency only).
+        profile = bench_profile()
+        rim = profile.perception.rim_bias.model_copy(update={"correct": False})
+        profile = profile.model_copy(
+            update={"perception": profile.perception.model_copy(update={"rim_bias": rim})}
         )
+        camera = SyntheticCameraParams(fps=RATE_HZ).model_dump_json(exclude={"fps"})
+        renderer, perception = sim_tracker_path(SimCameraSpec("default", camera, seed, ""), profile)
     except Exception as e:  # noqa: BLE001 - any failure to build means: measure the other path
         path, renderer, perception = f"truth_noise (tracker unavailable: {e})", None, None
     shot = shot_frames(frames, RATE_HZ, renderer, seed)
     if perception is None:
-        perception = TruthNoisePerception(DEFAULT_SIGMA_M, seed)
+        perception = TruthNoisePerception(bench_profile().perception.sigma_m, seed)
     shape = list(shot[0].image.shape)
 
     # 1. one thread, frame after frame: the loop's own latency
@@ -115,7 +129,7 @@ def bench(seconds: float = 60.0, frames: int = 64, passes: int = 5, seed: int = 
     found = sum(perception.measure(f).found for f in seen)
     # the loop without the tracker: truth-plus-noise on truth-only frames of the same shot
     bare = shot_frames(frames, RATE_HZ, None, seed)
-    loop = _loop(TruthNoisePerception(DEFAULT_SIGMA_M, seed), every=frames)
+    loop = _loop(TruthNoisePerception(bench_profile().perception.sigma_m, seed), every=frames)
     for k in range(passes * frames):
         f = bare[k % frames]
         loop.process(dataclasses.replace(f, counter=k, t_ns=round(k * 1e9 / RATE_HZ)))

@@ -74,15 +74,17 @@ class _Views:
 
 def _board_camera(args: argparse.Namespace, spec: BoardSpec):
     """The camera to capture the board from: ``--camera``; for ``sim`` the synthetic
-    overhead camera (``--render`` size) looking at the board at random poses."""
+    overhead camera of ``--params`` (at the ``--render`` size) looking at the board at
+    random poses."""
     if args.camera != "sim":
         from rig.cameras import open_camera
 
         return open_camera(args.camera, rate_hz=args.fps)
-    from pipeline.camera.synthetic import SyntheticCamera, SyntheticCameraParams
+    from rig.commands.common import loop_profile, make_renderer
 
-    w, h = args.render or (2048, 1140)
-    camera = SyntheticCamera(args.playfield, SyntheticCameraParams(width=w, height=h))
+    if args.render is None:
+        args.render = (2048, 1140)
+    camera = make_renderer(args, loop_profile(args))
     views = camera.charuco_views(spec, args.views * args.every, args.seed)
     return _Views(image for _, image in views)
 

@@ -30,7 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--speed",
         type=_positive_float,
         default=1.0,
-        help="simulated seconds per wall-clock second (default: %(default)s)",
+        help="simulated seconds per wall-clock second where paced: a window, or --headless "
+        "--realtime; the game is the same at any speed (default: %(default)s)",
     )
     play.add_argument(
         "--seconds",
@@ -38,8 +39,23 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="exit after this many simulated seconds (default: run until the window closes)",
     )
-    play.add_argument("--headless", action="store_true", help="run without opening a window")
-    play.add_argument("--seed", type=int, default=None, help="seed of the simulator's randomness")
+    play.add_argument(
+        "--headless",
+        action="store_true",
+        help="run without opening a window, as fast as the CPU allows (unless --realtime)",
+    )
+    play.add_argument(
+        "--realtime",
+        action="store_true",
+        help="with --headless: pace the run to the wall clock (times --speed) as a window is",
+    )
+    play.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="seed of the simulator's and the scripted player's randomness: same seed, same "
+        "game (default: a fresh one each run)",
+    )
     play.add_argument(
         "--autoplay",
         action="store_true",
@@ -115,12 +131,23 @@ def build_parser() -> argparse.ArgumentParser:
     background.add_argument(
         "--skip", type=int, default=0, help="frames skipped between captured ones (default: 0)"
     )
-    background.add_argument("--kind", choices=("gmm", "averaging"), default="gmm")
     background.add_argument(
-        "--k-sigma", type=_positive_float, default=2.5, help="gmm: background within k sigma"
+        "--kind",
+        choices=("gmm", "averaging"),
+        default="gmm",
+        help="gmm: the thesis' K = 2 mixture (eq 4.3); averaging: the mean (eq 4.2)",
     )
     background.add_argument(
-        "--threshold", type=_positive_float, default=25.0, help="averaging: grey-level threshold"
+        "--k-sigma",
+        type=_positive_float,
+        default=None,
+        help="gmm: background within k sigma (default: background.k_sigma of --params)",
+    )
+    background.add_argument(
+        "--threshold",
+        type=_positive_float,
+        default=None,
+        help="averaging: grey-level threshold (default: background.averaging_threshold)",
     )
     background.add_argument("--out", required=True, help="background model file (.npz)")
     background.set_defaults(handler=_command("background"))
@@ -137,20 +164,44 @@ def build_parser() -> argparse.ArgumentParser:
     mapping.add_argument("--out", required=True, help="mapping YAML to write")
     mapping.set_defaults(handler=_command("map"))
 
-    collect = commands.add_parser("collect", help="sample collection mode: swept shots, recorded")
+    collect = commands.add_parser(
+        "collect",
+        help="sample collection mode: the collect stage's plan of swept shots, recorded",
+    )
     _session_options(collect, controller="sweep")
     collect.add_argument(
         "--sweep",
         nargs=2,
         type=float,
-        default=(0.0, 0.07),
+        default=None,
         metavar=("LO", "HI"),
-        help="flip positions along the bat, m (default: 0 0.07)",
+        help="flip positions along the bat, m (default: collect.sweep_m of --params)",
     )
-    collect.set_defaults(handler=_command("collect"))
+    collect.add_argument(
+        "--train-shots",
+        type=int,
+        default=None,
+        help="training shots per start (default: collect.train_shots of --params)",
+    )
+    collect.add_argument(
+        "--validation-shots",
+        type=int,
+        default=None,
+        help="validation shots per start (default: collect.validation_shots of --params)",
+    )
+    collect.set_defaults(handler=_command("collect"), seed=None)
 
     control = commands.add_parser("control", help="real-time control mode: aim shots at a target")
     _session_options(control, controller="mpc")
+    control.add_argument(
+        "--shots", type=common.positive_int, default=10, help="shots to make (default: 10)"
+    )
+    control.add_argument(
+        "--trial",
+        default="control",
+        help="sim: the seed stream; the evaluate stage's trial names (models, sac_vs_asac, ...) "
+        "with its evaluate.seed replay its shots (default: %(default)s)",
+    )
     control.set_defaults(handler=_command("control"))
 
     infer = commands.add_parser(
@@ -171,7 +222,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     replay = commands.add_parser("replay", help="a recording through the tracker -> tracks parquet")
     replay.add_argument("recording", help="recording folder or .mcap file (or video, images)")
-    replay.add_argument("--fps", type=_positive_float, default=None, help="stamp rate of a video")
+    replay.add_argument(
+        "--fps", type=_positive_float, default=None, help="the loop profile's rate (a check)"
+    )
+    common.add_params(replay)
     common.add_world(replay)
     common.add_perception(replay)
     replay.add_argument("--frames", type=common.positive_int, default=None, help="stop after N")
@@ -197,10 +251,10 @@ def _session_options(p: argparse.ArgumentParser, controller: str) -> None:
     common.add_controller(p, default=controller)
     common.add_record(p)
     p.add_argument(
-        "--shots", type=common.positive_int, default=10, help="shots to make (default: 10)"
-    )
-    p.add_argument(
-        "--starts", default=None, help="sim: comma-separated shot starts (default: all four)"
+        "--starts",
+        default=None,
+        help="comma-separated shot starts (collect default: collect.starts of --params; "
+        "control: all four); on hardware the start each shot is fed from",
     )
     p.add_argument(
         "--seconds", type=_positive_float, default=None, help="hardware: stop after this long"
@@ -246,7 +300,11 @@ def _calibrate(args: argparse.Namespace) -> int | None:
     # Imported only when used: OpenCV takes a while to load.
     import rig.calibrate
 
-    return rig.calibrate.run(args)
+    try:
+        return rig.calibrate.run(args)
+    except common.CommandError as e:
+        print(f"rig calibrate: {e}", file=sys.stderr)
+        return 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:

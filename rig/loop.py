@@ -10,8 +10,13 @@ simavr, real hardware) and every mode (collection, control, dry run), under two 
   (the thesis' data buffer, 4.3) and the main thread processes them as they come; a full
   queue drops the frame, which then shows as a counter gap.
 
+Everything that shapes what the loop sees and does comes from ONE
+:class:`~pipeline.profile.LoopProfile` (params.yaml ``loop:``, or a controller bundle's):
+the camera rate, the Kalman filter, the decision lead. The loop has no defaults of its own
+for them.
+
 Timing follows the thesis' synchroniser (Figure 5.6): a decision made on frame k fires at
-the sync edge of frame k + ``lead_frames`` (default 1, the next frame capture) plus the
+the sync edge of frame k + ``lead_frames`` (the profile's; 1 is the next frame capture) plus the
 decision's ``delay_s``, so the host's own latency never moves a shot. The fire instant is
 therefore t_k + lead_frames * period + delay_s on the camera clock; the controller's state
 is the Kalman state at t_k. A decision that is stale fires nothing and is logged with why:
@@ -36,9 +41,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from pipeline.control.base import Controller, Decision
-from pipeline.estimation.kalman import BallKalman, KalmanParams
+from pipeline.control.evaluation import percentiles
+from pipeline.estimation.kalman import BallKalman
+from pipeline.profile import LoopProfile
 from rig.actuators.base import Actuator, ActuatorError
-from rig.perception import DEFAULT_SIGMA_M
 
 NAN = math.nan
 LATENCY_FIELDS = ("capture_us", "track_us", "estimate_us", "decide_us", "send_us", "total_us")
@@ -79,7 +85,7 @@ class FrameRecord:
         """Camera timestamp in seconds."""
         return self.t_ns * 1e-9
 
-    def fire_time_ns(self, period_ns: int, lead_frames: int = 1) -> int | None:
+    def fire_time_ns(self, period_ns: int, lead_frames: int) -> int | None:
         """Nominal fire instant on the camera clock (None when nothing was fired)."""
         if not self.fired:
             return None
@@ -149,12 +155,13 @@ class RigLoop:
 
     ``perception`` measures the ball (:mod:`rig.perception`); ``controller`` decides (a
     :class:`~pipeline.control.base.Controller`, or None to only track); ``actuator`` fires.
-    ``period_s`` is the camera's frame period; ``dry_run`` decides but never actuates (the
-    thesis' inference mode). A decision on a ball not seen for more than
-    ``max_coast_frames`` frames (the filter only predicting) is stale, as is one without a
-    track. ``enforce_deadline`` refuses decisions that finish after the next frame edge by
-    the wall clock (on for hardware; :func:`run_sim_shot` records it but leaves it off by
-    default, because wall time must not change a simulated dataset).
+    ``profile`` gives the camera's frame period, the ball filter and the decision lead;
+    ``dry_run`` decides but never actuates (the thesis' inference mode). A decision on a
+    ball not seen for more than ``max_coast_frames`` frames (the filter only predicting) is
+    stale, as is one without a track. ``enforce_deadline`` refuses decisions that finish
+    after the next frame edge by the wall clock (on for hardware; the simulator's lockstep
+    shots (:mod:`rig.session`) record it but leave it off, because wall time must not change
+    a simulated dataset).
     """
 
     def __init__(
@@ -162,9 +169,8 @@ class RigLoop:
         perception,
         controller: Controller | None,
         actuator: Actuator | None,
-        period_s: float,
-        kalman: KalmanParams | None = None,
-        lead_frames: int = 1,
+        profile: LoopProfile,
+        *,
         dry_run: bool = False,
         enforce_deadline: bool = True,
         sink: Callable[[FrameRecord], None] | None = None,
@@ -173,21 +179,18 @@ class RigLoop:
         clock_every: int = 50,
         max_coast_frames: int = 2,
     ):
-        if not period_s > 0:
-            raise ValueError(f"period_s must be > 0, got {period_s}")
-        if lead_frames < 1:
-            raise ValueError(
-                f"lead_frames must be >= 1 (fires wait for a later edge), got {lead_frames}"
-            )
+        if not isinstance(profile, LoopProfile):
+            raise TypeError(f"profile must be a pipeline.profile.LoopProfile, got {profile!r}")
         if actuator is None and controller is not None and not dry_run:
             raise ValueError("a controller without an actuator: pass one, or dry_run=True")
         self.perception = perception
         self.controller = controller
         self.actuator = actuator
-        self.period_s = float(period_s)
-        self.period_ns = round(period_s * 1e9)
-        self.kalman = BallKalman(kalman)
-        self.lead_frames = int(lead_frames)
+        self.profile = profile
+        self.period_s = profile.period_s
+        self.period_ns = round(self.period_s * 1e9)
+        self.kalman = BallKalman(profile.kalman_params())
+        self.lead_frames = profile.lead_frames
         self.dry_run = dry_run
         self.enforce_deadline = enforce_deadline
         self.sink = sink
@@ -203,6 +206,7 @@ class RigLoop:
         self.frames = 0
         self.dropped = 0
         self.fired = 0
+        self.found = 0  # frames in which perception measured the ball
         self.stale: Counter[str] = Counter()
         self.over_deadline = 0
         self._last_counter: int | None = None
@@ -327,6 +331,7 @@ class RigLoop:
         self.frames += 1
         self.dropped += rec.dropped
         self.fired += rec.fired
+        self.found += rec.found
         self.over_deadline += rec.over_deadline
         if rec.stale:
             self.stale[rec.stale.split(":")[0]] += 1
@@ -356,21 +361,14 @@ class RigLoop:
             "stale": dict(self.stale),
             "over_deadline": self.over_deadline,
             "latency_us": latency_percentiles(self._lat),
+            "found": self.found,
             "clock": self.clock.summary(),
         }
 
 
 def latency_percentiles(lat: dict[str, list[float] | np.ndarray]) -> dict[str, dict]:
     """p50 / p90 / p99 / max of each latency field (microseconds)."""
-    out = {}
-    for k, v in lat.items():
-        a = np.asarray(v, float)
-        if a.size == 0:
-            out[k] = {"p50": None, "p90": None, "p99": None, "max": None}
-            continue
-        p50, p90, p99 = np.percentile(a, [50, 90, 99])
-        out[k] = {"p50": float(p50), "p90": float(p90), "p99": float(p99), "max": float(a.max())}
-    return out
+    return {k: percentiles(np.asarray(v, float)) for k, v in lat.items()}
 
 
 # --- runners ------------------------------------------------------------------------------
@@ -517,103 +515,3 @@ class ThreadedRunner:
                 act.release()
             except Exception:  # noqa: BLE001 - releasing is best effort on the way out
                 pass
-
-
-# --- the simulator as a rig backend ---------------------------------------------------------
-@dataclass
-class SimShot:
-    """One rolling shot run through the rig loop on the simulator."""
-
-    start: str
-    seed: int
-    records: list[FrameRecord]
-    fire: object | None  # rig.actuators.sim.FireRecord of the flip, None when never fired
-    end: str  # why the shot ended (pipeline.shots.scenario.END_REASONS)
-    summary: dict  # RigLoop.summary()
-    source: str  # perception source (pipeline.shots.schema.SOURCES)
-    period_s: float
-    events: list  # the game's events during the shot (pipeline.sim.events.Event): hits, drains
-
-
-def shot_seeds(seed: int) -> tuple[int, int, int]:
-    """Independent seeds of a shot's game, perception noise and actuator jitter."""
-    g, p, a = np.random.SeedSequence(seed).generate_state(3)
-    return int(g), int(p), int(a)
-
-
-def run_sim_shot(
-    playfield,
-    start: str,
-    controller: Controller | None,
-    seed: int,
-    *,
-    perception=None,
-    sigma_m: float = DEFAULT_SIGMA_M,
-    camera_hz: float = 118.0,
-    jitter_s: float = 0.5e-6,
-    scenario=None,
-    kalman: KalmanParams | None = None,
-    renderer=None,
-    sink: Callable[[FrameRecord], None] | None = None,
-    enforce_deadline: bool = False,
-    dry_run: bool = False,
-    actuator: str = "sim",
-) -> SimShot:
-    """Run one rolling shot from ``start`` with ``controller`` through the rig loop, with a
-    simulated camera (``renderer`` renders pixels; None: truth-only frames) and actuator.
-
-    ``perception`` is a ready perception object (e.g. a TrackerPerception sharing a tracker
-    across shots); None builds truth-plus-noise with ``sigma_m``. Same arguments and seed,
-    same shot: the game, the noise and the actuator jitter draw from ``seed``'s streams.
-    ``actuator`` is ``sim`` (the simulated synchroniser, with ``jitter_s``) or ``simavr``
-    (the real firmware in simavr presses the flippers; :mod:`rig.actuators.factory`).
-    """
-    from pipeline.shots.scenario import ScenarioParams, ShotEnd, start_shot
-    from pipeline.sim.game import PinballGame
-    from rig.actuators.factory import make_actuator
-    from rig.cameras.sim import SimCamera
-    from rig.perception import TruthNoisePerception
-
-    sp = scenario or ScenarioParams()
-    game_seed, noise_seed, act_seed = shot_seeds(seed)
-    game = PinballGame(playfield, seed=game_seed)
-    start_shot(game, start, sp)
-    act = make_actuator(actuator, game, seed=act_seed, jitter_s=jitter_s)
-    cam = SimCamera(game, act, camera_hz, renderer=renderer)
-    if perception is None:
-        perception = TruthNoisePerception(sigma_m, noise_seed)
-    loop = RigLoop(
-        perception,
-        controller,
-        act,
-        cam.period_s,
-        kalman=kalman,
-        enforce_deadline=enforce_deadline,
-        dry_run=dry_run,
-        sink=sink,
-    )
-    loop.new_shot()
-    end = ShotEnd(game, sp)
-
-    def stop(rec: FrameRecord) -> str | None:
-        if act.fired and end.flip_t is None:
-            end.flipped(act.fired[0].t_s)
-        truth = cam.last.truth
-        visible = truth.ball_visible if truth is not None else rec.found
-        return end.reason(rec.t, visible)
-
-    try:
-        why = run_lockstep(loop, cam, stop)
-    finally:
-        act.close()
-    return SimShot(
-        start,
-        seed,
-        loop.records,
-        act.fired[0] if act.fired else None,
-        why,
-        loop.summary(),
-        perception.source,
-        cam.period_s,
-        list(game.events),
-    )

@@ -1,14 +1,13 @@
 """Perception: from a camera frame to a ball measurement in the playfield frame.
 
-Two paths, chosen by ONE param (``perception: truth_noise | tracker``):
+Two paths, chosen by the loop profile (``loop.perception.kind``):
 
 - ``truth_noise``: the simulator's exact ball position (from the frame's truth) plus
-  Gaussian noise of ``sigma_m`` per axis, default 0.5 mm: the measured error of the
-  ``tracker`` path on the collect stage's shots (std 0.35 / 0.49 mm in x / y over the 97%
-  of detections within 5 mm; its rare gross false detections are not modelled). Needs
-  truth, so it only runs on simulated frames.
+  Gaussian noise of ``sigma_m`` per axis. Needs truth, so it only runs on simulated frames.
 - ``tracker``: the ball tracker of thesis Figure 4.9 on the frame's pixels, its centroid
-  mapped to the playfield by the camera's :class:`~pipeline.camera.mapping.PlayfieldMapping`.
+  mapped to the playfield by the camera's :class:`~pipeline.camera.mapping.PlayfieldMapping`;
+  built by :func:`pipeline.vision.build.build_tracker` for a real camera and the simulated one
+  alike (:func:`sim_tracker_path`).
 """
 
 from __future__ import annotations
@@ -17,13 +16,13 @@ import functools
 import json
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from pipeline.camera.frame import Frame
 
 PERCEPTIONS = ("truth_noise", "tracker")
-DEFAULT_SIGMA_M = 0.0005
 
 
 @dataclass(frozen=True)
@@ -42,7 +41,7 @@ class TruthNoisePerception:
 
     source = "truth_noise"
 
-    def __init__(self, sigma_m: float = DEFAULT_SIGMA_M, seed: int | None = None):
+    def __init__(self, sigma_m: float, seed: int | None):
         if not sigma_m >= 0:
             raise ValueError(f"sigma_m must be >= 0, got {sigma_m}")
         self.sigma_m = float(sigma_m)
@@ -56,7 +55,7 @@ class TruthNoisePerception:
         if t is None:
             raise ValueError(
                 "truth_noise perception needs frames with simulator truth; this camera gives "
-                "none (a real camera or a recording): set perception: tracker"
+                "none (a real camera or a recording): use perception tracker"
             )
         if not t.ball_visible or t.ball_xy is None:
             return Measurement(False, reason="no ball in view", flippers_up=dict(t.flippers_up))
@@ -103,74 +102,79 @@ class TrackerPerception:
         return Measurement(True, (x, y), uv, "ball", up)
 
 
-def build_tracker_path(
-    playfield,
-    rate_hz: float,
-    seed: int = 0,
-    camera: dict | None = None,
-    background: str = "gmm",
-    empty_frames: int = 100,
-    gi_compensation: bool = False,
-    tracker: dict | None = None,
-    empty_hz: float = 50.0,
-    rim_bias: dict | None = None,
-):
-    """The synthetic overhead camera of ``playfield`` and a :class:`TrackerPerception` on it:
-    the full perception path of the simulator. Returns ``(renderer, perception)``.
+@dataclass(frozen=True)
+class SimCameraSpec:
+    """The simulated machine's camera: ``camera`` is a JSON object of
+    ``SyntheticCameraParams`` fields (its frame rate is the loop profile's), ``seed`` the
+    machine's (lamp patterns), ``background`` the path of the background model fitted to
+    this very camera (the background stage's, or `rig background --camera sim`'s; "": fit
+    one here, as they do)."""
 
-    ``camera`` sets ``SyntheticCameraParams`` fields (its ``fps`` is ``rate_hz``); ``seed``
-    is the machine's (lamp patterns, art). ``background`` is ``gmm`` (the thesis' eq 4.3)
-    or ``averaging`` (eq 4.2), fitted here to ``empty_frames`` empty-table frames taken at
-    ``empty_hz`` (the thesis' N = 100 at its 50 Hz: 2 s, long enough to see every lamp in
-    both states; at 118 fps 30 frames span a quarter of a second, and a lamp lit only in
-    play passed for the ball), or the path of a saved model (the background stage's,
-    fitted to that same camera and seed).
-    ``gi_compensation`` puts the per-frame GI gain correction and shadow test in front of
-    the model (as the tracking stage does; a model fitted here is then fitted on
-    GI-normalised frames). ``tracker`` sets ``TrackerParams`` fields. ``rim_bias`` (keyword
-    arguments of :func:`pipeline.vision.rim_bias.measure`: samples, seed, max_speed_mps)
-    measures the chrome rim's centre offset on this camera and model and corrects the
-    tracker by it, as the tracking stage does. Building takes tens of seconds (the lens warp
-    of the art, the per-pixel EM, the rim bias): build once, share between shots.
-    """
-    from pipeline.vision.background import AveragingBackground, GMMBackground, load_background
-    from pipeline.vision.evaluate import make_camera, tracker_for
-    from pipeline.vision.illumination import GainCompensated, normalise_frames
-    from pipeline.vision.tracker import TrackerParams
+    playfield: str
+    camera: str
+    seed: int
+    background: str
 
-    renderer = make_camera(playfield, {**(camera or {}), "fps": float(rate_hz)}, seed)
-    if background in ("gmm", "averaging"):
-        empty = renderer.empty_frames(empty_frames, seed=seed, period_s=1.0 / empty_hz)
-        empty = np.stack([f.image for f in empty])
-        if gi_compensation:
-            empty = normalise_frames(empty, seed=seed)
-        fit = GMMBackground.fit if background == "gmm" else AveragingBackground.fit
-        model = fit(empty)
+    def renderer(self, camera_hz: float):
+        """The synthetic overhead camera at ``camera_hz``."""
+        from pipeline.vision.evaluate import make_camera
+
+        return make_camera(self.playfield, {**json.loads(self.camera), "fps": camera_hz}, self.seed)
+
+
+def sim_tracker_path(spec: SimCameraSpec, profile, mapping=None):
+    """The simulator's full perception path under ``profile``: the synthetic camera of
+    ``spec`` and a :class:`TrackerPerception` on it, built as for a real camera
+    (:func:`pipeline.vision.build.build_tracker`), with the rim-bias correction measured on
+    this camera when the profile asks for it; ``mapping`` (a PlayfieldMapping, e.g. what `rig
+    map` found from the fiducials) replaces the camera's exact one, as on a real machine.
+    Returns ``(renderer, perception)``. Building
+    takes seconds to tens of seconds (the art's lens warp, the rim bias): share it."""
+    from pipeline.camera.mapping import PlayfieldMapping
+    from pipeline.vision.background import load_background
+    from pipeline.vision.build import build_tracker, compensated
+
+    settings = profile.perception
+    renderer = spec.renderer(profile.camera_hz)
+    if not spec.background:  # fitted here, as the background stage fits one
+        from pipeline.vision.background import BackgroundParams, fit_backgrounds
+
+        bp = BackgroundParams(seed=spec.seed)
+        empty = np.stack([f.image for f in renderer.empty_frames(bp.frames)])
+        model, _ = fit_backgrounds(empty, bp, settings.gi_compensation)
     else:
         try:
-            model = load_background(background)
+            model = load_background(Path(spec.background))
         except FileNotFoundError:
             raise ValueError(
-                f"background model {background} is missing: run the background stage first "
-                "(or name 'gmm' / 'averaging' to fit one here)"
+                f"background model {spec.background} is missing: run the background stage (or "
+                "`rig background`) first"
             ) from None
-    if gi_compensation:
-        model = GainCompensated(model)
-    tp = TrackerParams.model_validate(tracker or {})
     bias = None
-    if rim_bias is not None:
+    if settings.rim_bias.correct:
         from pipeline.vision.rim_bias import measure
 
-        bias, _ = measure(renderer, model, tp, **rim_bias)
-    bt = tracker_for(renderer, model, tp, rim_bias=bias)
-    return renderer, TrackerPerception(bt, bt.mapping)
+        bias, _ = measure(
+            renderer, compensated(model, settings), settings.tracker,
+            **settings.rim_bias.measure_kwargs(),
+        )  # fmt: skip
+    mapping = mapping or PlayfieldMapping.from_pose(renderer.model)
+    shape = (renderer.model.image_height, renderer.model.image_width)
+    tracker = build_tracker(renderer.pf, mapping, shape, model, settings, rim_bias=bias)
+    return renderer, TrackerPerception(tracker, tracker.mapping)
 
 
-@functools.lru_cache(maxsize=1)
-def shared_tracker_path(playfield: str, rate_hz: float, machine: str):
-    """:func:`build_tracker_path` with the keyword arguments of the JSON string ``machine``,
-    built once per process and shared by its shots (reseed the renderer per shot)."""
-    return build_tracker_path(playfield, rate_hz, **json.loads(machine))
+@functools.lru_cache(maxsize=2)
+def _shared(spec: SimCameraSpec, profile_json: str):
+    from pipeline.profile import LoopProfile
+
+    return sim_tracker_path(spec, LoopProfile.model_validate_json(profile_json))
+
+
+def shared_tracker_path(spec: SimCameraSpec, profile):
+    """:func:`sim_tracker_path`, built once per process and shared by its shots (each shot
+    reseeds the renderer: :func:`reseed_renderer`)."""
+    return _shared(spec, profile.model_dump_json())
 
 
 def reseed_renderer(renderer, seed: int) -> None:
@@ -183,19 +187,17 @@ def reseed_renderer(renderer, seed: int) -> None:
         renderer.reset()
 
 
-def make_perception(
-    kind: str,
-    *,
-    sigma_m: float = DEFAULT_SIGMA_M,
-    seed: int | None = None,
-    tracker=None,
-    mapping=None,
-):
-    """The perception path named by ``kind`` (one of :data:`PERCEPTIONS`)."""
-    if kind == "truth_noise":
-        return TruthNoisePerception(sigma_m, seed)
-    if kind == "tracker":
-        if tracker is None:
-            raise ValueError("perception 'tracker' needs a tracker (pipeline.vision.tracker)")
-        return TrackerPerception(tracker, mapping)
-    raise ValueError(f"unknown perception '{kind}'; allowed: {list(PERCEPTIONS)}")
+def sim_camera_spec(params_path, background, profile, size=None) -> SimCameraSpec:
+    """The simulated machine's camera as params file ``params_path`` describes it (``camera:``
+    and the machine seed ``background.seed``, as the stages render it) under ``profile``
+    (its playfield and rate), optionally rendered at ``size`` (W, H), with the background
+    model ``background``."""
+    from pipeline.camera.synthetic import camera_params
+    from pipeline.params import load_section
+    from pipeline.vision.background import BackgroundParams
+
+    cam = camera_params(params_path, profile.camera_hz, size)
+    bg = load_section(params_path, "background", BackgroundParams)
+    return SimCameraSpec(
+        profile.playfield, cam.model_dump_json(exclude={"fps"}), bg.seed, str(background)
+    )

@@ -5,10 +5,16 @@ Space / Down = plunger (hold to pull, release to launch), Enter / S = start a ga
 R = reset the table, Esc / Q = quit. A game pad works too: buttons 4 and 5 (or the
 triggers) are the flippers, button 0 the plunger, button 7 start.
 
-The simulation runs in step with the wall clock (times ``--speed``) through
+In a window the simulation runs in step with the wall clock (times ``--speed``) through
 :class:`~pipeline.sim.realtime.RealTimeRunner`; the window only shows it. With ``--headless``
-and ``--seconds`` a scripted player presses the keys, by posting key events into pygame's
-queue, so an unattended run exercises the same input path as a person.
+it runs as fast as the CPU allows (``--realtime`` paces it as a window does), and with
+``--seconds`` a scripted player presses the keys, by posting key events into pygame's queue,
+so an unattended run exercises the same input path as a person.
+
+The scripted player decides on simulated time: every :data:`DECISION_HZ`-th of a simulated
+second, wherever the frames fall, the physics stops at that instant, the player decides and
+its key events are handled, then the physics runs on. The game therefore depends on the
+table and ``--seed`` alone: any ``--speed``, paced or not, plays the same game.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ WINDOW_HEIGHT = 800
 HUD_HEIGHT = 40  # status bar above the table
 MARGIN = 0.012  # m of cabinet shown around the table's inner edges
 FPS = 60
+DECISION_HZ = 60  # the scripted player's decisions per simulated second
 
 LEFT, RIGHT, PLUNGER, START, RESET, QUIT = "left", "right", "plunger", "start", "reset", "quit"
 KEYS = {
@@ -139,7 +146,8 @@ class PlaySession:
     """The play loop's state: the game, its real-time runner, the controls and the view.
 
     ``screen`` may be None to run without drawing. ``autopilot`` lets a scripted player
-    press the keys (by posting key events), for unattended runs.
+    press the keys (by posting key events), for unattended runs; it decides every
+    ``1 / decision_hz`` simulated seconds (module docstring).
     """
 
     def __init__(
@@ -148,7 +156,10 @@ class PlaySession:
         runner: RealTimeRunner,
         screen: pygame.Surface | None = None,
         autopilot: ScriptedPlayer | None = None,
+        decision_hz: float = DECISION_HZ,
     ):
+        if not decision_hz > 0:
+            raise ValueError(f"decision_hz must be > 0, got {decision_hz}")
         self.game = game
         self.runner = runner
         self.screen = screen
@@ -161,6 +172,9 @@ class PlaySession:
         self.events = 0  # events over all games of the session
         self._seen = 0  # of the current game's log
         self._pull_t: float | None = None
+        # Physics steps between two decisions of the scripted player (at least one).
+        self.decision_steps = max(1, round(1.0 / (decision_hz * game.dt)))
+        self._decided_at: int | None = None  # the runner's step count at the last decision
 
     # --- input --------------------------------------------------------------------------
     def handle(self, event) -> None:
@@ -222,17 +236,43 @@ class PlaySession:
 
     # --- the loop -------------------------------------------------------------------------
     def frame(self, limit_s: float | None = None) -> None:
-        """One frame: inputs, physics for the wall time since the last frame, drawing."""
-        if self.autopilot is not None:
-            self._drive_autopilot()
+        """One frame: inputs, the physics the runner owes (the wall time since the last frame
+        times its speed, at most ``limit_s``), drawing. With a scripted player the physics
+        runs in slices that end at its decision instants, where it decides."""
+        if self.autopilot is None:
+            self._events()
+            self.runner.tick(limit_s)
+        else:
+            self._autopilot_frame(limit_s)
+        self._count()
+        if self.screen is not None:
+            self.view.draw(self.screen, self.game, self.pulled(), self.hud())
+
+    def _events(self) -> None:
         for event in pygame.event.get():
             if event.type in (pygame.JOYDEVICEADDED, pygame.JOYDEVICEREMOVED):
                 _open_joysticks()
             self.handle(event)
-        self.runner.tick(limit_s)
-        self._count()
-        if self.screen is not None:
-            self.view.draw(self.screen, self.game, self.pulled(), self.hud())
+
+    def _autopilot_frame(self, limit_s: float | None) -> None:
+        runner, dt = self.runner, self.game.dt
+        start = runner.steps
+        while self.running:
+            if runner.steps % self.decision_steps == 0 and self._decided_at != runner.steps:
+                # A decision instant of simulated time: the same instant at any speed.
+                self._decided_at = runner.steps
+                self._drive_autopilot()
+            self._events()
+            to_next = self.decision_steps - runner.steps % self.decision_steps
+            budget = to_next * dt
+            if limit_s is not None:
+                budget = min(budget, limit_s - (runner.steps - start) * dt)
+            before = runner.steps
+            # Pays what the runner owes, up to the next decision instant; the rest of the
+            # debt is carried to the next call (within this frame) or frame.
+            runner.tick(max(budget, 0.0))
+            if runner.steps == before:
+                return
 
     def _count(self) -> None:
         self.events += len(self.game.events) - self._seen
@@ -272,22 +312,43 @@ def _open_joysticks() -> None:
         _joysticks[js.get_instance_id()] = js
 
 
+class FrameClock:
+    """The clock of an unpaced run: it moves one window frame (``1 / FPS`` s) per
+    :meth:`step` and never waits, so the simulation runs as fast as the CPU allows."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+    def step(self) -> None:
+        """One frame later."""
+        self.t += 1.0 / FPS
+
+
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``rig play`` (see ``rig play --help``)."""
     if args.headless:
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    pygame.display.init()
+    # A window is paced to the wall clock (a person plays it); a headless run only when asked.
+    paced = not args.headless or getattr(args, "realtime", False)
+    pygame.display.init()  # pygame's event queue, which the scripted player's keys go through
     pygame.font.init()
     pygame.joystick.init()
     try:
         game = PinballGame(args.playfield, seed=args.seed)
-        runner = RealTimeRunner(game, speed=args.speed, clock=time.perf_counter)
+        frames = None if paced else FrameClock()
+        runner = RealTimeRunner(
+            game, speed=args.speed, clock=time.perf_counter if frames is None else frames
+        )
         view_size = TableView(game).size
         screen = pygame.display.set_mode(view_size)
         pygame.display.set_caption(f"pinball-lab: {game.pf.name}")
         autoplay = getattr(args, "autoplay", False) or (args.headless and args.seconds is not None)
         pilot = ScriptedPlayer(np.random.default_rng(args.seed)) if autoplay else None
-        session = PlaySession(game, runner, screen, autopilot=pilot)
+        # Headless, nobody sees the frames: drawing them would only slow the run down.
+        session = PlaySession(game, runner, None if args.headless else screen, autopilot=pilot)
         _open_joysticks()
         clock = pygame.time.Clock()
         try:
@@ -296,6 +357,9 @@ def run(args: argparse.Namespace) -> int:
                 if left is not None and left < game.dt / 2:
                     break
                 session.frame(limit_s=left)
+                if frames is not None:
+                    frames.step()
+                    continue
                 pygame.display.flip()
                 clock.tick(FPS)
         except KeyboardInterrupt:

@@ -12,12 +12,14 @@ import binascii
 import struct
 from dataclasses import dataclass, field
 
-TICKS_PER_S = 2_000_000
-PROTOCOL_VERSION = 2  # firmware/src/config.h PROTO_VERSION
-# The shortest delay after a sync edge that a fire keeps (firmware/src/config.h
-# MIN_DELAY_TICKS, reported by STATUS as ``min_delay_s``): a shorter one, 0 included, fires
-# at edge + MIN_DELAY_S. The one definition on the host side; SimActuator applies it too.
-MIN_DELAY_TICKS = 80
+from rig.limits import FIRMWARE as _FW
+
+# The firmware's own numbers, read from firmware/src/config.h (rig/limits.py).
+TICKS_PER_S = _FW.ticks_per_s
+PROTOCOL_VERSION = _FW.protocol_version
+# The shortest delay after a sync edge that a fire keeps (MIN_DELAY_TICKS, reported by
+# STATUS as ``min_delay_s``): a shorter one, 0 included, fires at edge + MIN_DELAY_S.
+MIN_DELAY_TICKS = _FW.min_delay_ticks
 MIN_DELAY_S = MIN_DELAY_TICKS / TICKS_PER_S
 MAGIC_CMD = 0xB1
 MAGIC_ACK = 0xB2
@@ -58,7 +60,8 @@ STATUS_TEXT = {
     6: "frame gone: older than the firmware's 8 remembered sync edges, or never captured",
     7: "busy: the output's schedule is full",
     8: "bad value",
-    9: "too far: delay over 10 s or frame over 255 frames ahead",
+    9: f"too far: delay over {_FW.max_delay_s:g} s or frame over {_FW.max_frames_ahead} frames"
+    " ahead",
 }
 STATUS_COUNTERS = (
     "frames_ok",

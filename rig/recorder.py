@@ -12,8 +12,10 @@ Crash safety: the writer ends an MCAP chunk every ``chunk_frames`` frames (or ``
 or ``chunk_seconds`` of wall time), hands it to the operating system and writes the chunk's
 track rows as their own Parquet part (atomically). A SIGKILL therefore loses only the chunk in
 progress and what still waited in the buffer; :func:`read_recording` reads an MCAP file that
-has no summary section (mcap's ``make_reader`` refuses one, its ``StreamReader`` does not) and
-stops cleanly at a cut-off last record.
+has no summary section (mcap's ``make_reader`` refuses one) and a damaged one: it reads up to
+an unreadable stretch, then goes on at the next intact chunk (rig/mcap_recover.py).
+:func:`check_recording` (or :meth:`Recording.damage`) says what was lost: frames, time spans,
+bytes, and whether the writer closed the file.
 
 The buffer never blocks the loop: when it is full, the new item is dropped and counted by kind,
 and the counts land in ``summary.json`` and the ``/rig/stats`` message.
@@ -25,13 +27,12 @@ import base64
 import json
 import os
 import signal
-import struct
 import threading
 import time
 from collections import Counter, deque
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -39,21 +40,21 @@ import cv2
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-from mcap.exceptions import McapError
 from mcap.records import Channel as McapChannel
-from mcap.records import Message, Metadata, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader
+from mcap.records import Header, Message, Metadata, Statistics
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.camera.frame import Frame, FrameTruth
 from pipeline.io import atomic_write, write_json
 from rig import schemas
+from rig.mcap_recover import MAGIC, Gap, RecoveringReader, is_closed
 from rig.protocol import FIRE as _FIRE_CMD
 
 MCAP_NAME = "recording.mcap"
 TRACKS_DIR = "tracks"
 SUMMARY_NAME = "summary.json"
+LIBRARY = "pinball-lab rig recorder"  # the MCAP header's library field of our recordings
 
 
 class RecorderError(RuntimeError):
@@ -250,7 +251,7 @@ class Recorder:
         # The library's own size trigger is disabled: chunks end only where this class ends
         # them, because each end is also a flush to the OS and a Parquet part.
         self._writer = Writer(self._file, chunk_size=1 << 62, compression=compression)
-        self._writer.start(profile="", library="pinball-lab rig recorder")
+        self._writer.start(profile="", library=LIBRARY)
         self._channels: dict[str, int] = {}
         for topic, schema in schemas.TOPICS.items():
             sid = self._writer.register_schema(
@@ -260,8 +261,14 @@ class Recorder:
         meta = {
             "created_unix_ns": str(time.time_ns()),
             **{k: str(v) for k, v in (info or {}).items()},
+            # The channel table lives in the first chunk; this copy lets a reader place the
+            # later chunks' messages when that chunk is damaged.
+            "channels": ",".join(sorted(self._channels, key=self._channels.__getitem__)),
         }
         self._writer.add_metadata("recording", meta)
+        # The magic and header reach the file now, not with the first chunk: a recording
+        # killed before its first chunk is then an empty MCAP file, not an empty file.
+        self._file.flush()
         self.buffer = DataBuffer(p.buffer_frames, p.buffer_events, p.history_frames)
         self.written: Counter[str] = Counter()
         self.chunks = 0
@@ -803,14 +810,178 @@ class RecordedMessage:
     data: dict
 
 
+@dataclass(frozen=True)
+class LostStretch:
+    """One stretch of a recording that could not be read.
+
+    No frame was read between ``start_ns`` (the log time of the last frame read before the
+    stretch; None: none before it and the start is unknown) and ``end_ns`` (the first frame
+    read after it, or the recording's last frame where the stretch runs to the end; None:
+    unknown).
+    """
+
+    offset: int  # first unreadable byte
+    length: int  # bytes skipped
+    reason: str
+    frames: int | None  # frames lost in it; None where the recording's accounts cannot say
+    start_ns: int | None
+    end_ns: int | None
+    to_end: bool  # nothing after it could be read
+
+    @property
+    def lost_s(self) -> float | None:
+        """The time span lost, in seconds (None where an end is unknown)."""
+        if self.start_ns is None or self.end_ns is None:
+            return None
+        return (self.end_ns - self.start_ns) / 1e9
+
+
+@dataclass(frozen=True)
+class RecordingReport:
+    """What a read of a recording recovered and what it lost (:meth:`Recording.damage`).
+
+    ``frames_expected`` is what the recording's own accounts say it held: the MCAP summary's
+    message count, ``summary.json``, the Parquet track parts (one per finished chunk); the
+    largest of those, None where none survives. ``frames_lost`` counts the frames those
+    accounts prove missing; a recording that was not closed also lost the chunk in progress
+    when its writer stopped, which no account records.
+    """
+
+    path: Path
+    frames_read: int
+    frames_expected: int | None
+    frames_lost: int | None
+    closed: bool  # the MCAP footer is there: the writer finished the file
+    summary_written: bool  # summary.json is there: Recorder.close() ran
+    stretches: tuple[LostStretch, ...]
+    start_ns: int | None  # the recording's first log time: the origin of the message's times
+    size: int  # bytes in the .mcap file
+    channels_assumed: bool = False  # the channel table was lost; topics from the layout
+    notes: tuple[str, ...] = ()
+
+    @property
+    def ok(self) -> bool:
+        """Closed and read in full: nothing lost."""
+        return self.closed and not self.stretches and not self.frames_lost
+
+    @property
+    def lost_s(self) -> float | None:
+        """Seconds of recording lost in all stretches (None where any end is unknown)."""
+        spans = [s.lost_s for s in self.stretches]
+        return None if any(s is None for s in spans) else float(sum(spans))
+
+    @property
+    def bytes_lost(self) -> int:
+        """Bytes that could not be read."""
+        return sum(s.length for s in self.stretches)
+
+    def as_dict(self) -> dict:
+        """The report as plain JSON-able values (for ``--json`` outputs and logs); times
+        in seconds from the recording's start."""
+
+        def rel(ns: int | None) -> float | None:
+            return None if ns is None else (ns - (self.start_ns or 0)) / 1e9
+
+        return {
+            "path": str(self.path),
+            "ok": self.ok,
+            "frames_read": self.frames_read,
+            "frames_expected": self.frames_expected,
+            "frames_lost": self.frames_lost,
+            "lost_s": self.lost_s,
+            "bytes_lost": self.bytes_lost,
+            "closed": self.closed,
+            "summary_written": self.summary_written,
+            "channels_assumed": self.channels_assumed,
+            "stretches": [
+                {
+                    "offset": s.offset,
+                    "length": s.length,
+                    "reason": s.reason,
+                    "frames": s.frames,
+                    "start_s": rel(s.start_ns),
+                    "end_s": rel(s.end_ns),
+                    "lost_s": s.lost_s,
+                    "to_end": s.to_end,
+                }
+                for s in self.stretches
+            ],
+            "notes": list(self.notes),
+            "message": self.message,
+        }
+
+    def _t(self, ns: int | None) -> str:
+        origin = self.start_ns or 0
+        return "?" if ns is None else f"{(ns - origin) / 1e9:.3f}"
+
+    @property
+    def message(self) -> str:
+        """One line: what was read, what was lost (frames, when, bytes), whether closed."""
+        if self.frames_expected is not None and self.frames_expected != self.frames_read:
+            text = f"{self.frames_read} of {self.frames_expected} frames read"
+        else:
+            text = f"{self.frames_read} frames read"
+        if self.ok:
+            return f"{self.path}: complete, {text}, file closed"
+        if self.frames_lost:
+            text += f", {self.frames_lost} lost"
+        if self.stretches:
+            where = []
+            for s in self.stretches[:3]:
+                if s.start_ns is None and s.end_ns is not None:
+                    at = f"before t {self._t(s.end_ns)} s"
+                elif s.to_end and s.end_ns is None:
+                    at = f"after t {self._t(s.start_ns)} s"
+                else:
+                    at = f"t {self._t(s.start_ns)}-{self._t(s.end_ns)} s"
+                where.append(at if not s.frames else f"{s.frames} frames at {at}")
+            more = len(self.stretches) - 3
+            lost_s = self.lost_s
+            span = "" if lost_s is None else f"{lost_s:.3f} s; "
+            first = self.stretches[0].offset
+            text += (
+                f" in {len(self.stretches)} unreadable stretch"
+                f"{'es' if len(self.stretches) > 1 else ''}: {', '.join(where)}"
+                f"{f' and {more} more' if more > 0 else ''}"
+                f" ({span}{self.bytes_lost} bytes from byte {first})"
+            )
+        if self.closed:
+            close = "file closed"
+        elif self.summary_written:
+            close = f"file cut off at {self.size} bytes (summary.json says it was closed)"
+        else:
+            close = (
+                "not closed (the writer was killed or crashed: "
+                "the chunk it was writing is not in the file)"
+            )
+        if self.channels_assumed:
+            close += "; channel table lost, topics taken from the recorder's layout"
+        notes = "".join(f"; {n}" for n in self.notes)
+        return f"{self.path}: {text}; {close}{notes}"
+
+
+class _Tally:
+    """What one full pass over a recording met: its frames (from /ball) and gaps in order."""
+
+    def __init__(self) -> None:
+        self.frames: list[tuple[int, int, int, int]] = []  # (log ns, shot, counter, camera ns)
+        self.gaps: list[tuple[Gap, int]] = []  # (gap, frames read before it)
+        self.stats: Statistics | None = None
+        self.ball_channel: int | None = None
+        self.channels_assumed = False
+
+
 @dataclass
 class Recording:
-    """A recording folder (or a bare .mcap file) read back, tolerant of a killed writer."""
+    """A recording folder (or a bare .mcap file) read back, tolerant of a killed writer and
+    of damage: after an unreadable stretch it goes on at the next intact chunk
+    (rig/mcap_recover.py); :meth:`damage` says what was lost."""
 
     path: Path
     mcap_path: Path
     info: dict[str, str] = field(default_factory=dict)
-    truncated: bool = False  # set once a read met a cut-off end (the writer was killed)
+    truncated: bool = False  # set once a read met damage or an unfinished end
+    _tally: _Tally | None = field(default=None, repr=False)
 
     @property
     def summary(self) -> dict | None:
@@ -819,33 +990,53 @@ class Recording:
         return json.loads(p.read_text()) if p.exists() else None
 
     def messages(self, topics: set[str] | None = None) -> Iterator[RecordedMessage]:
-        """Every message in file order, optionally only ``topics``."""
-        channels: dict[int, McapChannel] = {}
-        with open(self.mcap_path, "rb") as f:
-            reader = StreamReader(f, validate_crcs=True)
-            records = reader.records
-            while True:
-                try:
-                    rec = next(records)
-                except StopIteration:
-                    return
-                except (McapError, CRCValidationError, struct.error, EOFError, ValueError):
-                    # A writer killed mid-record leaves a cut-off chunk; what came before is whole.
-                    self.truncated = True
-                    return
-                if isinstance(rec, McapChannel):
-                    channels[rec.id] = rec
-                elif isinstance(rec, Metadata) and rec.name == "recording":
-                    self.info = dict(rec.metadata)
-                elif isinstance(rec, Message):
-                    channel = channels.get(rec.channel_id)
-                    if channel is None or (topics is not None and channel.topic not in topics):
-                        continue
-                    yield RecordedMessage(
-                        channel.topic, rec.log_time, rec.sequence, json.loads(rec.data)
-                    )
-                elif isinstance(rec, Schema):
+        """Every readable message in file order, optionally only ``topics``."""
+        channels: dict[int, str] = {}
+        header_ours: bool | None = None  # None: the header was not read
+        tally = _Tally()
+        reader = RecoveringReader(self.mcap_path)
+        for rec in reader.records():
+            if isinstance(rec, Gap):
+                # What came before is whole; the next intact chunk is read after it.
+                self.truncated = True
+                tally.gaps.append((rec, len(tally.frames)))
+            elif isinstance(rec, Message):
+                topic = channels.get(rec.channel_id)
+                if topic is None and header_ours is not False:
+                    topic = self._assumed_topic(rec.channel_id)
+                    if topic is not None:
+                        tally.channels_assumed = True
+                if topic is None:
                     continue
+                if topic == "/ball":
+                    d = json.loads(rec.data)
+                    tally.frames.append(
+                        (rec.log_time, d.get("shot", -1), rec.sequence, d.get("t_ns", 0))
+                    )
+                    tally.ball_channel = rec.channel_id
+                    if topics is None or topic in topics:
+                        yield RecordedMessage(topic, rec.log_time, rec.sequence, d)
+                elif topics is None or topic in topics:
+                    yield RecordedMessage(topic, rec.log_time, rec.sequence, json.loads(rec.data))
+            elif isinstance(rec, McapChannel):
+                channels[rec.id] = rec.topic
+            elif isinstance(rec, Metadata) and rec.name == "recording":
+                self.info = dict(rec.metadata)
+            elif isinstance(rec, Header):
+                header_ours = rec.library == LIBRARY
+            elif isinstance(rec, Statistics):
+                tally.stats = rec
+        if not reader.closed:
+            self.truncated = True  # a killed writer ends between chunks: no gap, no footer
+        self._tally = tally
+
+    def _assumed_topic(self, channel_id: int) -> str | None:
+        """The topic of a channel whose record was lost with a damaged first chunk: from the
+        recording's metadata, else from this recorder's layout (channel k is the k-th topic
+        of rig.schemas.TOPICS, registered in that order)."""
+        listed = self.info.get("channels")
+        topics = listed.split(",") if listed else list(schemas.TOPICS)
+        return topics[channel_id - 1] if 0 < channel_id <= len(topics) else None
 
     def frames(self) -> Iterator[Frame]:
         """The recorded camera frames (BGR) with the simulator's truth where it was recorded.
@@ -877,6 +1068,134 @@ class Recording:
         table = pa.concat_tables([pq.read_table(p, schema=schemas.TRACKS) for p in parts])
         return table.sort_by("counter")
 
+    def damage(self) -> RecordingReport:
+        """What was read and what was lost: frames, time spans, bytes, whether the file was
+        closed. Uses the last full pass of :meth:`messages` (or :meth:`frames`) if there
+        was one, else reads the file once."""
+        if self._tally is None:
+            for _ in self.messages({"/ball"}):
+                pass
+        assert self._tally is not None
+        return _report(self, self._tally)
+
+    def _track_parts(self) -> tuple[list[tuple[int, int, int]], int]:
+        """(shot, counter, camera ns) of every row of the track parts in chunk order, and
+        how many parts could not be read."""
+        rows: list[tuple[int, int, int]] = []
+        bad = 0
+        if self.mcap_path != self.path / MCAP_NAME:
+            return rows, bad  # a bare .mcap file: the folder beside it is not its own
+        for part in sorted((self.path / TRACKS_DIR).glob("part-*.parquet")):
+            try:
+                t = pq.read_table(part, columns=["shot", "counter", "t_ns"]).to_pydict()
+            except Exception:  # noqa: BLE001 - a damaged part: counted, the rest still count
+                bad += 1
+                continue
+            rows.extend(zip(t["shot"], t["counter"], t["t_ns"], strict=True))
+        return rows, bad
+
+
+def _same_stream(frame: tuple[int, int, int, int], rows: list[tuple[int, int, int]]) -> bool:
+    """Whether the track ``rows`` (in chunk order) follow ``frame`` on one camera clock:
+    their stamps never go back (a simulated session restarts its clock with every shot)."""
+    stamps = [frame[3], *(r[2] for r in rows)]
+    return all(a <= b for a, b in zip(stamps, stamps[1:], strict=False))
+
+
+def _report(rec: Recording, tally: _Tally) -> RecordingReport:
+    """Account for a full pass: match the frames read against the recording's own records
+    of what it held (the track parts, summary.json, the MCAP statistics)."""
+    frames = tally.frames
+    notes: list[str] = []
+    try:
+        summary = rec.summary
+    except (OSError, ValueError):
+        summary = None
+        notes.append("summary.json unreadable")
+    own_folder = rec.mcap_path == rec.path / MCAP_NAME
+    summary_written = own_folder and (rec.path / SUMMARY_NAME).exists()
+    rows, bad_parts = rec._track_parts()
+    if bad_parts:
+        notes.append(f"{bad_parts} track part(s) unreadable")
+    accounts = [len(rows)] if rows else []  # what the recording says it held
+    if summary_written and isinstance(summary, dict) and isinstance(summary.get("frames"), int):
+        accounts.append(summary["frames"])
+    stats = tally.stats
+    if stats is not None and tally.ball_channel in stats.channel_message_counts:
+        accounts.append(stats.channel_message_counts[tally.ball_channel])
+    expected = max([len(frames), *accounts]) if accounts else None
+
+    # Which gap each missing frame fell into: walk the track rows (chunk order) against the
+    # frames read (file order); a row not read is lost in the gap before the next frame read.
+    gap_at: dict[int, int] = {}  # frames read before a gap -> its index (the first such gap)
+    for i, (_, before) in enumerate(tally.gaps):
+        gap_at.setdefault(before, i)
+    lost_rows: list[list[tuple[int, int, int]]] = [[] for _ in tally.gaps]
+    unplaced = 0
+    if rows:
+        in_rows = Counter(rows)
+        j = 0
+        for row in rows:
+            while j < len(frames) and in_rows[frames[j][1:]] == 0:
+                j += 1  # read, but in no part (a kill between the chunk and its part)
+            if j < len(frames) and frames[j][1:] == row:
+                in_rows[row] -= 1
+                j += 1
+            elif j in gap_at:
+                lost_rows[gap_at[j]].append(row)
+            else:
+                unplaced += 1
+    if unplaced:
+        notes.append(f"{unplaced} frame(s) of the track parts missing from the MCAP file")
+
+    stretches = []
+    for i, (gap, before) in enumerate(tally.gaps):
+        prev = frames[before - 1] if before > 0 else None
+        nxt = frames[before] if before < len(frames) else None
+        start = prev[0] if prev else (stats.message_start_time if stats else None)
+        n: int | None = len(lost_rows[i]) if rows else None
+        if nxt is not None:
+            end = nxt[0]
+            if n is None and prev and prev[1] == nxt[1] and nxt[2] > prev[2]:
+                n = nxt[2] - prev[2] - 1  # no track parts: the frame counter's gap
+        elif stats is not None:
+            end = stats.message_end_time
+        elif prev and lost_rows[i] and _same_stream(prev, lost_rows[i]):
+            # The camera clock of the lost frames, carried over from the last frame read.
+            end = prev[0] + max(r[2] for r in lost_rows[i]) - prev[3]
+        else:
+            end = None
+        stretches.append(
+            LostStretch(gap.offset, gap.length, gap.reason, n, start, end, nxt is None)
+        )
+    if expected is not None:
+        lost: int | None = expected - len(frames)
+        tail = stretches[-1] if stretches else None
+        if tail is not None and tail.to_end and tail.frames is None:
+            # No track parts to place them: what the accounts miss and no counter gap
+            # explains was lost at the end.
+            known = sum(s.frames or 0 for s in stretches[:-1])
+            stretches[-1] = replace(tail, frames=max(lost - known, 0))
+    else:
+        per = [s.frames for s in stretches]
+        lost = None if any(p is None for p in per) else sum(per)
+    starts = [t for t in (stats.message_start_time if stats else None,) if t is not None]
+    if frames:
+        starts.append(frames[0][0])
+    return RecordingReport(
+        path=rec.path if own_folder else rec.mcap_path,
+        frames_read=len(frames),
+        frames_expected=expected,
+        frames_lost=lost,
+        closed=is_closed(rec.mcap_path),
+        summary_written=summary_written,
+        stretches=tuple(stretches),
+        start_ns=min(starts) if starts else None,
+        size=rec.mcap_path.stat().st_size,
+        channels_assumed=tally.channels_assumed,
+        notes=tuple(notes),
+    )
+
 
 def read_recording(path: str | Path) -> Recording:
     """Open a recording folder written by :class:`Recorder`, or any .mcap file."""
@@ -891,9 +1210,19 @@ def read_recording(path: str | Path) -> Recording:
         raise FileNotFoundError(f"{mcap_path}: no recording here (expected {MCAP_NAME})")
     rec = Recording(path, mcap_path)
     with open(mcap_path, "rb") as f:
-        if f.read(8) != b"\x89MCAP0\r\n":
-            raise RecorderError(f"{mcap_path}: not an MCAP file")
+        head = f.read(len(MAGIC))
+    if not head:
+        raise RecorderError(f"{mcap_path}: empty file (its writer stopped before writing)")
+    if head != MAGIC:
+        raise RecorderError(f"{mcap_path}: not an MCAP file")
     return rec
+
+
+def check_recording(path: str | Path) -> RecordingReport:
+    """Read the recording at ``path`` once and say what it holds and what was lost
+    (:class:`RecordingReport`; ``.ok`` is False for anything damaged, cut or not closed,
+    ``.message`` the one line to print)."""
+    return read_recording(path).damage()
 
 
 def bench(frames: int = 120, width: int = 2048, height: int = 1140, seed: int = 0) -> dict:

@@ -6,7 +6,9 @@ from the synthetic overhead camera of params section ``camera``; each frame's ge
 illumination gain is divided out first (``pipeline.vision.illumination``).
 Writes ``datasets/background/model.npz`` (the GMM), ``datasets/background/averaging.npz``
 (the eq 4.2 average of the same frames, the tracking evaluation's peer) and
-``reports/metrics/background.json``.
+``reports/metrics/background.json``. Whether the GI gain is divided out is the loop
+profile's ``perception.gi_compensation`` (the tracker then corrects each frame alike);
+``rig background`` fits a real camera's model with the same function.
 """
 
 from __future__ import annotations
@@ -17,56 +19,43 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
-from pipeline.camera.synthetic import SyntheticCamera, SyntheticCameraParams
+from pipeline.camera.synthetic import SyntheticCamera, SyntheticCameraParams, camera_params
 from pipeline.io import write_json
 from pipeline.params import load_section
-from pipeline.vision.background import MIN_SIGMA, AveragingBackground, GMMBackground
-from pipeline.vision.illumination import GainCompensated, normalise_frames
+from pipeline.profile import LoopProfile, load_profile
+from pipeline.vision.background import BackgroundParams, fit_backgrounds
+from pipeline.vision.illumination import GainCompensated
 from stages._cli import stage_main
+
+__all__ = ["BackgroundParams", "load_params", "run"]
 
 MODEL_PATH = Path("datasets/background/model.npz")
 AVERAGING_PATH = Path("datasets/background/averaging.npz")
 METRICS_PATH = Path("reports/metrics/background.json")
 
 
-class BackgroundParams(BaseModel):
-    """params.yaml ``background:``."""
-
-    model_config = ConfigDict(extra="forbid")
-    seed: int = 21
-    playfield: str = "default"
-    frames: int = Field(100, ge=2)  # N, the thesis' 100
-    k_sigma: float = Field(2.5, gt=0)  # foreground beyond this many sigma (thesis: 2.5)
-    min_sigma: float = Field(MIN_SIGMA, gt=0)  # a component's sigma floor (MOG2's: 2)
-    background_ratio: float = Field(0.9, ge=0, le=1)  # 0: the thesis' one-component rule
-    averaging_threshold: float = Field(25.0, gt=0)  # eq 4.2 peer: grey levels
-    gi_normalise: bool = True  # divide each frame's GI gain out before fitting
-
-
-def load_params(path: Path) -> tuple[BackgroundParams, SyntheticCameraParams]:
-    """The ``background`` and ``camera`` sections of ``path``, validated."""
+def load_params(path: Path) -> tuple[BackgroundParams, SyntheticCameraParams, LoopProfile]:
+    """The ``background`` and ``camera`` sections of ``path`` and the loop profile (its
+    playfield and GI switch)."""
+    profile = load_profile(path)
     return (
         load_section(path, "background", BackgroundParams),
-        load_section(path, "camera", SyntheticCameraParams),
+        camera_params(path, profile.camera_hz),
+        profile,
     )
 
 
-def run(p: BackgroundParams, cam: SyntheticCameraParams, root: Path) -> dict:
+def run(p: BackgroundParams, cam: SyntheticCameraParams, profile: LoopProfile, root: Path) -> dict:
     """Render the empty frames, fit both models, write the outputs under ``root``."""
-    camera = SyntheticCamera(p.playfield, cam, seed=p.seed)
+    gi = profile.perception.gi_compensation
+    camera = SyntheticCamera(profile.playfield, cam, seed=p.seed)
     t0 = time.perf_counter()
     frames = np.stack([f.image for f in camera.empty_frames(p.frames)])
     render_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    if p.gi_normalise:
-        frames = normalise_frames(frames, seed=p.seed)
-    gmm = GMMBackground.fit(
-        frames, k_sigma=p.k_sigma, background_ratio=p.background_ratio, min_sigma=p.min_sigma
-    )
-    fit_s = time.perf_counter() - t0  # with the GI normalisation
-    avg = AveragingBackground.fit(frames, threshold=p.averaging_threshold)
+    gmm, avg = fit_backgrounds(frames, p, gi)
+    fit_s = time.perf_counter() - t0  # with the GI normalisation and the average
     gmm.save(root / MODEL_PATH)
     avg.save(root / AVERAGING_PATH)
     # How much of an empty frame each model calls foreground: noise the tracker must absorb.
@@ -74,18 +63,18 @@ def run(p: BackgroundParams, cam: SyntheticCameraParams, root: Path) -> dict:
     held_out = [f.image for f in camera.empty_frames(5, seed=p.seed + 1)]
     false_fg = {}
     for name, model in (("gmm", gmm), ("averaging", avg)):
-        test = GainCompensated(model) if p.gi_normalise else model
+        test = GainCompensated(model) if gi else model
         fractions = []
         for f in held_out:
-            if p.gi_normalise:
+            if gi:
                 test.begin_frame(f)
             fractions.append(np.count_nonzero(test.foreground(f) == 255) / f[..., 0].size)
         false_fg[name] = float(np.mean(fractions))
-    h, w, c = frames.shape[1:]
+    h, w, c = gmm.shape
     m = gmm.mixture
     second = m.weight[0] < gmm.background_ratio
     metrics = {
-        "frames": int(frames.shape[0]),
+        "frames": int(len(frames)),
         "width": int(w),
         "height": int(h),
         "channels": int(c),

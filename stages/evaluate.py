@@ -1,28 +1,30 @@
-"""dvc stage ``evaluate``: closed-loop shot aiming through the rig loop (thesis 5.5).
+"""dvc stage ``evaluate``: closed-loop shot aiming through the rig's control session (thesis 5.5).
 
 Trials, each over ``targets`` x ``starts`` (shots per cell in ``shots``):
 
 - ``sac_vs_asac``: the MLP with SAC and with A-SAC (thesis Figure 5.16);
-- ``models``: the polynomial, SVR and MLP predictors, each with A-SAC (Figures 5.17-5.19 and
+- ``models``: the polynomial, SVR and MLP controllers, each with A-SAC (Figures 5.17-5.19 and
   the hit-rate table; 30 shots per cell of 4 targets x 2 starts x 3 models = 720 shots);
 - ``oracle``: the oracle controller, the floor no learned controller can beat;
 - ``train_size``: the MLP refitted on ``train_sizes`` training shots per start condition
   (hit rate versus training-set size), by :func:`pipeline.models.training.train_all` as
-  the train stage.
+  the train stage fits it.
 
-The rig (perception path, noise, camera rate, actuator jitter, hold time, shot end) is the
-``collect`` section's, the launch segmentation and Deming fit the ``label`` section's, so
-evaluation shots are made and judged as the training shots were. Shots run on
-``processes`` worker processes; every shot's seed derives from ``evaluate.seed``, its trial,
-target, start and index, so the results (all but the measured latencies) do not depend on
-the worker count. Writes ``datasets/evaluation/shots.parquet`` (one row per shot,
-:data:`pipeline.control.evaluation.SHOTS_SCHEMA`) and ``reports/metrics.json``.
+Every shot runs through :func:`rig.session.control_shot` on the simulator, the code ``rig
+control --camera sim`` runs, with the loop profile the controller bundles
+(``datasets/models/*.npz``) were trained under, and is judged with that profile's judging.
+Recorded ``rig control`` sessions named in ``evaluate.sessions`` are judged alike (rows of
+trial ``session``). Every shot's seed derives from ``evaluate.seed``, its trial, target,
+start and index (:func:`rig.session.shot_seed`), so the results (all but the measured
+latencies) do not depend on the worker count. Writes ``datasets/evaluation/shots.parquet``
+(one row per shot, :data:`pipeline.control.evaluation.SHOTS_SCHEMA`) and
+``reports/metrics.json``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
+import math
 import sys
 import tempfile
 import time
@@ -36,31 +38,24 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from pipeline.control.evaluation import (
-    SHOTS_SCHEMA,
-    TOLERANCE_IN,
-    ShotConfig,
-    ShotTask,
-    run_shot,
-    shot_seed,
-    summarise,
-)
+from pipeline.control.evaluation import SHOTS_SCHEMA, judge_shot, summarise
 from pipeline.io import atomic_write, write_json
+from pipeline.models.bundle import BundleError, load_bundle
 from pipeline.params import load_section
-from pipeline.shots.labels import LabelParams
+from pipeline.profile import LoopProfile
 from pipeline.shots.schema import STARTS
 from pipeline.sim.parallel import run_parallel
+from rig.session import ControlTask, control_worker, shot_seed
 from stages._cli import stage_main
-from stages._machine import tracker_machine
-from stages.collect import CollectParams
-from stages.train import TrainParams
+from stages.collect import check_session_paths, sim_setup
+from stages.train import TrainParams, bundle_path, make_bundle
 
 SHOTS_OUT = Path("datasets/evaluation/shots.parquet")
 METRICS = Path("reports/metrics.json")
-MODELS_IN = Path("datasets/models")
 LABELS_IN = Path("datasets/labels/shots.parquet")
 BEST_IN = Path("datasets/tune/best.json")
 MODEL_NAMES = ("polynomial", "svr", "mlp")
+TARGETS = ("A", "B", "C", "D")
 
 
 class TrialShots(BaseModel):
@@ -78,24 +73,23 @@ class EvaluateParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     seed: int = 20261215
-    targets: Annotated[list[str], Field(min_length=1)] = ["A", "B", "C", "D"]
+    targets: Annotated[list[str], Field(min_length=1)] = list(TARGETS)
     starts: Annotated[list[str], Field(min_length=1)] = ["ramp_middle", "cradled"]
     models: Annotated[list[Literal["polynomial", "svr", "mlp"]], Field(min_length=1)] = list(
         MODEL_NAMES
     )
-    solver: Literal["sampling", "secant"] = "sampling"
-    samples: Annotated[int, Field(ge=2)] = 20  # N of the sampling solver
     shots: TrialShots = TrialShots()
     train_sizes: list[Annotated[int, Field(ge=1)]] = [30, 60, 120]  # per start condition
     oracle_step_m: Annotated[float, Field(gt=0, le=0.02)] = 0.003
     processes: Annotated[int, Field(ge=1)] = 2
+    sessions: list[str] = []  # recorded `rig control` sessions to judge
 
     @field_validator("targets")
     @classmethod
     def _known_targets(cls, targets: list[str]) -> list[str]:
-        bad = [t for t in targets if t not in TOLERANCE_IN]
+        bad = [t for t in targets if t not in TARGETS]
         if bad or len(set(targets)) != len(targets):
-            raise ValueError(f"targets must be distinct names from {sorted(TOLERANCE_IN)}")
+            raise ValueError(f"targets must be distinct names from {list(TARGETS)}")
         return targets
 
     @field_validator("starts")
@@ -106,25 +100,11 @@ class EvaluateParams(BaseModel):
             raise ValueError(f"starts must be distinct names from {list(STARTS)}, got {starts}")
         return starts
 
-
-def shot_config(p: EvaluateParams, c: CollectParams, lp: LabelParams) -> ShotConfig:
-    """The rig of ``collect``, the judging of ``label``, the solver of ``evaluate``."""
-    return ShotConfig(
-        playfield=c.playfield,
-        perception=c.perception,
-        sigma_m=c.noise_sigma_m,
-        camera_hz=c.camera_hz,
-        jitter_s=c.actuator_jitter_s,
-        hold_s=c.hold_s,
-        after_flip_s=c.after_flip_s,
-        timeout_s=c.timeout_s,
-        solver=p.solver,
-        n=p.samples,
-        launch=lp.launch(),
-        delta=lp.delta,
-        kalman=lp.kalman(),
-        oracle_step_m=p.oracle_step_m,
-    )
+    @field_validator("sessions")
+    @classmethod
+    def _under_sessions(cls, sessions: list[str]) -> list[str]:
+        check_session_paths(sessions, "evaluate.sessions")
+        return sessions
 
 
 def _cells(p: EvaluateParams, trial: str, n: int):
@@ -134,54 +114,44 @@ def _cells(p: EvaluateParams, trial: str, n: int):
                 yield target, start, i, shot_seed(p.seed, trial, target, start, i)
 
 
-def full_train_size(root: Path, tp: TrainParams) -> int:
-    """Training shots per start condition the train stage's predictors learned from (-1: no
-    labels here)."""
-    from pipeline.models.training import per_start, subsample
-    from pipeline.shots.labels import labelled
-
-    if not (root / LABELS_IN).is_file():
-        return -1
-    train = labelled(pd.read_parquet(root / LABELS_IN), "train")
-    return per_start(subsample(train, tp.n_train, tp.seed))
+def full_train_size(bundle) -> int:
+    """Training shots per start condition a bundle's predictor learned from (-1: unknown)."""
+    per = bundle.provenance.get("train_shots_per_start")
+    return int(per) if per is not None else -1
 
 
-def make_tasks(
-    p: EvaluateParams,
-    cfg: ShotConfig,
-    models: dict[str, Path],
-    sized: dict[int, Path],
-    n_full: int = -1,
-) -> list[ShotTask]:
+def make_tasks(p: EvaluateParams, models: dict[str, Path], sized: dict[int, Path],
+               n_full: int = -1) -> list[ControlTask]:  # fmt: skip
     """Every shot of the stage; the oracle's (the slowest: it plans on forks) first, so
-    that the two workers finish together. ``n_full`` is the training-set size of
-    ``models`` (the ``train_size`` column of their shots)."""
+    that the two workers finish together. ``n_full`` is the training-set size of ``models``."""
     tasks = []
+    step = p.oracle_step_m
     for target, start, i, seed in _cells(p, "oracle", p.shots.oracle):
-        tasks.append(ShotTask("oracle", "oracle", "oracle", target, start, i, seed, None, 0, cfg))
+        tasks.append(
+            ControlTask("oracle", "oracle", "oracle", target, start, i, seed, None, 0, step)
+        )
     for target, start, i, seed in _cells(p, "sac_vs_asac", p.shots.sac_vs_asac):
         for ctl in ("sac", "asac"):
-            mlp = str(models["mlp"])
-            tasks.append(
-                ShotTask("sac_vs_asac", "mlp", ctl, target, start, i, seed, mlp, n_full, cfg)
-            )
+            tasks.append(ControlTask(
+                "sac_vs_asac", "mlp", ctl, target, start, i, seed, str(models["mlp"]), n_full
+            ))  # fmt: skip
     for target, start, i, seed in _cells(p, "models", p.shots.models):
         for name in p.models:
-            path = str(models[name])
-            tasks.append(
-                ShotTask("models", name, "asac", target, start, i, seed, path, n_full, cfg)
-            )
+            tasks.append(ControlTask(
+                "models", name, "asac", target, start, i, seed, str(models[name]), n_full
+            ))  # fmt: skip
     for target, start, i, seed in _cells(p, "train_size", p.shots.train_size):
         for n, path in sized.items():
             tasks.append(
-                ShotTask("train_size", "mlp", "asac", target, start, i, seed, str(path), n, cfg)
+                ControlTask("train_size", "mlp", "asac", target, start, i, seed, str(path), n)
             )
     return tasks
 
 
-def _fit_sizes(p: EvaluateParams, tp: TrainParams, root: Path, tmp: Path) -> dict[int, Path]:
+def _fit_sizes(p: EvaluateParams, tp: TrainParams, root: Path, tmp: Path,
+               profile: LoopProfile) -> dict[int, Path]:  # fmt: skip
     """The MLP fitted on each of ``train_sizes`` training shots per start (train_all, as
-    the train stage fits it), saved under ``tmp`` for the workers."""
+    the train stage fits it), saved as bundles under ``tmp`` for the workers."""
     if not p.shots.train_size or not p.train_sizes:
         return {}
     from pipeline.models.training import train_all
@@ -196,42 +166,96 @@ def _fit_sizes(p: EvaluateParams, tp: TrainParams, root: Path, tmp: Path) -> dic
     out = {}
     for n in sorted(set(p.train_sizes)):
         model = train_all(shots, best, n_train=n, seed=tp.seed, names=("mlp",))["mlp"]
-        out[n] = tmp / f"mlp_{n}.pkl"
-        model.save(out[n])
+        out[n] = tmp / f"mlp_{n}.npz"
+        make_bundle("mlp", model, profile, {"train_shots_per_start": n}).save(out[n])
     return out
+
+
+def bundles_profile(models: dict[str, Path], needed) -> LoopProfile:
+    """The loop profile the controller bundles were trained under (one for all of them)."""
+    profile, first = None, None
+    for name in sorted(needed):
+        try:
+            b = load_bundle(models[name])
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{models[name]}: missing; run the train stage first") from None
+        except BundleError as e:
+            raise ValueError(str(e)) from None
+        if profile is None:
+            profile, first = b.profile, name
+        elif b.profile.digest() != profile.digest():
+            raise ValueError(
+                f"{models[name]} was trained under another loop profile than {models[first]}: "
+                f"{', '.join(profile.differences(b.profile)[:3])}; train them together"
+            )
+    return profile
+
+
+def judge_sessions(folders, profile: LoopProfile) -> list[dict]:
+    """Rows of trial ``session``: every shot of the recorded control sessions, judged from
+    its recorded frames with ``profile``'s judging, as the trials' shots are."""
+    from types import SimpleNamespace
+
+    from pipeline.playfield import load_playfield
+    from pipeline.shots.sessions import read_control_sessions
+
+    pf = load_playfield(profile.playfield)
+    rows = []
+    for s in read_control_sessions(folders, profile):
+        r = s["row"]
+        frames = [
+            SimpleNamespace(t=f["t"], found=f["found"], x=f["x"], y=f["y"]) for f in s["frames"]
+        ]
+        flip = r["flip_time"] if r["fired"] and r["flip_time"] is not None else math.nan
+        judged = judge_shot(
+            frames, flip, r["delay_s"] or math.nan, pf, profile.judging, r["target"]
+        )
+        judged.update(
+            trial="session", model=r["model"], controller=r["controller"], start=r["start"],
+            train_size=-1, index=r["shot"], seed=r["seed"],
+            decision_latency_us=r["decision_latency_us"] or math.nan,
+        )  # fmt: skip
+        rows.append(judged)
+    return rows
 
 
 def run(params_path: Path, root: Path, processes: int | None = None, progress: bool = True) -> dict:
     """Run every trial and write the stage's outputs under ``root``; returns the metrics."""
     p = load_section(params_path, "evaluate", EvaluateParams)
-    c = load_section(params_path, "collect", CollectParams)
-    lp = load_section(params_path, "label", LabelParams)
     tp = load_section(params_path, "train", TrainParams)
-    cfg = shot_config(p, c, lp)
-    if c.perception == "tracker":
-        cfg = dataclasses.replace(cfg, machine=tracker_machine(params_path, root))
-    models = {name: root / MODELS_IN / f"{name}.pkl" for name in MODEL_NAMES}
+    models = {name: bundle_path(root, name) for name in MODEL_NAMES}
     needed = set(p.models) if p.shots.models else set()
-    needed |= {"mlp"} if p.shots.sac_vs_asac else set()
-    missing = [str(models[n]) for n in sorted(needed) if not models[n].is_file()]
-    if missing:
-        raise FileNotFoundError(f"{', '.join(missing)}: missing; run the train stage first")
+    needed |= {"mlp"} if p.shots.sac_vs_asac or p.shots.train_size else set()
+    if not needed:
+        needed = {"mlp"}  # the loop profile of the machine the oracle and sessions run on
+    profile = bundles_profile(models, needed)
+    setup = sim_setup(params_path, root, profile)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="evaluate-") as tmp:
-        sized = _fit_sizes(p, tp, root, Path(tmp))
-        tasks = make_tasks(p, cfg, models, sized, full_train_size(root, tp))
-        if not tasks:
-            raise ValueError(f"{params_path}: evaluate.shots are all 0: nothing to evaluate")
+        sized = _fit_sizes(p, tp, root, Path(tmp), profile)
+        n_full = full_train_size(load_bundle(models["mlp"])) if models["mlp"].is_file() else -1
+        tasks = make_tasks(p, models, sized, n_full)
+        if not tasks and not p.sessions:
+            raise ValueError(
+                f"{params_path}: evaluate.shots are all 0 and no sessions: nothing to do"
+            )
         results = run_parallel(
-            run_shot, tasks, processes=processes or p.processes, progress=progress,
-            desc="evaluate",
+            control_worker, tasks, processes=processes or p.processes, progress=progress,
+            desc="evaluate", setup=setup,
         )  # fmt: skip
     rows = [r["row"] for r in results]
-    lat = np.concatenate([r["latency_us"] for r in results]).astype(float)
+    if p.sessions:
+        rows += judge_sessions([root / s for s in p.sessions], profile)
+    lat = np.concatenate([r["latency_us"] for r in results] or [np.empty(0)]).astype(float)
     table = pa.Table.from_pylist(rows, schema=SHOTS_SCHEMA)
     atomic_write(root / SHOTS_OUT, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
     metrics = summarise(rows, lat)
-    metrics["params"] = {"evaluate": p.model_dump(), "perception": c.perception}
+    metrics["params"] = {"evaluate": p.model_dump(), "perception": profile.perception.kind}
+    metrics["profile_digest"] = profile.digest()
+    metrics["tolerance_in"] = dict(profile.judging.tolerance_in)
+    visible = sum(r["visible"] for r in results)
+    found = sum(min(r["found"], r["visible"]) for r in results)
+    metrics["detection"] = found / visible if visible else None
     metrics["wall_s"] = time.perf_counter() - t0
     write_json(root / METRICS, metrics)
     return metrics

@@ -1,9 +1,12 @@
 """dvc stage ``label``: z_F and the launch line (beta1, beta0) of every collected shot.
 
-Reads ``datasets/shots/{shots,tracks}.parquet`` (the ``collect`` stage), writes
-``datasets/labels/shots.parquet`` (SHOTS schema, labels filled, unusable shots flagged with
-the reason and kept), ``datasets/labels/tracks.parquet`` (TRACKS schema, launch frames
-marked "launch") and ``reports/metrics/label.json`` (counts per flag reason).
+Reads ``datasets/shots/{shots,tracks}.parquet`` (the ``collect`` stage) and labels them
+with the loop profile (params ``loop``: the Kalman filter, decision lead and launch judging
+the shots were made under); writes ``datasets/labels/shots.parquet`` (SHOTS schema, labels
+filled, unusable shots flagged with the reason and kept; the profile in its metadata, for
+the train stage to put into each controller bundle), ``datasets/labels/tracks.parquet``
+(TRACKS schema, launch frames marked "launch") and ``reports/metrics/label.json`` (counts
+per flag reason).
 """
 
 from __future__ import annotations
@@ -17,9 +20,9 @@ import pandas as pd
 import pyarrow.parquet as pq
 
 from pipeline.io import atomic_write, write_json
-from pipeline.params import load_section
 from pipeline.playfield import load_playfield
-from pipeline.shots.labels import LabelParams, label_shots
+from pipeline.profile import LoopProfile, load_profile
+from pipeline.shots.labels import label_shots
 from pipeline.shots.schema import SHOTS, TRACKS, table
 from stages._cli import stage_main
 
@@ -28,11 +31,14 @@ TRACKS_IN = Path("datasets/shots/tracks.parquet")
 SHOTS_OUT = Path("datasets/labels/shots.parquet")
 TRACKS_OUT = Path("datasets/labels/tracks.parquet")
 METRICS = Path("reports/metrics/label.json")
+PROFILE_KEY = b"loop_profile"  # the labels' schema metadata: the profile they were made with
 
 
-def write_parquet(path: Path, df: pd.DataFrame, schema) -> None:
-    """``df`` checked against ``schema`` and written atomically."""
+def write_parquet(path: Path, df: pd.DataFrame, schema, metadata: dict | None = None) -> None:
+    """``df`` checked against ``schema`` and written atomically (with ``metadata``)."""
     t = table({n: df[n].tolist() for n in df.columns}, schema)
+    if metadata:
+        t = t.replace_schema_metadata(metadata)
     atomic_write(path, lambda tmp: pq.write_table(t, tmp))
 
 
@@ -42,14 +48,23 @@ def read_parquet(path: Path, what: str) -> pd.DataFrame:
     return pq.read_table(path).to_pandas()
 
 
-def run(p: LabelParams, root: Path) -> dict:
+def labels_profile(path: Path) -> LoopProfile:
+    """The loop profile the labels at ``path`` were made with."""
+    meta = pq.read_schema(path).metadata or {}
+    if PROFILE_KEY not in meta:
+        raise ValueError(f"{path}: the labels carry no loop profile; run the label stage again")
+    return LoopProfile.model_validate_json(meta[PROFILE_KEY])
+
+
+def run(profile: LoopProfile, root: Path) -> dict:
     """Label the shots under ``root``; returns the metrics."""
     shots = read_parquet(root / SHOTS_IN, "collected shots (stage collect)")
     tracks = read_parquet(root / TRACKS_IN, "collected tracks (stage collect)")
-    out, tracks, summary = label_shots(shots, tracks, load_playfield(p.playfield), p)
-    write_parquet(root / SHOTS_OUT, out, SHOTS)
+    out, tracks, summary = label_shots(shots, tracks, load_playfield(profile.playfield), profile)
+    meta = {PROFILE_KEY: profile.model_dump_json().encode()}
+    write_parquet(root / SHOTS_OUT, out, SHOTS, meta)
     write_parquet(root / TRACKS_OUT, tracks, TRACKS)
-    metrics = {**summary, "params": p.model_dump()}
+    metrics = {**summary, "profile_digest": profile.digest()}
     write_json(root / METRICS, metrics)
     return metrics
 
@@ -60,8 +75,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "label",
         __doc__,
         argv,
-        lambda a: run(load_section(a.params, "label", LabelParams), a.root),
-        lambda m: print(json.dumps({k: v for k, v in m.items() if k != "params"}, indent=1)),
+        lambda a: run(load_profile(a.params), a.root),
+        lambda m: print(json.dumps(m, indent=1)),
     )
 
 

@@ -19,6 +19,7 @@ import pyarrow.parquet as pq
 
 from pipeline.report.evaluation import evaluation_section
 from pipeline.report.html import Section, write_report
+from pipeline.report.rehearsal import rehearsal_section
 from pipeline.report.rl import rl_section
 from pipeline.report.shots import pca_section
 from pipeline.report.tracking import tracking_section
@@ -96,6 +97,7 @@ def tracking_report(root: Path) -> Section | None:
 
 SECTIONS: list[Callable[[Path], Section | None]] = [
     evaluation_section,
+    rehearsal_section,
     pca_section,
     tracking_report,
     calibration_section,

@@ -1,11 +1,13 @@
 """dvc stage ``tracking``: the tracker measured on synthetic play against exact truth.
 
-Scripted play on the table of ``background.playfield`` (the ball kept in play), rendered
+Scripted play on the table of ``loop.playfield`` (the ball kept in play), rendered
 once per frame by the same synthetic camera the background was built from (blinking lamps,
 GI drift, shake, blur, noise), is tracked by our tracker on the GMM background (the stage
 ``background``'s model), by the same tracker on the averaging background, and on OpenCV's
-MOG2; a Kalman filter per method filters the positions. Reads params ``tracking``,
-``tracker``, ``background`` (the table and camera seed) and ``camera``; writes
+MOG2; a Kalman filter per method filters the positions. Our tracker is the loop profile's
+(``loop.perception``: its settings, the GI compensation, the rim-bias correction), built
+as every other consumer builds it (:mod:`pipeline.vision.build`). Reads params
+``tracking``, ``loop``, ``background`` (the table and camera seed) and ``camera``; writes
 ``datasets/tracking/frames.parquet`` (a row per frame and method) and ``reports/tracking.json``.
 """
 
@@ -22,12 +24,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from pydantic import BaseModel, ConfigDict, Field
 
-from pipeline.camera.synthetic import SyntheticCamera, SyntheticCameraParams
+from pipeline.camera.synthetic import SyntheticCamera, SyntheticCameraParams, camera_params
 from pipeline.estimation.kalman import KalmanParams
 from pipeline.io import atomic_write, write_json
 from pipeline.params import load_section
+from pipeline.profile import LoopProfile, load_profile
 from pipeline.vision import rim_bias
 from pipeline.vision.background import load_background
+from pipeline.vision.build import compensated
 from pipeline.vision.evaluate import (
     FRAMES_SCHEMA,
     IN_PER_PX,
@@ -37,9 +41,7 @@ from pipeline.vision.evaluate import (
     summarise,
     tracker_for,
 )
-from pipeline.vision.illumination import GainCompensated
 from pipeline.vision.peers import MOG2Background
-from pipeline.vision.tracker import TrackerParams
 from stages._cli import stage_main
 from stages.background import AVERAGING_PATH, MODEL_PATH, BackgroundParams
 
@@ -66,22 +68,6 @@ class KalmanSection(BaseModel):
     gate: float = Field(5.0, gt=0)
 
 
-class RimBiasSection(BaseModel):
-    """params.yaml ``tracking.rim_bias``: the chrome rim's centre offset, measured on balls at
-    random places before the sequence (``pipeline.vision.rim_bias``) and taken off our
-    tracker's centres (``correct``)."""
-
-    model_config = ConfigDict(extra="forbid")
-    correct: bool = True
-    samples: int = Field(3000, ge=20)
-    seed: int = 31
-    max_speed_mps: float = Field(4.0, ge=0)
-
-    def measure_kwargs(self) -> dict:
-        """The keyword arguments of :func:`pipeline.vision.rim_bias.measure`."""
-        return self.model_dump(exclude={"correct"})
-
-
 class TrackingParams(BaseModel):
     """params.yaml ``tracking:``."""
 
@@ -91,26 +77,25 @@ class TrackingParams(BaseModel):
     methods: list[Method] = Field(default=["gmm", "averaging", "mog2"], min_length=1)
     detect_px: float = Field(3.0, gt=0)  # a detection this close to the truth counts
     in_per_px: float = Field(IN_PER_PX, gt=0)  # inches per pixel for the RMS in inches
-    gi_compensation: bool = True  # our GMM and averaging models: GI gain and shadows
     mog2: MOG2Params = MOG2Params()
-    kalman: KalmanSection = KalmanSection()
-    rim_bias: RimBiasSection = RimBiasSection()
+    kalman: KalmanSection = KalmanSection()  # this evaluation's velocity filter
     progress: bool = True  # tqdm bar on stderr
 
 
 def load_params(path: Path):
-    """The ``tracking``, ``tracker``, ``background`` and ``camera`` sections of ``path``."""
+    """The ``tracking`` section, the loop profile, ``background`` and ``camera``."""
+    profile = load_profile(path)
     return (
         load_section(path, "tracking", TrackingParams),
-        load_section(path, "tracker", TrackerParams),
+        profile,
         load_section(path, "background", BackgroundParams),
-        load_section(path, "camera", SyntheticCameraParams),
+        camera_params(path, profile.camera_hz),
     )
 
 
 def run(
     p: TrackingParams,
-    tp: TrackerParams,
+    profile: LoopProfile,
     bg: BackgroundParams,
     cam: SyntheticCameraParams,
     root: Path,
@@ -118,11 +103,13 @@ def run(
     """Render, track, write the outputs under ``root``; returns the summary."""
     cv2.setNumThreads(1)  # the thesis' one CPU thread for our tracker
     # The camera the background was built from (its seed: the machine's lamp patterns).
-    camera = SyntheticCamera(bg.playfield, cam, seed=bg.seed)
+    ps = profile.perception
+    camera = SyntheticCamera(profile.playfield, cam, seed=bg.seed)
     fps = camera.params.fps
     n = int(round(p.duration_s * fps))
     kalman = KalmanParams(sigma_a=p.kalman.sigma_a, sigma_b=p.kalman.sigma_b, gate=p.kalman.gate)
     runs: list[MethodRun] = []
+    tp = ps.tracker
     rim, rim_stats = None, None
     for name in p.methods:
         if name == "mog2":
@@ -137,12 +124,10 @@ def run(
             path = root / (MODEL_PATH if name == "gmm" else AVERAGING_PATH)
             if not path.exists():
                 raise ValueError(f"{path} is missing: run the background stage first")
-            model = load_background(path)
-            if p.gi_compensation:
-                model = GainCompensated(model)
-        if name == "gmm" and p.rim_bias.correct:
+            model = compensated(load_background(path), ps)
+        if name == "gmm" and ps.rim_bias.correct:
             rim, rim_stats = rim_bias.measure(
-                camera, model, tp, **p.rim_bias.measure_kwargs(), progress=p.progress
+                camera, model, tp, **ps.rim_bias.measure_kwargs(), progress=p.progress
             )
         bias = rim if name == "gmm" else None  # ours; the peers as they come
         runs.append(MethodRun.of(name, tracker_for(camera, model, tp, rim_bias=bias), kalman))
@@ -152,7 +137,7 @@ def run(
     _time_steps(runs, timing)
     t0 = time.perf_counter()
     frames = evaluate(
-        play_frames(camera, bg.playfield, p.seed, n, fps),
+        play_frames(camera, profile.playfield, p.seed, n, fps),
         runs,
         n,
         progress=p.progress,
@@ -174,7 +159,7 @@ def run(
         "wall_s": wall,
         "mog2_every": p.mog2.every,
     }
-    summary["rim_bias"] = {"correct": p.rim_bias.correct, **(rim_stats or {})}
+    summary["rim_bias"] = {"correct": ps.rim_bias.correct, **(rim_stats or {})}
     table = pa.Table.from_pandas(frames, schema=FRAMES_SCHEMA, preserve_index=False)
     atomic_write(root / FRAMES_PATH, lambda tmp: pq.write_table(table, tmp))
     # Written even when not measured (no offset), so the output always exists for dvc.

@@ -1,19 +1,23 @@
-"""dvc stage ``train``: the polynomial, SVR and MLP predictors with the tuned params.
+"""dvc stage ``train``: the polynomial, SVR and MLP controllers with the tuned params.
 
 Fits each predictor on the train split of ``datasets/labels/shots.parquet`` with its
 params from ``datasets/tune/best.json`` (the MLP for the tuned epochs unless
-``train.mlp_epochs`` says otherwise), scores
-it on the validation split and writes ``datasets/models/{polynomial,svr,mlp}.pkl``
-(:func:`pipeline.models.load_predictor` reads them), the MLP's loss curves
-``datasets/models/curves.json`` (Figure 5.11) and ``reports/metrics/train.json``.
+``train.mlp_epochs`` says otherwise), scores it on the validation split and writes one
+controller bundle per predictor, ``datasets/models/{polynomial,svr,mlp}.npz``
+(:mod:`pipeline.models.bundle`: the predictor, the loop profile the labels were made with,
+the playfield and provenance), the MLP's loss curves ``datasets/models/curves.json``
+(Figure 5.11) and ``reports/metrics/train.json``. ``rig control`` and the evaluate stage
+drive each bundle with its own loop profile.
 
 :func:`train_all` (from :mod:`pipeline.models.training`) is the same fit for any
-training-set size; the evaluation calls it for hit rate versus 30, 60 and 120 shots.
+training-set size; the evaluation calls it for hit rate versus training-set size.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -22,17 +26,22 @@ import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.io import write_json
+from pipeline.models.bundle import ControllerBundle, playfield_digest
 from pipeline.models.training import per_start, scores, subsample, train_all
 from pipeline.params import load_section
+from pipeline.playfield import load_playfield
+from pipeline.profile import LoopProfile
 from pipeline.shots.labels import labelled
 from stages._cli import stage_main
+from stages.label import labels_profile
 
 SHOTS_IN = Path("datasets/labels/shots.parquet")
 BEST_IN = Path("datasets/tune/best.json")
 MODELS = Path("datasets/models")
 METRICS = Path("reports/metrics/train.json")
+BUNDLE_SUFFIX = ".npz"
 
-__all__ = ["TrainParams", "main", "run", "train_all"]
+__all__ = ["TrainParams", "bundle_path", "main", "make_bundle", "run", "train_all"]
 
 
 class TrainParams(BaseModel):
@@ -44,12 +53,42 @@ class TrainParams(BaseModel):
     mlp_epochs: int | None = Field(None, ge=1)  # None: the epochs the tuning scored
 
 
-def run(p: TrainParams, root: Path) -> dict:
+def bundle_path(root: Path, name: str) -> Path:
+    """Where the train stage writes the bundle of predictor ``name``."""
+    return root / MODELS / f"{name}{BUNDLE_SUFFIX}"
+
+
+def git_commit(root: Path) -> str:
+    """The checkout's commit (with ``-dirty`` for uncommitted changes), or "unknown"."""
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+            capture_output=True, text=True, check=True,
+        ).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True, text=True, check=True,
+        ).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("-dirty" if dirty else "")
+
+
+def make_bundle(name: str, model, profile: LoopProfile, provenance: dict) -> ControllerBundle:
+    """The controller bundle of ``model`` trained under ``profile``."""
+    pf = load_playfield(profile.playfield)
+    return ControllerBundle(
+        name, model, profile, profile.playfield, playfield_digest(pf), provenance
+    )
+
+
+def run(p: TrainParams, root: Path, params_path: Path = Path("params.yaml")) -> dict:
     path, best_path = root / SHOTS_IN, root / BEST_IN
     for f, stage in ((path, "label"), (best_path, "tune")):
         if not f.is_file():
             raise FileNotFoundError(f"{f}: missing; run the {stage} stage first")
     shots = pd.read_parquet(path)
+    profile = labels_profile(path)
     best = json.loads(best_path.read_text())
     if p.mlp_epochs is not None:
         best["mlp"] = {**best.get("mlp", {}), "epochs": p.mlp_epochs}
@@ -60,9 +99,22 @@ def run(p: TrainParams, root: Path) -> dict:
         "train_shots": int(len(train)),
         "train_shots_per_start": per_start(train),
         "validation_shots": int(len(val)),
+        "profile_digest": profile.digest(),
+    }
+    params_digest = (
+        hashlib.sha256(Path(params_path).read_bytes()).hexdigest()[:16]
+        if Path(params_path).is_file()
+        else None
+    )
+    provenance = {
+        "params_sha256": params_digest,
+        "git_commit": git_commit(root),
+        "train_shots": int(len(train)),
+        "train_shots_per_start": per_start(train),
+        "train_params": p.model_dump(),
     }
     for name, model in models.items():
-        model.save(root / MODELS / f"{name}.pkl")
+        make_bundle(name, model, profile, provenance).save(bundle_path(root, name))
         metrics[name] = {"params": model.get_params(), "train": scores(model, train)}
         if len(val):
             metrics[name]["validation"] = scores(model, val)
@@ -77,7 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "train",
         __doc__,
         argv,
-        lambda a: run(load_section(a.params, "train", TrainParams), a.root),
+        lambda a: run(load_section(a.params, "train", TrainParams), a.root, a.params),
         lambda m: print(json.dumps(m, indent=1, default=str)),
     )
 

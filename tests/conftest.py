@@ -16,3 +16,13 @@ def firmware():
         return build_firmware()
     except ActuatorError as exc:
         pytest.fail(str(exc))
+
+
+@pytest.fixture(scope="session")
+def profile():
+    """The project's loop profile (params.yaml ``loop:``): what every consumer takes."""
+    from pathlib import Path
+
+    from pipeline.profile import load_profile
+
+    return load_profile(Path(__file__).resolve().parents[1] / "params.yaml")

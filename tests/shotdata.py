@@ -2,25 +2,61 @@
 
 A stand-in for the ``collect`` stage in the tests of labels, models and stages: each shot
 drops the ball at a ramp point (or cradles it), samples the truth at ``hz`` with Gaussian
-noise of ``noise`` m (125 Hz and 1.5 mm: the collect stage's defaults), and fires the left
+noise of ``noise`` m (125 Hz and 1.5 mm by default: a faster, noisier camera than the loop
+profile's 50 Hz and 0.5 mm, which the labels must cope with as well), and fires the left
 flipper once the ball crosses a swept x on the bat (plus a swept delay within the frame),
 like the collector's timing sweep.
+
+Also the params files of the stage tests: the project's ``params.yaml`` (its ``loop:``
+section, which every stage of chapter 5 requires) with a test's overrides merged in.
 """
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import yaml
 
-from pipeline.shots.schema import SHOTS, SPLITS, STARTS, TRACKS
+from pipeline.shots.schema import SHOTS, SPLITS, STARTS, TRACKS, UNLABELLED
 from pipeline.sim.game import PinballGame
 
 _DROP = {"ramp_upper": "left.upper", "ramp_middle": "left.middle", "ramp_lower": "left.lower"}
 _AFTER_S = 0.3  # frames recorded after the flip command
 _MAX_WAIT_S = 3.0
+PARAMS_YAML = Path(__file__).resolve().parents[1] / "params.yaml"
+
+
+def project_params() -> dict:
+    """The project's params.yaml as a mapping (a fresh copy each call)."""
+    return yaml.safe_load(PARAMS_YAML.read_text())
+
+
+def merged(base: dict, over: dict) -> dict:
+    """``base`` with ``over`` merged in, mappings key by key, anything else replaced (neither
+    argument is changed)."""
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        out[k] = merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def loop_section(**over) -> dict:
+    """The project's ``loop:`` section with ``over`` merged in (e.g. ``perception={"kind":
+    "tracker"}``)."""
+    return merged(project_params()["loop"], over)
+
+
+def write_params(path: Path, sections: dict, loop: dict | None = None) -> Path:
+    """A params file at ``path``: ``sections`` and the project's ``loop:`` section with
+    ``loop`` merged in (``sections["loop"]``, when given, replaces it whole)."""
+    doc = {"loop": loop_section(**(loop or {})), **copy.deepcopy(sections)}
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
 
 
 def simulate_shot(
@@ -106,7 +142,7 @@ def shot_tables(
                     "beta1": math.nan,
                     "beta0": math.nan,
                     "launch_points": 0,
-                    "flags": "unlabelled",
+                    "flags": UNLABELLED,
                 }
             )
             for t, x, y, phase in frames:

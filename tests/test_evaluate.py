@@ -11,14 +11,17 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import yaml
+from shotdata import write_params
 
 from pipeline.control import evaluation as E
+from pipeline.models.bundle import load_bundle
 from pipeline.playfield import load_playfield
+from pipeline.profile import load_profile
 from stages import collect, evaluate, label, train
 
+# With the project's loop profile (params.yaml loop:, written beside these by write_params).
 PARAMS = {
     "collect": {"train_shots": 10, "validation_shots": 2, "starts": ["ramp_middle", "cradled"]},
-    "label": {},
     "train": {"mlp_epochs": 60},
     "evaluate": {
         "targets": ["A"],
@@ -34,13 +37,12 @@ PARAMS = {
 def tree(tmp_path_factory):
     """A tree with the upstream outputs the evaluate stage reads, made by their stages."""
     root = tmp_path_factory.mktemp("evaluate")
-    params = root / "params.yaml"
-    params.write_text(yaml.safe_dump(PARAMS))
+    params = write_params(root / "params.yaml", PARAMS)
     collect.run(params, root, processes=1, progress=False)
-    label.run(label.load_section(params, "label", label.LabelParams), root)
+    label.run(load_profile(params), root)
     (root / "datasets/tune").mkdir(parents=True)
     (root / "datasets/tune/best.json").write_text(json.dumps({"mlp": {"epochs": 60}}))
-    train.run(train.load_section(params, "train", train.TrainParams), root)
+    train.run(train.load_section(params, "train", train.TrainParams), root, params)
     return root, params
 
 
@@ -52,8 +54,9 @@ def result(tree):
     return root, params, metrics, shots
 
 
-def test_one_row_per_shot_in_the_declared_schema(result):
+def test_one_row_per_shot_in_the_declared_schema(result, profile):
     _, _, _, shots = result
+    assert profile.judging.tolerance("A") == 0.95
     assert shots.schema.equals(E.SHOTS_SCHEMA)
     df = shots.to_pandas()
     # 2 starts x 1 target: oracle 1, sac_vs_asac 2 controllers, models 3, train_size 2 sizes.
@@ -75,8 +78,13 @@ def test_one_row_per_shot_in_the_declared_schema(result):
     assert (df.loc[df.controller == "sac", "delay_s"].dropna() == 0).all()
 
 
-def test_metrics_keys(result):
+def test_metrics_keys(result, profile):
     root, _, m, _ = result
+    # The shots ran under the loop profile the bundles were trained under: params.yaml's.
+    assert m["profile_digest"] == profile.digest()
+    assert load_bundle(train.bundle_path(root, "mlp")).profile == profile
+    assert m["tolerance_in"] == profile.judging.tolerance_in
+    assert m["params"]["perception"] == "truth_noise" and m["detection"] is not None
     assert json.loads((root / evaluate.METRICS).read_text())["counts"] == m["counts"]
     assert set(m["hit_rate"]) == {"polynomial", "svr", "mlp", "oracle"}
     assert set(m["hit_rate"]["mlp"]) == {"ramp_middle", "cradled"}
@@ -119,11 +127,12 @@ def test_same_params_same_shots_whatever_the_worker_count(result, tmp_path):
     assert a.equals(b)
 
 
-def test_judging_helpers():
+def test_judging_helpers(profile):
     pf = load_playfield("default")
-    assert E.tolerance_in("C") == 1.1
+    judging = profile.judging
+    assert judging.tolerance("C") == 1.1
     with pytest.raises(ValueError, match="no hit tolerance"):
-        E.tolerance_in("Z")
+        judging.tolerance("Z")
     # A synthetic launch straight at target A, sampled like frames: error ~ 0.
     tx, ty = pf.targets["A"].center
 
@@ -132,9 +141,9 @@ def test_judging_helpers():
             self.t, self.x, self.y, self.found, self.state = t, x, y, True, None
 
     recs = [Rec(1.0 + 0.005 * k, 0.03 + k * 0.01 * tx, 0.02 + k * 0.01 * ty) for k in range(30)]
-    e, flag = E.launch_error(recs, 0.9, (tx + 0.03, ty + 0.02), pf, E.ShotConfig().launch, 1.0)
+    e, flag = E.launch_error(recs, 0.9, (tx + 0.03, ty + 0.02), pf, judging)
     assert flag == "" and abs(e) < 1e-9
-    e, flag = E.launch_error(recs[:1], 0.9, (tx, ty), pf, E.ShotConfig().launch, 1.0)
+    e, flag = E.launch_error(recs[:1], 0.9, (tx, ty), pf, judging)
     assert math.isnan(e) and flag
     assert E.nominal(pf).coil.strength_sigma == 0 and pf.coil.strength_sigma > 0
 
@@ -144,38 +153,60 @@ def test_bad_params_are_refused_with_the_key(tmp_path):
     params.write_text(yaml.safe_dump({"evaluate": {"targets": ["A", "Z"]}}))
     with pytest.raises(ValueError, match="evaluate.targets"):
         evaluate.run(params, tmp_path, progress=False)
-    params.write_text(yaml.safe_dump({"evaluate": {"solver": "newton"}}))
-    with pytest.raises(ValueError, match="evaluate.solver"):
-        evaluate.run(params, tmp_path, progress=False)
+    # The MPC's solver is the loop profile's (loop.mpc), which the labels, and so the bundles
+    # the evaluation drives, are made with.
+    write_params(params, {"evaluate": {}}, {"mpc": {"solver": "newton"}})
+    with pytest.raises(ValueError, match="loop.mpc.solver"):
+        load_profile(params)
     params.write_text(yaml.safe_dump({"evaluate": {}}))
     with pytest.raises(FileNotFoundError, match="run the train stage first"):
+        evaluate.run(params, tmp_path, progress=False)
+    # A controller bundle that is no bundle (a pickle, a damaged file) is refused by name.
+    for name in ("polynomial", "svr", "mlp"):
+        path = train.bundle_path(tmp_path, name)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"\x80\x04not a bundle")
+    with pytest.raises(ValueError, match="mlp.npz"):
         evaluate.run(params, tmp_path, progress=False)
 
 
 @pytest.mark.slow
-def test_one_param_switches_to_the_tracker_path(result, tmp_path):
-    """collect.perception: tracker runs the same shots through the synthetic camera and the
+def test_one_param_switches_to_the_tracker_path(result, tmp_path, profile):
+    """loop.perception.kind: tracker runs the same shots through the synthetic camera and the
     tracker on the background stage's model (the stage's 2048x1140 camera: at half size the
     tracker loses launches it keeps at full size); the shots fire and are judged from the
-    tracked launch."""
+    tracked launch. The controllers drive the loop they were trained under, so the switch
+    goes through the label and train stages (the same labels: perception does not make
+    them) into bundles that carry it."""
+    import pandas as pd
+
     from stages import background
 
     root, params, _, shots = result
     over = yaml.safe_load(params.read_text())
-    over["collect"]["perception"] = "tracker"
+    over["loop"]["perception"]["kind"] = "tracker"
     over["background"] = {"seed": 4, "frames": 10}
     over["evaluate"]["models"] = ["mlp"]
     over["evaluate"]["shots"] = {"sac_vs_asac": 0, "models": 1, "oracle": 1, "train_size": 0}
     p2 = tmp_path / "tracker.yaml"
     p2.write_text(yaml.safe_dump(over))
-    for name in ("datasets/models", "datasets/labels", "datasets/tune"):
+    for name in ("datasets/shots", "datasets/tune"):
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).symlink_to(root / name)
+    tracker = load_profile(p2)
+    label.run(tracker, tmp_path)
+    for name in ("shots", "tracks"):
+        a = pd.read_parquet(root / f"datasets/labels/{name}.parquet")
+        b = pd.read_parquet(tmp_path / f"datasets/labels/{name}.parquet")
+        assert a.equals(b)
+    train.run(train.load_section(p2, "train", train.TrainParams), tmp_path, p2)
+    assert load_bundle(train.bundle_path(tmp_path, "mlp")).profile == tracker
     with pytest.raises(ValueError, match="background stage"):
         evaluate.run(p2, tmp_path, progress=False)
     assert background.main(["--params", str(p2), "--root", str(tmp_path)]) == 0
     m = evaluate.run(p2, tmp_path, progress=False)
-    assert m["params"]["perception"] == "tracker"
+    assert m["params"]["perception"] == "tracker" and m["profile_digest"] == tracker.digest()
+    assert m["detection"] >= profile.perception.min_detection
     df = pq.read_table(tmp_path / evaluate.SHOTS_OUT).to_pandas()
     assert len(df) == 4 and df.fired.all()
     # A tracker loses the odd launch (the ball at 3-5 m/s, merged with the rising bat): about

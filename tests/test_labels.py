@@ -8,7 +8,7 @@ import pytest
 from shotdata import shot_tables, simulate_shot
 
 from pipeline.playfield import load_playfield
-from pipeline.shots.labels import LabelParams, label_shot, label_shots, z_at_flip
+from pipeline.shots.labels import label_shot, label_shots, z_at_flip
 from pipeline.shots.launch import LaunchParams, bat_clearance, launch_segment
 
 PF = load_playfield("default")
@@ -68,33 +68,33 @@ def test_unsorted_track_is_refused():
         launch_segment([0.0, 0.02, 0.01], [0.0] * 3, [0.0] * 3, 0.0, BAT, R, LaunchParams())
 
 
-def test_too_few_points_is_flagged_not_dropped():
+def test_too_few_points_is_flagged_not_dropped(profile):
     t, x, y, _ = _line_track(n_launch=2)
     track = pd.DataFrame({"t": t, "x": x, "y": y, "phase": np.where(t < 0.1, "approach", "after")})
-    row, phase = label_shot({"flip_time": 0.1, "flags": "unlabelled"}, track, PF, LabelParams())
+    row, phase = label_shot({"flip_time": 0.1, "flags": "unlabelled"}, track, PF, profile)
     assert row["flags"] == "too_few_launch_points"
     assert row["launch_points"] == 2 and math.isnan(row["beta1"])
     assert (phase == "launch").sum() == 2
 
 
-def test_kalman_z_at_flip_of_a_constant_velocity_track():
+def test_kalman_z_at_flip_of_a_constant_velocity_track(profile):
     rng = np.random.default_rng(0)
     t = np.arange(0, 0.4, 0.02)
     x = -0.05 + 0.4 * t + rng.normal(0, 0.0015, t.size)
     y = 0.08 - 0.3 * t + rng.normal(0, 0.0015, t.size)
-    z = z_at_flip(t, x, y, 0.41, LabelParams().kalman())
+    z = z_at_flip(t, x, y, 0.41, profile.kalman_params())
     assert z[:2] == pytest.approx((-0.05 + 0.4 * 0.41, 0.08 - 0.3 * 0.41), abs=0.005)
     assert z[2:] == pytest.approx((0.4, -0.3), abs=0.1)  # a constant-acceleration model
-    assert z_at_flip([], [], [], 0.4, LabelParams().kalman()) is None
+    assert z_at_flip([], [], [], 0.4, profile.kalman_params()) is None
 
 
-def test_simulated_shot_labels_match_the_noise_free_truth():
+def test_simulated_shot_labels_match_the_noise_free_truth(profile):
     for trigger in (0.0, 0.03, 0.05):
         got = []
         for noise in (0.0, 0.0015):
             ft, frames = simulate_shot("ramp_middle", trigger, 0.007, 11, noise=noise)
             track = pd.DataFrame(frames, columns=["t", "x", "y", "phase"])
-            row, _ = label_shot({"flip_time": ft, "flags": "unlabelled"}, track, PF, LabelParams())
+            row, _ = label_shot({"flip_time": ft, "flags": "unlabelled"}, track, PF, profile)
             assert row["flags"] == ""
             got.append(row)
         # direction within ~2 degrees, the line at target A's height (y = 0.42 m) within
@@ -105,13 +105,13 @@ def test_simulated_shot_labels_match_the_noise_free_truth():
         assert got[1]["x_F"] == pytest.approx(got[0]["x_F"], abs=0.003)
 
 
-def test_label_shots_counts_every_reason():
+def test_label_shots_counts_every_reason(profile):
     shots, tracks = shot_tables(4, 0, ("ramp_middle",))
     shots = shots.copy()
     shots.loc[1, "flags"] = "ball_lost"  # a collector's own flag is kept
     extra = shots.iloc[[0]].assign(shot_id=99)  # a shot with no track frames
     shots = pd.concat([shots, extra], ignore_index=True)
-    out, tr, summary = label_shots(shots, tracks, PF, LabelParams())
+    out, tr, summary = label_shots(shots, tracks, PF, profile)
     assert len(out) == len(shots)
     reasons = summary["flag_reasons"]
     assert reasons["ball_lost"] == 1 and reasons["no_track"] == 1
@@ -125,10 +125,10 @@ def test_label_shots_counts_every_reason():
     assert (good["launch_points"] >= 3).all()
 
 
-def test_missing_columns_are_named():
+def test_missing_columns_are_named(profile):
     shots, tracks = shot_tables(4, 0, ("ramp_middle",))
     with pytest.raises(ValueError, match="flip_time"):
-        label_shots(shots.drop(columns="flip_time"), tracks, PF, LabelParams())
+        label_shots(shots.drop(columns="flip_time"), tracks, PF, profile)
 
 
 def test_decision_frames_are_those_the_controller_had():
@@ -147,20 +147,53 @@ def test_decision_frames_are_those_the_controller_had():
     np.testing.assert_array_equal(decision_frames(t[:1], 0.01, 1), [True])
 
 
-def test_z_at_flip_from_the_decision_frame_predicts_over_the_lead():
+def test_z_at_flip_from_the_decision_frame_predicts_over_the_lead(profile):
     # Constant acceleration: the filter's prediction over the extra period is exact, so the
     # decision-frame z_F matches the one from every frame before the flip.
     t = np.arange(0.0, 0.3, 0.02)
     x = 0.01 + 0.4 * t + 0.5 * 1.0 * t**2
     y = 0.03 - 0.3 * t
     flip = 0.2 + 0.007
-    p = LabelParams(sigma_b=1e-4)
-    late = LabelParams(sigma_b=1e-4, decision_lead_frames=1)
+    kalman = profile.kalman.model_copy(update={"sigma_b": 1e-4})
+    late = profile.model_copy(update={"kalman": kalman, "lead_frames": 1})
     from pipeline.shots.labels import decision_frames
 
-    z0 = z_at_flip(*(a[t < flip] for a in (t, x, y)), flip, p.kalman())
-    keep = decision_frames(t, flip, late.decision_lead_frames)
+    z0 = z_at_flip(*(a[t < flip] for a in (t, x, y)), flip, late.kalman_params())
+    keep = decision_frames(t, flip, late.lead_frames)
     assert keep.sum() == (t < flip).sum() - 1
-    z1 = z_at_flip(t[keep], x[keep], y[keep], flip, late.kalman())
+    z1 = z_at_flip(t[keep], x[keep], y[keep], flip, late.kalman_params())
     assert z1 == pytest.approx(z0, abs=2e-3)
     assert z1[0] == pytest.approx(0.01 + 0.4 * flip + 0.5 * flip**2, abs=1e-3)
+
+
+def test_label_shot_follows_the_profile(profile):
+    # The launch judging: a two-frame launch is too few under the project's min_points (3),
+    # and labelled when the profile's judging allows two.
+    t, x, y, _ = _line_track(n_launch=2)
+    track = pd.DataFrame({"t": t, "x": x, "y": y, "phase": np.where(t < 0.1, "approach", "after")})
+    shot = {"flip_time": 0.1, "flags": "unlabelled"}
+    assert profile.judging.min_points == 3
+    two = profile.model_copy(
+        update={"judging": profile.judging.model_copy(update={"min_points": 2})}
+    )
+    row, phase = label_shot(shot, track, PF, two)
+    assert row["flags"] == "" and row["launch_points"] == 2 == (phase == "launch").sum()
+    assert math.isfinite(row["beta1"]) and math.isfinite(row["beta0"])
+    # The decision lead: z_F comes from the frames the controller had lead_frames before the
+    # flip's frame edge, with the profile's Kalman filter.
+    from pipeline.shots.labels import decision_frames
+
+    tt = np.arange(0.0, 0.3, 0.02)
+    acc = pd.DataFrame(
+        {"t": tt, "x": 0.01 + 0.4 * tt + 0.5 * tt**2, "y": 0.03 - 0.3 * tt, "phase": "approach"}
+    )
+    flip = 0.2 + 0.007
+    got = {}
+    for lead in (1, 2):
+        prof = profile.model_copy(update={"lead_frames": lead})
+        row, _ = label_shot({"flip_time": flip, "flags": "unlabelled"}, acc, PF, prof)
+        keep = decision_frames(tt, flip, lead)
+        want = z_at_flip(tt[keep], acc.x[keep], acc.y[keep], flip, profile.kalman_params())
+        got[lead] = [row[c] for c in ("x_F", "y_F", "xdot_F", "ydot_F")]
+        assert got[lead] == pytest.approx(want, abs=1e-12)
+    assert got[1] != pytest.approx(got[2], abs=1e-9)

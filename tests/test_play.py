@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import subprocess
@@ -152,3 +153,82 @@ def test_autopilot_starts_and_plunges(session):
     _run(session, 1.5, frame=0.015)
     assert session.games == 1 and g.game_running
     assert g.ball_state()[1] > g.pf.plunger.ball_rest[1] + 0.05 or g.ball_number > 1
+
+
+# -- determinism: the game depends on the table and the seed alone ---------------------------
+
+RIG = ROOT / ".venv" / "bin" / "rig"
+
+
+def _play_summary(*flags: str) -> str:
+    """The summary line of ``rig play --headless --seconds 20 --seed 1 FLAGS`` (the real
+    entry point, in a subprocess)."""
+    env = dict(os.environ, SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy")
+    cmd = [str(RIG), "play", "--headless", "--seconds", "20", "--seed", "1", *flags]
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    m = SUMMARY.search(proc.stdout)
+    assert m, proc.stdout
+    return m.group(0)
+
+
+@pytest.fixture(scope="module")
+def seed_1_game() -> str:
+    return _play_summary()
+
+
+def test_the_same_seed_plays_the_same_game_twice(seed_1_game):
+    assert _play_summary() == seed_1_game
+    m = SUMMARY.search(seed_1_game)
+    # The scripted player really played: a started game, flips and points.
+    assert int(m["games"]) >= 1 and int(m["events"]) > 100 and int(m["score"]) > 0
+
+
+def test_speed_100_plays_the_game_of_speed_1(seed_1_game):
+    assert _play_summary("--speed", "100") == seed_1_game
+
+
+def test_a_run_paced_to_the_wall_clock_plays_the_same_game(seed_1_game):
+    assert _play_summary("--realtime", "--speed", "40") == seed_1_game  # 0.5 s of wall time
+
+
+def _autoplayed_events(frame_s: float, seconds: float = 4.0) -> list[dict]:
+    """The event log of a scripted game run in frames of ``frame_s`` wall seconds."""
+    pygame.display.init()
+    try:
+        game = PinballGame("default", seed=3)
+        clock = FakeClock()
+        runner = RealTimeRunner(game, clock=clock, max_lag_s=1.0)
+        pilot = ScriptedPlayer(np.random.default_rng(3))
+        s = play.PlaySession(game, runner, None, autopilot=pilot)
+        pygame.event.clear()
+        while runner.sim_time < seconds - game.dt / 2:
+            s.frame(limit_s=seconds - runner.sim_time)
+            clock.t += frame_s
+        return [e.as_dict() for e in game.events]
+    finally:
+        pygame.quit()
+
+
+def test_the_autopilot_decides_on_simulated_time_whatever_the_frame_rate(monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    smooth = _autoplayed_events(1 / 240)
+    assert len(smooth) > 10
+    assert _autoplayed_events(0.5) == smooth  # two frames a second: the same game
+    assert _autoplayed_events(0.0137) == smooth  # frames that straddle decision instants
+
+
+def test_a_headless_run_never_waits_for_the_wall_clock(monkeypatch, capsys):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+
+    def no_clock(*_args):
+        raise AssertionError("a headless run read or waited for the wall clock")
+
+    monkeypatch.setattr(play.time, "perf_counter", no_clock)
+    monkeypatch.setattr(play.pygame.time, "Clock", lambda: type("C", (), {"tick": no_clock})())
+    args = argparse.Namespace(
+        playfield="default", speed=1.0, seconds=2.0, headless=True, realtime=False, seed=1,
+        autoplay=False,
+    )  # fmt: skip
+    assert play.run(args) == 0
+    assert "2.000 s simulated" in capsys.readouterr().out

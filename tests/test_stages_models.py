@@ -1,25 +1,33 @@
 """The label, pca, tune and train stages end to end on a small simulated dataset."""
 
+import hashlib
 import json
 
+import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from shotdata import shot_tables
+from shotdata import shot_tables, write_params
 
-from pipeline.models import load_predictor
+from pipeline.models.bundle import load_bundle, playfield_digest
 from pipeline.models.training import per_start, subsample, train_all
+from pipeline.playfield import load_playfield
 from pipeline.shots.schema import SHOTS, STARTS, TRACKS
 from stages import label, pca, train, tune
 from stages.label import write_parquet
 
-PARAMS = """
-label: {min_points: 3}
-pca: {components: 2}
-tune: {seed: 1, n_jobs: 2, storage: datasets/tune/journal.log,
-       trials: {mlp: 2, svr: 6, polynomial: 2}, mlp_epochs: 30}
-train: {seed: 2}
-"""
+PARAMS = {
+    "pca": {"components": 2},
+    "tune": {
+        "seed": 1,
+        "n_jobs": 2,
+        "storage": "datasets/tune/journal.log",
+        "trials": {"mlp": 2, "svr": 6, "polynomial": 2},
+        "mlp_epochs": 30,
+    },
+    "train": {"seed": 2},
+}
+LOOP = {"judging": {"min_points": 3}}  # the launch judging the labels are made with
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +37,7 @@ def root(tmp_path_factory):
     shots, tracks = shot_tables(6, 4, STARTS, 3)
     write_parquet(root / label.SHOTS_IN, shots, SHOTS)
     write_parquet(root / label.TRACKS_IN, tracks, TRACKS)
-    (root / "params.yaml").write_text(PARAMS)
+    write_params(root / "params.yaml", PARAMS, LOOP)
     for stage in (label, pca, tune, train):
         assert stage.main(["--params", str(root / "params.yaml"), "--root", str(root)]) == 0
     return root
@@ -74,13 +82,32 @@ def test_tune_writes_best_params_and_resumes(root):
     assert _json(root / tune.STUDIES)["svr"]["history"] == history and len(history) == 6
 
 
-def test_train_saves_loadable_predictors_and_curves(root):
+def test_train_saves_loadable_predictors_and_curves(root, profile):
     shots = pd.read_parquet(root / label.SHOTS_OUT)
     usable = shots[shots["flags"] == ""]
     Z = usable[["x_F", "y_F", "xdot_F", "ydot_F"]].to_numpy()
     m = _json(root / train.METRICS)
+    # The labels carry the loop profile they were made with; every bundle carries it on.
+    made = label.labels_profile(root / label.SHOTS_OUT)
+    assert made.judging.min_points == 3 and made.digest() == profile.digest()
+    assert m["profile_digest"] == profile.digest()
+    n_train = int((usable["split"] == "train").sum())
+    digest = hashlib.sha256((root / "params.yaml").read_bytes()).hexdigest()[:16]
     for name in ("polynomial", "svr", "mlp"):
-        model = load_predictor(root / train.MODELS / f"{name}.pkl")
+        path = train.bundle_path(root, name)
+        assert path == root / train.MODELS / f"{name}.npz"
+        with np.load(path, allow_pickle=False) as z:  # arrays and JSON only: no pickle
+            assert z.files and all(z[k].dtype != object for k in z.files)
+        bundle = load_bundle(path)
+        assert bundle.name == name and bundle.flipper == profile.judging.flipper
+        assert bundle.profile == profile
+        assert bundle.playfield == profile.playfield
+        assert bundle.playfield_digest == playfield_digest(load_playfield(profile.playfield))
+        assert bundle.provenance["train_shots"] == n_train == m["train_shots"]
+        assert bundle.provenance["train_shots_per_start"] == m["train_shots_per_start"]
+        assert bundle.provenance["train_params"] == {"seed": 2, "n_train": None, "mlp_epochs": None}
+        assert bundle.provenance["params_sha256"] == digest
+        model = bundle.predictor
         assert model.predict(Z).shape == (len(Z), 2)
         assert m[name]["validation"]["n"] == (usable["split"] == "validation").sum()
     curves = _json(root / train.MODELS / "curves.json")
@@ -103,13 +130,23 @@ def test_train_all_on_a_subset_counts_shots_per_start(root):
 
 
 def test_missing_inputs_and_bad_params_are_reported(tmp_path, capsys):
-    (tmp_path / "p.yaml").write_text("label: {delta: -1}\n")
+    write_params(tmp_path / "p.yaml", {}, {"judging": {"delta": -1}})
     assert label.main(["--params", str(tmp_path / "p.yaml"), "--root", str(tmp_path)]) == 2
-    assert "label.delta" in capsys.readouterr().err
-    (tmp_path / "p.yaml").write_text("{}\n")
+    assert "loop.judging.delta" in capsys.readouterr().err
+    (tmp_path / "p.yaml").write_text("{}\n")  # the loop profile is required, never defaulted
+    assert label.main(["--params", str(tmp_path / "p.yaml"), "--root", str(tmp_path)]) == 2
+    assert "section 'loop' is missing" in capsys.readouterr().err
+    write_params(tmp_path / "p.yaml", {})
     for stage, what in ((label, "collect"), (pca, "label"), (tune, "label"), (train, "label")):
         assert stage.main(["--params", str(tmp_path / "p.yaml"), "--root", str(tmp_path)]) == 2
         assert what in capsys.readouterr().err
+    # Labels that do not say which loop profile made them cannot make a controller bundle.
+    shots, _ = shot_tables(4, 0, ("ramp_middle",))
+    write_parquet(tmp_path / label.SHOTS_OUT, shots, SHOTS)
+    (tmp_path / train.BEST_IN).parent.mkdir(parents=True)
+    (tmp_path / train.BEST_IN).write_text("{}")
+    assert train.main(["--params", str(tmp_path / "p.yaml"), "--root", str(tmp_path)]) == 2
+    assert "carry no loop profile" in capsys.readouterr().err
 
 
 def test_report_section_has_the_pca_views_surfaces_and_curves(root, tmp_path):

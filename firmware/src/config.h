@@ -1,4 +1,7 @@
-/* Constants shared by every firmware module (and by the host unit tests). */
+/* Constants shared by every firmware module (and by the host unit tests).
+ * The one definition of the actuator's limits: the host reads these #defines too
+ * (rig/limits.py: the simulated actuator, rig.protocol and `rig status` take their numbers
+ * from here), so keep each a plain integer expression of literals and earlier names. */
 #ifndef CONFIG_H
 #define CONFIG_H
 

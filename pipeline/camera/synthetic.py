@@ -104,6 +104,21 @@ class SyntheticCameraParams(BaseModel):
         return self
 
 
+def camera_params(path, camera_hz: float, size: tuple[int, int] | None = None):
+    """params.yaml ``camera:`` of the file ``path`` at the loop's ``camera_hz`` (the
+    simulated machine's camera, for the stages and ``rig ... --camera sim`` alike);
+    ``size`` (W, H) renders it smaller (the lens keeps its field of view)."""
+    from pipeline.params import read_params, validate
+
+    raw = dict(read_params(path).get("camera", {}) or {})
+    if "fps" in raw:
+        raise ValueError(f"{path}: key 'camera.fps' is the loop's: set loop.camera_hz instead")
+    raw["fps"] = camera_hz
+    if size is not None:
+        raw["width"], raw["height"] = size
+    return validate(raw, "camera", SyntheticCameraParams, path)
+
+
 def load_camera_params(path: str | Path = "params.yaml") -> SyntheticCameraParams:
     """The ``camera`` section of ``params.yaml`` (missing keys: defaults)."""
     return load_section(path, "camera", SyntheticCameraParams)

@@ -5,20 +5,22 @@ A predictor maps the MPC state z = (x, y, xdot, ydot) (m, m/s, playfield frame),
 scikit-learn estimators: ``__init__`` stores its arguments unchanged, ``fit`` returns self,
 learned attributes end in ``_`` (so ``sklearn.base.clone`` and the tuning work on them).
 
-A saved predictor is a pickle of ``{"format", "class", "params", "state"}``: the
-constructor arguments and the learned state as plain numpy arrays and numbers, written
-atomically; :func:`load_predictor` rebuilds the estimator without refitting.
+A saved predictor is ``{"format", "class", "params", "state"}`` in a
+:mod:`pipeline.datafile` archive (arrays and JSON, never a pickle: loading one executes
+nothing): the constructor arguments and the learned state as numpy arrays and numbers,
+written atomically; :func:`load_predictor` rebuilds the estimator without refitting. A
+trained controller (:mod:`pipeline.models.bundle`) holds the same document beside its loop
+profile.
 """
 
 from __future__ import annotations
 
-import pickle
 from pathlib import Path
 
 import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
 
-from pipeline.io import atomic_write
+from pipeline import datafile
 
 FORMAT = "pinball-lab/predictor/1"
 Z_DIM = 4
@@ -69,36 +71,42 @@ class Predictor(RegressorMixin, BaseEstimator):
             setattr(self, a, state[a])
 
     def save(self, path: str | Path) -> None:
-        """Write the fitted predictor to ``path`` atomically."""
-        self._check_fitted()
-        blob = {
-            "format": FORMAT,
-            "class": type(self).__name__,
-            "params": self.get_params(),
-            "state": self._get_state(),
-        }
+        """Write the fitted predictor to ``path`` (.npz) atomically."""
+        datafile.save(path, {"format": FORMAT, "predictor": predictor_document(self)})
 
-        def write(tmp: str) -> None:
-            with open(tmp, "wb") as f:
-                pickle.dump(blob, f, protocol=pickle.HIGHEST_PROTOCOL)
 
-        atomic_write(Path(path), write)
+def predictor_document(model: Predictor) -> dict:
+    """``model``'s class, constructor arguments and learned state (arrays stay arrays)."""
+    model._check_fitted()
+    return {
+        "class": type(model).__name__,
+        "params": model.get_params(),
+        "state": model._get_state(),
+    }
+
+
+def predictor_from_document(doc: dict) -> Predictor:
+    """The predictor :func:`predictor_document` described, ready to predict."""
+    from pipeline.models import PREDICTORS  # the registry imports every predictor
+
+    cls = {c.__name__: c for c in PREDICTORS.values()}.get(doc["class"])
+    if cls is None:
+        raise ValueError(f"unknown predictor class {doc['class']!r}; known: {sorted(PREDICTORS)}")
+    model = cls(**doc["params"])
+    model._set_state(doc["state"])
+    return model
 
 
 def load_predictor(path: str | Path) -> Predictor:
-    """The predictor saved at ``path`` by :meth:`Predictor.save`, ready to predict."""
-    from pipeline.models import PREDICTORS  # the registry imports every predictor
-
+    """The predictor saved at ``path`` by :meth:`Predictor.save` (or inside a controller
+    bundle), ready to predict; a ValueError names a file that is neither."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no saved predictor (run the train stage first)")
-    with open(path, "rb") as f:
-        blob = pickle.load(f)  # our own artefact, written by save()
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise ValueError(f"{path}: not a saved predictor of format {FORMAT}")
-    cls = {c.__name__: c for c in PREDICTORS.values()}.get(blob["class"])
-    if cls is None:
-        raise ValueError(f"{path}: unknown predictor class {blob['class']!r}")
-    model = cls(**blob["params"])
-    model._set_state(blob["state"])
-    return model
+    doc = datafile.load(path)
+    if not isinstance(doc, dict) or "predictor" not in doc:
+        raise ValueError(f"{path}: not a saved predictor of format {FORMAT} or a controller bundle")
+    try:
+        return predictor_from_document(doc["predictor"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{path}: damaged predictor ({type(e).__name__}: {e})") from None

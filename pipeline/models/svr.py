@@ -91,10 +91,27 @@ class SVRPredictor(Predictor):
         )
 
     def predict_sklearn(self, Z) -> np.ndarray:
-        """The same prediction through scikit-learn's own ``SVR.predict`` (the reference)."""
+        """The same prediction through scikit-learn's own ``SVR.predict`` (the reference;
+        a fitted predictor only: a loaded one keeps just the arrays ``predict`` needs)."""
         self._check_fitted()
+        if any(isinstance(m, _Fitted) for m in self.svrs_):
+            raise RuntimeError("predict_sklearn needs the fitted SVRs; this one was loaded")
         Zs = (check_z(Z) - self.z_mean_) / self.z_scale_
         return np.column_stack([m.predict(Zs) for m in self.svrs_]) * self.y_scale_ + self.y_mean_
+
+    def _get_state(self) -> dict:
+        # An SVR object would need a pickle: its three arrays are all _decision reads.
+        state = super()._get_state()
+        state["svrs_"] = [
+            {"support_vectors": m.support_vectors_, "dual_coef": m.dual_coef_,
+             "intercept": m.intercept_}
+            for m in self.svrs_
+        ]  # fmt: skip
+        return state
+
+    def _set_state(self, state: dict) -> None:
+        super()._set_state(state)
+        self.svrs_ = [_Fitted(**s) for s in state["svrs_"]]
 
     def _decision(self, m: SVR, Zs: np.ndarray) -> np.ndarray:
         """sum_i dual_i K(sv_i, z) + b in numpy: scikit-learn's predict checks its input and
@@ -112,6 +129,15 @@ class SVRPredictor(Predictor):
             else:
                 k = np.tanh(g * dot + self.coef0)
         return k @ m.dual_coef_[0] + m.intercept_[0]
+
+
+class _Fitted:
+    """The learned arrays of one loaded SVR: what :meth:`SVRPredictor._decision` reads."""
+
+    def __init__(self, support_vectors, dual_coef, intercept):
+        self.support_vectors_ = np.asarray(support_vectors, float)
+        self.dual_coef_ = np.asarray(dual_coef, float)
+        self.intercept_ = np.asarray(intercept, float)
 
 
 def _moments(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

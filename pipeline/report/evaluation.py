@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from pipeline.control.evaluation import OUTLIER_IN, TOLERANCE_IN
+from pipeline.control.evaluation import OUTLIER_IN
 from pipeline.report.html import Section
 
 SHOTS = Path("datasets/evaluation/shots.parquet")
@@ -60,15 +60,14 @@ def hit_rate_rows(m: dict) -> tuple[list[str], list[list]]:
     return header, rows
 
 
-def _band(ax, target: str) -> None:
-    tol = TOLERANCE_IN.get(target, 1.0)
+def _band(ax, tol: float) -> None:
     ax.axhspan(-tol, tol, color="tab:green", alpha=0.12, lw=0)
     ax.axhline(0, color="0.4", lw=0.6)
 
 
-def _strips(ax, groups: list[tuple[str, np.ndarray]], target: str) -> None:
-    """Box plots with the shots drawn over them, one per group."""
-    _band(ax, target)
+def _strips(ax, groups: list[tuple[str, np.ndarray]], tol: float) -> None:
+    """Box plots with the shots drawn over them, one per group; the hit band +-``tol``."""
+    _band(ax, tol)
     data = [g[np.isfinite(g)] for _, g in groups]
     if any(d.size for d in data):
         ax.boxplot([d if d.size else [np.nan] for d in data], widths=0.5, showfliers=False)
@@ -79,8 +78,9 @@ def _strips(ax, groups: list[tuple[str, np.ndarray]], target: str) -> None:
     ax.set_xticks(range(1, len(groups) + 1), [n for n, _ in groups], fontsize=8)
 
 
-def _grid_figure(df: pd.DataFrame, key: str, order: list[str], title: str):
-    """One panel per target (columns) x start (rows), one box per value of ``key``."""
+def _grid_figure(df: pd.DataFrame, key: str, order: list[str], title: str, tolerance: dict):
+    """One panel per target (columns) x start (rows), one box per value of ``key``; the
+    hit band of each target's ``tolerance`` (inches)."""
     targets, starts = sorted(df.target.unique()), sorted(df.start.unique())
     fig, axes = plt.subplots(
         len(starts), len(targets), figsize=(2.6 * len(targets), 2.6 * len(starts)),
@@ -91,7 +91,7 @@ def _grid_figure(df: pd.DataFrame, key: str, order: list[str], title: str):
             cell = df[(df.start == start) & (df.target == target)]
             groups = [(k, cell.loc[cell[key] == k, "error_in"].to_numpy(float)) for k in order]
             ax = axes[i][j]
-            _strips(ax, groups, target)
+            _strips(ax, groups, tolerance[target])
             ax.set_title(f"target {target}, {start}", fontsize=9)
             if j == 0:
                 ax.set_ylabel("error (in)")
@@ -107,14 +107,16 @@ def evaluation_section(root: Path) -> Section | None:
         return None
     m = json.loads(metrics_path.read_text())
     df = pd.read_parquet(shots_path)
+    tol = m["tolerance_in"]  # the judging's, from the loop profile
     s = Section("Closed-loop shot aiming (thesis 5.5)")
     s.text(
         "Every shot runs through the rig loop with the simulated camera and actuator: "
         f"perception '{m['params']['perception']}', the ball's Kalman filter, the MPC "
         "(trajectory prediction engine + SAC or A-SAC) and the actuator's 0.5 us tick. The "
         "error is the signed perpendicular distance of the actual launch line (Deming fit of "
-        "the tracked launch) from the target centre; a hit is |error| <= 0.95 in for targets "
-        "A and B, <= 1.1 in for C and D (green bands). The oracle knows the true state and "
+        "the tracked launch) from the target centre; a hit is |error| within the target's "
+        f"tolerance ({', '.join(f'{t} {v:g} in' for t, v in sorted(tol.items()))}; green "
+        "bands). The oracle knows the true state and "
         "times its flip exactly, planned on forks of each shot with the nominal coil: the "
         "floor that no learned controller can beat under the same physics noise."
     )
@@ -125,7 +127,7 @@ def evaluation_section(root: Path) -> Section | None:
     if len(models):
         order = [k for k in MODEL_ORDER if k in set(models.model)]
         s.figure(
-            _grid_figure(models, "model", order, "Errors per model, target and start"),
+            _grid_figure(models, "model", order, "Errors per model, target and start", tol),
             "Figures 5.17-5.19: error distributions of the polynomial, SVR and MLP predictors "
             "with A-SAC (and the oracle), per target and start; errors beyond +-7 in are "
             "drawn at the edge.",
@@ -134,7 +136,7 @@ def evaluation_section(root: Path) -> Section | None:
     if len(sva):
         mae = m["sac_vs_asac"]["mean_abs_error_in"]
         s.figure(
-            _grid_figure(sva, "controller", ["sac", "asac"], "MLP: SAC vs A-SAC"),
+            _grid_figure(sva, "controller", ["sac", "asac"], "MLP: SAC vs A-SAC", tol),
             "Figure 5.16: errors of the MLP with the synchronous SAC (flips only at frame "
             "edges) and with A-SAC (any 0.5 us tick). Mean |error|: SAC "
             f"{_fmt(mae.get('sac'))} in, A-SAC {_fmt(mae.get('asac'))} in.",

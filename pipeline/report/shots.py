@@ -131,9 +131,9 @@ def pca_section(root: Path) -> Section | None:
         "Shots in the PC1/PC2 plane, coloured by the launch parameters (cf. thesis 5.3.1).",
     )
     models = {
-        n: load_predictor(root / MODELS / f"{n}.pkl")
+        n: load_predictor(root / MODELS / f"{n}.npz")
         for n in PREDICTORS
-        if (root / MODELS / f"{n}.pkl").is_file()
+        if (root / MODELS / f"{n}.npz").is_file()
     }
     if models:
         for col in ("beta1", "beta0"):

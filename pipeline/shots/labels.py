@@ -1,7 +1,9 @@
 """Labels of a collected shot: z_F from the Kalman state, (beta1, beta0) from the launch.
 
-For each shot (thesis 5.1.2): the approach frames (before the flip command) go through the
-ball's Kalman filter, whose state predicted to the flip instant gives
+For each shot (thesis 5.1.2), with the loop profile the shots were collected under
+(:class:`pipeline.profile.LoopProfile`: the same filter, decision lead and launch judging the
+loop and the evaluation use): the approach frames known when the flip was decided go
+through the ball's Kalman filter, whose state predicted to the flip instant gives
 z_F = (x_F, y_F, xdot_F, ydot_F); the launch phase (:mod:`pipeline.shots.launch`) is fitted
 by Deming regression to the line x = beta1 * y + beta0 (eq 5.5). A shot that cannot be
 labelled keeps its row with NaN labels and a reason in ``flags``: nothing is dropped, and
@@ -12,56 +14,21 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from typing import Annotated, Literal
 
 import numpy as np
 import pandas as pd
-from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.estimation.kalman import BallKalman, KalmanParams
 from pipeline.playfield import Playfield
+from pipeline.profile import LoopProfile
 from pipeline.shots.deming import launch_line
-from pipeline.shots.launch import NO_LAUNCH, TOO_FEW, LaunchParams, launch_segment
+from pipeline.shots.launch import NO_LAUNCH, TOO_FEW, launch_segment
+from pipeline.shots.schema import UNLABELLED
 
-UNLABELLED = "unlabelled"  # the collector's flag for a shot not labelled yet
 NO_STATE = "no_state_at_flip"  # the filter had no track of the approach at the flip
 FLAT_LAUNCH = "launch_parallel_to_x"  # y constant: eq 5.5 has no finite beta1
 Z_COLUMNS = ("x_F", "y_F", "xdot_F", "ydot_F")
 BETA_COLUMNS = ("beta1", "beta0")
-
-
-class LabelParams(BaseModel):
-    """The ``label`` section of params.yaml."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    playfield: str = "default"
-    flipper: Literal["left", "right"] = "left"
-    delta: Annotated[float, Field(gt=0)] = 1.0  # Deming: var(x errors) / var(y errors)
-    swing_s: Annotated[float, Field(ge=0)] = 0.03
-    clearance: Annotated[float, Field(ge=0)] = 0.004
-    min_speed: Annotated[float, Field(ge=0)] = 0.5
-    max_offset: Annotated[float, Field(gt=0)] = 0.006
-    min_points: Annotated[int, Field(ge=2)] = 3
-    # Kalman, eq 4.12: far stiffer than the filter's generic 0.5, since a ball rolling on the
-    # bat keeps its acceleration; measured on simulated shots (params.yaml)
-    sigma_a: Annotated[float, Field(gt=0)] = 0.005
-    sigma_b: Annotated[float, Field(gt=0)] = 0.0015  # Kalman, eq 4.13: the tracking noise
-    # Kalman innovation gate (Mahalanobis): wide, so that the stiff filter follows the ball
-    # from the inlane onto the bat instead of restarting with no velocity there (params.yaml)
-    gate: Annotated[float, Field(gt=0)] = 50.0
-    # z_F from the frames the controller had when it decided on the flip: a decision on frame
-    # k fires at the edge of frame k + lead (rig.loop, Figure 5.6), so the last lead frames
-    # before the flip are not known to it; the MPC predicts from the same frames (params.yaml)
-    decision_lead_frames: Annotated[int, Field(ge=0)] = 1
-
-    def launch(self) -> LaunchParams:
-        return LaunchParams(
-            self.swing_s, self.clearance, self.min_speed, self.max_offset, self.min_points
-        )
-
-    def kalman(self) -> KalmanParams:
-        return KalmanParams(sigma_a=self.sigma_a, sigma_b=self.sigma_b, gate=self.gate)
 
 
 def z_at_flip(t, x, y, flip_time: float, params: KalmanParams) -> tuple[float, ...] | None:
@@ -99,7 +66,7 @@ def _ns(t: float) -> int:
 
 
 def label_shot(
-    shot: dict, track: pd.DataFrame, pf: Playfield, p: LabelParams
+    shot: dict, track: pd.DataFrame, pf: Playfield, profile: LoopProfile
 ) -> tuple[dict, np.ndarray]:
     """Labels of one shot row and the phase of each of its ``track`` frames (time order).
 
@@ -109,8 +76,9 @@ def label_shot(
     row = dict(shot)
     phase = track["phase"].to_numpy(dtype=object).copy()
     t, x, y = (track[c].to_numpy(float) for c in ("t", "x", "y"))
-    before = decision_frames(t, shot["flip_time"], p.decision_lead_frames)
-    z = z_at_flip(t[before], x[before], y[before], shot["flip_time"], p.kalman())
+    j = profile.judging
+    before = decision_frames(t, shot["flip_time"], profile.lead_frames)
+    z = z_at_flip(t[before], x[before], y[before], shot["flip_time"], profile.kalman_params())
     for name, v in zip(Z_COLUMNS, z or (math.nan,) * 4, strict=True):
         row[name] = v
     row["beta1"] = row["beta0"] = math.nan
@@ -119,7 +87,7 @@ def label_shot(
     if z is None:
         flags.append(NO_STATE)
     seg = launch_segment(
-        t, x, y, shot["flip_time"], pf.flippers[p.flipper], pf.ball.radius, p.launch()
+        t, x, y, shot["flip_time"], pf.flippers[j.flipper], pf.ball.radius, j.launch()
     )
     if seg is None:
         flags.append(NO_LAUNCH)
@@ -127,10 +95,10 @@ def label_shot(
         start, stop = seg
         phase[start:stop] = "launch"
         row["launch_points"] = stop - start
-        if stop - start < p.min_points:
+        if stop - start < j.min_points:
             flags.append(TOO_FEW)
         else:
-            b1, b0 = launch_line(x[start:stop], y[start:stop], p.delta)
+            b1, b0 = launch_line(x[start:stop], y[start:stop], j.delta)
             if math.isfinite(b1):
                 row["beta1"], row["beta0"] = b1, b0
             else:
@@ -140,7 +108,7 @@ def label_shot(
 
 
 def label_shots(
-    shots: pd.DataFrame, tracks: pd.DataFrame, pf: Playfield, p: LabelParams
+    shots: pd.DataFrame, tracks: pd.DataFrame, pf: Playfield, profile: LoopProfile
 ) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
     """Label every shot; returns (shots, tracks with launch phases, summary counts).
 
@@ -169,7 +137,7 @@ def label_shots(
             rows.append(shot)
             reasons["no_track"] += 1
             continue
-        row, phase = label_shot(shot, tracks.iloc[idx], pf, p)
+        row, phase = label_shot(shot, tracks.iloc[idx], pf, profile)
         phases[idx] = phase
         rows.append(row)
         if row["flags"]:

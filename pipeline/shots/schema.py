@@ -18,6 +18,9 @@ SOURCES = ("tracker", "truth_noise")
 # Phases of a tracked shot: approach (before the flip), launch (leaving the flipper until its
 # first collision or change of direction), after (everything later).
 PHASES = ("approach", "launch", "after")
+# Collector flags: a shot not labelled yet (the label stage's input), one that never flipped.
+UNLABELLED = "unlabelled"
+NO_FLIP = "no_flip"
 
 SHOTS = pa.schema(
     [

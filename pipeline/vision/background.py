@@ -28,6 +28,7 @@ from pathlib import Path
 from zipfile import BadZipFile
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.io import atomic_write
 from pipeline.vision import kernel
@@ -232,6 +233,9 @@ class _IntervalBackground:
     """
 
     kind = ""
+    # Whether the frames it was fitted to had their GI gain divided out (normalise_frames):
+    # then it is only used behind the GI correction (pipeline.vision.build.compensated).
+    gi_normalised = False
 
     def __init__(self, lower, upper, gap_lower=None, gap_upper=None):
         self.lower = np.ascontiguousarray(lower, np.uint8)
@@ -368,7 +372,11 @@ class _IntervalBackground:
 
     def save(self, path: Path) -> None:
         """Write the model to ``path`` (.npz), atomically."""
-        arrays = {"kind": np.array(self.kind), **self._arrays()}
+        arrays = {
+            "kind": np.array(self.kind),
+            "gi_normalised": np.array(bool(self.gi_normalised)),
+            **self._arrays(),
+        }
 
         def write(tmp: str) -> None:
             # A file object, not a name: np.savez would append ".npz" to the temporary name.
@@ -537,13 +545,45 @@ def load_background(path: Path) -> AveragingBackground | GMMBackground:
     try:
         with np.load(path, allow_pickle=False) as z:
             kind = str(z["kind"])
+            model = None
             if kind == AveragingBackground.kind:
-                return AveragingBackground(z["mean"], float(z["threshold"]))
-            if kind == GMMBackground.kind:
+                model = AveragingBackground(z["mean"], float(z["threshold"]))
+            elif kind == GMMBackground.kind:
                 mixture = Mixture(z["weight"], z["mean"], z["sigma"])
-                return GMMBackground(mixture, float(z["k_sigma"]), float(z["background_ratio"]))
+                model = GMMBackground(mixture, float(z["k_sigma"]), float(z["background_ratio"]))
+            if model is not None:
+                model.gi_normalised = bool(z["gi_normalised"]) if "gi_normalised" in z else False
+                return model
     except (BadZipFile, KeyError, OSError, EOFError, ValueError) as e:
         if isinstance(e, FileNotFoundError):
             raise
         raise ValueError(f"{path} is not a readable background model: {e}") from e
     raise ValueError(f"{path}: unknown background model kind {kind!r}")
+
+
+class BackgroundParams(BaseModel):
+    """params.yaml ``background:``: the empty-table frames and the models fitted to them."""
+
+    model_config = ConfigDict(extra="forbid")
+    seed: int = 21  # the simulated machine's (lamp patterns); the GI normalisation's sampling
+    frames: int = Field(100, ge=2)  # N, the thesis' 100
+    k_sigma: float = Field(2.5, gt=0)  # foreground beyond this many sigma (thesis: 2.5)
+    min_sigma: float = Field(MIN_SIGMA, gt=0)  # a component's sigma floor (MOG2's: 2)
+    background_ratio: float = Field(0.9, ge=0, le=1)  # 0: the thesis' one-component rule
+    averaging_threshold: float = Field(25.0, gt=0)  # eq 4.2 peer: grey levels
+
+
+def fit_backgrounds(frames: np.ndarray, p: BackgroundParams, gi_normalise: bool):
+    """The GMM (eq 4.3) and averaging (eq 4.2) models of empty-table ``frames`` (N, H, W, C),
+    each frame's GI gain divided out first when ``gi_normalise`` (the loop profile's
+    ``perception.gi_compensation``): what the background stage and ``rig background`` fit."""
+    from pipeline.vision.illumination import normalise_frames
+
+    if gi_normalise:
+        frames = normalise_frames(frames, seed=p.seed)
+    gmm = GMMBackground.fit(
+        frames, k_sigma=p.k_sigma, background_ratio=p.background_ratio, min_sigma=p.min_sigma
+    )
+    avg = AveragingBackground.fit(frames, threshold=p.averaging_threshold)
+    gmm.gi_normalised = avg.gi_normalised = bool(gi_normalise)
+    return gmm, avg

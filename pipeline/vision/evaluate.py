@@ -35,7 +35,7 @@ from pipeline.estimation.kalman import BallKalman, KalmanParams
 from pipeline.sim import events as ev
 from pipeline.sim.game import SIDES, PinballGame
 from pipeline.sim.scripted import ScriptedPlayer
-from pipeline.vision.tracker import BallTracker, geometry_from_playfield
+from pipeline.vision.tracker import BallTracker
 
 IN_PER_PX = 0.019  # the thesis' playfield inches per pixel
 GOALS = {
@@ -90,16 +90,14 @@ def make_camera(playfield: str, overrides: dict, seed: int):
 
 def tracker_for(camera, model, params=None, debug_dir=None, rim_bias=None) -> BallTracker:
     """A :class:`BallTracker` for ``camera`` (a ``SyntheticCamera`` or anything with ``pf``
-    and a posed ``model``) on the background ``model``, mapping to the playfield frame;
-    ``rim_bias`` (a :class:`~pipeline.vision.rim_bias.RimBias`) corrects its centres."""
+    and a posed ``model``) on the background ``model`` as it is, mapping to the playfield
+    frame; ``rim_bias`` (a :class:`~pipeline.vision.rim_bias.RimBias`) corrects its centres."""
     from pipeline.camera.mapping import PlayfieldMapping
+    from pipeline.vision.build import tracker_on
 
     mapping = PlayfieldMapping.from_pose(camera.model)
     shape = (camera.model.image_height, camera.model.image_width)
-    geo = geometry_from_playfield(camera.pf, mapping, shape)
-    # The ball's image centre is its centre's, one radius above the playfield (parallax).
-    ball = mapping.at_height(camera.pf.ball.radius)
-    return BallTracker(model, geo, params, mapping=ball, debug_dir=debug_dir, rim_bias=rim_bias)
+    return tracker_on(camera.pf, mapping, shape, model, params, rim_bias, debug_dir)
 
 
 # A ball that has moved less than this in this long has lodged: serve a new one.

@@ -78,9 +78,9 @@ class EmulatedActuator(SimActuator):
         build: bool = True,
         heartbeat_s: float | None = 0.25,
     ):
-        # The firmware caps holds itself (10 s flippers, 2 s start); the local check only
-        # refuses what the protocol cannot carry.
-        super().__init__(world, tick_s=TICK_S, jitter_s=0.0, max_hold_s=10.0)
+        # The limits are config.h's, which the firmware was built from: the local check
+        # refuses what the firmware refuses, and the firmware cuts long holds itself.
+        super().__init__(world, tick_s=TICK_S, jitter_s=0.0)
         self.mcu = emulator or SimavrActuator(build=build, heartbeat_s=heartbeat_s, first_seq=1)
         # Emulated cycle of game time t: round(t * CPU_HZ) + offset (the MCU has booted).
         self.offset_cycles = self.mcu.harness.cycle - round(world.t * CPU_HZ)

@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
+from pipeline.control.sweep import SweepController
 from pipeline.playfield import load_playfield
-from pipeline.shots.scenario import SweepController
 from pipeline.sim.game import PinballGame
 from rig.actuators.factory import make_actuator
 from rig.actuators.sim import TICK_S, FireRecord
@@ -110,16 +110,19 @@ def bench(shots: int = 8, n_fires: int = 200, start: str = "ramp_middle", seed: 
     """Per-shot wall time through the emulated firmware vs the simulated actuator (same
     shots, same seeds: a sweep controller aimed mid-bat), and the emulated path's fire-time
     error in ticks over ``n_fires`` scheduled fires and over the shots' flips."""
-    from rig.loop import run_sim_shot
+    from pipeline.profile import load_profile
+    from rig.bench import PARAMS
+    from rig.session import SimRig
 
     pf = load_playfield("default")
+    profile = load_profile(PARAMS).model_copy(update={"actuator_jitter_s": 0.0})
     wall: dict[str, list[float]] = {"sim": [], "simavr": []}
     flips: dict[str, list[FireRecord | None]] = {"sim": [], "simavr": []}
     for i in range(shots):
         for spec in ("sim", "simavr"):
-            ctl = SweepController(pf, 0.035)
+            ctl = SweepController(pf, 0.035, hold_s=profile.hold_s)
             t0 = time.perf_counter()
-            shot = run_sim_shot(pf, start, ctl, seed + i, actuator=spec, jitter_s=0.0)
+            shot = SimRig(pf, profile, spec).shot(start, ctl, seed + i)
             wall[spec].append(time.perf_counter() - t0)
             flips[spec].append(shot.fire)
     both = [(a, b) for a, b in zip(flips["sim"], flips["simavr"], strict=True) if a and b]

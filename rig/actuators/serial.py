@@ -25,9 +25,10 @@ import serial
 
 from rig import protocol as P
 from rig.actuators.base import OUTPUTS, Actuator, ActuatorError
+from rig.limits import FIRMWARE
 
 BAUDRATE = 1_000_000  # exact at 16 MHz with U2X (firmware/src/uart.c)
-MIN_HOLD_S = 0.001  # the firmware's shortest press (firmware/src/config.h MIN_HOLD_TICKS)
+MIN_HOLD_S = FIRMWARE.min_hold_s  # the firmware's shortest press (config.h MIN_HOLD_TICKS)
 MAX_OUTSTANDING = 8  # the firmware recognises retransmissions among its last 8 commands
 
 

@@ -17,6 +17,14 @@ fire time (A-SAC's sub-frame delays are not rounded away to the physics grid).
 
 Time only moves through :meth:`advance_to`, which the simulated camera calls before every
 frame; everything scheduled before that instant happens in the game in time order.
+
+Limits are the firmware's, read from ``firmware/src/config.h`` (:mod:`rig.limits`), and
+applied as the firmware applies them: a hold outside [min hold, the longest any command may
+ask] is refused, a hold over the output's longest press is cut to it (counted in
+``clamped``), a press without a hold lasts that longest press, a delay over the longest
+delay or a frame too far ahead is refused. The host-silence timeout is reported as the
+firmware's; a simulated link is never silent (as the emulated host, which pings on its own),
+so it never expires here.
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ import numpy as np
 
 from pipeline.sim.game import PinballGame
 from rig.actuators.base import OUTPUTS, Actuator, ActuatorError
+from rig.limits import FIRMWARE, FirmwareLimits
 from rig.protocol import MIN_DELAY_S
 
 TICK_S = 0.5e-6  # Timer1 at clk/8, 16 MHz
@@ -60,7 +69,9 @@ class SimActuator(Actuator):
     """An :class:`Actuator` on a :class:`~pipeline.sim.game.PinballGame` ``world``.
 
     ``jitter_s`` is the half-width of a uniform timing error added to every scheduled fire
-    (drawn from ``seed``'s generator); ``max_hold_s`` caps a press as the firmware does;
+    (drawn from ``seed``'s generator); ``limits`` are the firmware's (by default those of
+    firmware/src/config.h); ``max_hold_s`` (one value for every output, or per output)
+    overrides the longest press, which cuts a longer one as the firmware does;
     ``clock_ppm`` is the actuator crystal's rate error, which only its reported clock shows
     (what :class:`rig.loop.ClockMap` measures as drift); ``min_delay_s`` is the shortest
     delay after a sync edge a fire keeps (a shorter one fires at edge + ``min_delay_s`` and
@@ -73,9 +84,10 @@ class SimActuator(Actuator):
         tick_s: float = TICK_S,
         jitter_s: float = 0.0,
         seed: int | None = None,
-        max_hold_s: float = 2.0,
+        max_hold_s: float | dict[str, float] | None = None,
         clock_ppm: float = 0.0,
         min_delay_s: float = MIN_DELAY_S,
+        limits: FirmwareLimits = FIRMWARE,
     ):
         if not tick_s > 0:
             raise ValueError(f"tick_s must be > 0, got {tick_s}")
@@ -86,10 +98,23 @@ class SimActuator(Actuator):
         self.game = world
         self.tick_s = float(tick_s)
         self.jitter_s = float(jitter_s)
-        self.max_hold_s = float(max_hold_s)
+        self.limits = limits
+        if max_hold_s is None:
+            max_hold_s = limits.max_hold_s
+        elif not isinstance(max_hold_s, dict):
+            max_hold_s = dict.fromkeys(OUTPUTS, max_hold_s)
+        if set(max_hold_s) != set(OUTPUTS) or not all(
+            limits.min_hold_s <= v <= limits.max_max_hold_s for v in max_hold_s.values()
+        ):
+            raise ValueError(
+                f"max_hold_s must give each of {OUTPUTS} a value in [{limits.min_hold_s}, "
+                f"{limits.max_max_hold_s}] s, got {max_hold_s}"
+            )
+        self.max_hold_s = {o: float(max_hold_s[o]) for o in OUTPUTS}
         self.clock_ppm = float(clock_ppm)
         self.min_delay_s = float(min_delay_s)
         self.delay_clamped = 0
+        self.clamped = 0  # holds cut to the output's longest press (the firmware's counter)
         self.rng = np.random.default_rng(seed)
         self.edges: dict[int, float] = {}  # frame counter -> sync edge, simulation s
         self.last_frame: int | None = None
@@ -173,13 +198,36 @@ class SimActuator(Actuator):
             raise ActuatorError("the simulated actuator is closed")
         if output not in OUTPUTS:
             raise ActuatorError(f"unknown output '{output}'; use one of {OUTPUTS}")
-        if hold_s is not None and not 0 < hold_s <= self.max_hold_s:
-            raise ActuatorError(f"hold_s = {hold_s} s must lie in (0, {self.max_hold_s}] s")
+        lim = self.limits
+        if hold_s is not None and not lim.min_hold_s <= hold_s <= lim.max_max_hold_s:
+            raise ActuatorError(
+                f"hold_s = {hold_s} s must lie in [{lim.min_hold_s}, {lim.max_max_hold_s}] s "
+                "(the firmware's range)"
+            )
+
+    def _hold(self, output: str, hold_s: float | None) -> float:
+        """The press the firmware would make of ``hold_s``: the output's longest press for
+        None, a longer hold cut to it (counted in ``clamped``)."""
+        longest = self.max_hold_s[output]
+        if hold_s is None:
+            return longest
+        if hold_s > longest:
+            self.clamped += 1
+            return longest
+        return float(hold_s)
 
     def fire(self, output: str, frame: int, delay_s: float, hold_s: float) -> None:
         self._check(output, hold_s)
         if not delay_s >= 0:
             raise ActuatorError(f"delay_s must be >= 0, got {delay_s}")
+        lim = self.limits
+        ahead = None if self.last_frame is None else frame - self.last_frame
+        if delay_s > lim.max_delay_s or (ahead is not None and ahead > lim.max_frames_ahead):
+            self.refused += 1
+            raise ActuatorError(
+                f"fire for frame {frame} + {delay_s} s is too far: the firmware takes delays "
+                f"up to {lim.max_delay_s:g} s and frames up to {lim.max_frames_ahead} ahead"
+            )
         if self.last_frame is None or frame > self.last_frame:
             self._waiting.setdefault(frame, []).append((output, float(delay_s), float(hold_s)))
             return
@@ -202,16 +250,17 @@ class SimActuator(Actuator):
                 f"fire for frame {frame} + {delay_s * 1e3:.3f} ms is {1e3 * (self.game.t - t):.3f}"
                 " ms in the past: refused, never fired late"
             )
-        rec = FireRecord(output, frame, edge, float(delay_s), t, float(hold_s))
+        hold = self._hold(output, hold_s)
+        rec = FireRecord(output, frame, edge, float(delay_s), t, hold)
         self._push(t, "press", output, rec)
-        self._push(t + hold_s, "release", output)
+        self._push(t + hold, "release", output)
 
     def press(self, output: str, hold_s: float | None = None) -> None:
         self._check(output, hold_s)
+        hold = self._hold(output, hold_s)  # no hold: the longest press, as the firmware's HOLD
         t = self.game.t
-        self._push(t, "press", output, FireRecord(output, None, t, 0.0, t, hold_s))
-        if hold_s is not None:
-            self._push(t + hold_s, "release", output)
+        self._push(t, "press", output, FireRecord(output, None, t, 0.0, t, hold))
+        self._push(t + hold, "release", output)
         self.advance_to(t)  # apply it now, without moving the clock
 
     def release(self, output: str | None = None) -> None:
@@ -247,9 +296,12 @@ class SimActuator(Actuator):
             "backend": "sim",
             "tick_s": self.tick_s,
             "jitter_s": self.jitter_s,
-            "max_hold_s": self.max_hold_s,
+            # The limits, under the keys and in the units of the firmware's STATUS reply.
+            "heartbeat_timeout_s": self.limits.heartbeat_timeout_s,
+            "max_hold_s": dict(self.max_hold_s),
             "min_delay_s": self.min_delay_s,
             "delay_clamped": self.delay_clamped,
+            "clamped": self.clamped,
             "frame": self.last_frame,
             "edge_s": None if edge is None else edge * (1.0 + self.clock_ppm * 1e-6),
             "fired": len(self.fired),

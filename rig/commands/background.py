@@ -1,11 +1,15 @@
 """``rig background``: capture N frames of the empty table and fit the background model
-(thesis eq 4.3: a per-pixel K = 2 Gaussian mixture; or the plain averaging model)."""
+(thesis eq 4.3: a per-pixel K = 2 Gaussian mixture; or the plain averaging model), exactly as
+the background stage fits it: :func:`pipeline.vision.background.fit_backgrounds` with the
+``background:`` settings of ``--params`` and, when the loop profile compensates GI, each
+frame's GI gain divided out first (the tracker then corrects every frame alike). The saved
+model says which, and the tracker refuses a model fitted the other way."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from rig.commands.common import CommandError, open_source
+from rig.commands.common import CommandError, loop_profile, make_renderer, open_source
 
 
 def capture(camera, count: int, skip: int = 0) -> np.ndarray:
@@ -34,23 +38,37 @@ def capture(camera, count: int, skip: int = 0) -> np.ndarray:
 
 def run(args) -> int:
     """Capture, fit, save; prints what was fitted."""
-    from pipeline.vision.background import AveragingBackground, GMMBackground
+    from pipeline.params import load_section
+    from pipeline.vision.background import BackgroundParams, fit_backgrounds
 
-    source, _ = open_source(args, None)
+    profile = loop_profile(args)
+    try:
+        bp = load_section(args.params, "background", BackgroundParams)
+    except (ValueError, FileNotFoundError) as e:
+        raise CommandError(f"--params {args.params}: {e}") from None
+    if args.skip < 0:
+        raise CommandError(f"--skip must be >= 0 frames, got {args.skip}")
+    if args.k_sigma is not None:
+        bp = bp.model_copy(update={"k_sigma": args.k_sigma})
+    if args.threshold is not None:
+        bp = bp.model_copy(update={"averaging_threshold": args.threshold})
+    renderer = make_renderer(args, profile)
+    source, _ = open_source(args, None, profile, renderer=renderer)
     try:
         if source.renderer is not None:
-            # The simulated table without a ball: lamps blink and GI drifts as in play.
-            shots = source.renderer.empty_frames(args.frames * (args.skip + 1), seed=args.seed)
+            # The simulated table without a ball: lamps blink and GI drifts as in play, as
+            # the background stage renders it.
+            shots = source.renderer.empty_frames(args.frames * (args.skip + 1))
             frames = np.stack([f.image for f in shots[:: args.skip + 1]])
         else:
             frames = capture(source.camera, args.frames, args.skip)
     finally:
         source.camera.close()
-    if args.kind == "gmm":
-        model = GMMBackground.fit(frames, k_sigma=args.k_sigma)
-    else:
-        model = AveragingBackground.fit(frames, threshold=args.threshold)
+    gi = profile.perception.gi_compensation
+    gmm, avg = fit_backgrounds(frames, bp, gi)
+    model = gmm if args.kind == "gmm" else avg
     model.save(args.out)
     n, h, w, _ = frames.shape
-    print(f"rig background: {args.kind} model of {n} frames {w}x{h} -> {args.out}")
+    how = "GI-normalised" if gi else "raw"
+    print(f"rig background: {args.kind} model of {n} {how} frames {w}x{h} -> {args.out}")
     return 0

@@ -1,5 +1,12 @@
 """What the rig's commands share: the ``--camera``/``--actuator`` options and how they open,
-the perception and controller choices, the recorder options, and clean user errors.
+the loop profile (from ``--params`` or a controller bundle) and how perception, the tracker
+and the controller are built from it, the recorder options, and clean user errors.
+
+The loop profile is the one of :mod:`pipeline.profile`: ``rig collect``, ``rig background``,
+``rig map`` and ``rig replay`` read it from ``--params`` (the project's params.yaml by
+default, as the stages do); ``rig control`` and ``rig infer`` from the controller bundle
+(``--predictor``, default the train stage's MLP), and refuse a camera rate or playfield
+that contradicts it.
 
 Backends that other parts of the project provide (the firmware's serial and simavr drivers,
 the simulator) are imported only when named, and a missing one is a :class:`CommandError`
@@ -16,6 +23,7 @@ from pathlib import Path
 
 ACTUATOR_FORMS = ("sim", "serial:PORT", "simavr")
 CAMERA_HELP = "sim | file:PATH | opencv:INDEX | spinnaker[:SERIAL] (default: %(default)s)"
+DEFAULT_BUNDLE = Path("datasets/models/mlp.npz")  # the train stage's MLP controller
 
 
 class CommandError(Exception):
@@ -42,8 +50,71 @@ def add_camera(p: argparse.ArgumentParser, default: str = "sim") -> None:
         "--fps",
         type=positive_float,
         default=None,
-        help="frame rate (sim default 118; a file: stamp frames at this rate)",
+        help="frame rate: the loop profile's (loop.camera_hz, or the bundle's); another is "
+        "refused (a file: its frames are stamped at the profile's rate)",
     )
+    add_params(p)
+
+
+def add_params(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--params",
+        type=Path,
+        default=Path("params.yaml"),
+        help="params file with the loop profile, the simulated camera and the collection plan "
+        "(default: %(default)s)",
+    )
+
+
+def loop_profile(args):
+    """The loop profile of ``--params`` (``--playfield`` may name another table)."""
+    from pipeline.profile import load_profile
+
+    try:
+        profile = load_profile(args.params)
+    except (ValueError, FileNotFoundError) as e:
+        raise CommandError(f"--params {args.params}: {e}") from None
+    pf = getattr(args, "playfield", None)
+    if pf is not None and pf != profile.playfield:
+        profile = profile.model_copy(update={"playfield": pf})
+    check_rate(args, profile.camera_hz, "loop.camera_hz of --params")
+    return profile
+
+
+def check_rate(args, camera_hz: float, whose: str) -> None:
+    """Refuse a ``--fps`` that is not the loop's rate: z_F, the lead and the filter all
+    depend on it."""
+    fps = getattr(args, "fps", None)
+    if fps is not None and abs(fps - camera_hz) > 1e-9:
+        raise CommandError(
+            f"--fps {fps:g} contradicts the loop's camera rate {camera_hz:g} Hz ({whose}): "
+            "a controller only works at the rate its training shots were taken at; drop --fps "
+            "or collect and train at the new rate"
+        )
+
+
+def load_controller(args):
+    """The controller bundle of ``--predictor`` (default: the train stage's MLP), checked
+    against ``--fps`` and ``--playfield``; returns (bundle, playfield)."""
+    from pipeline.models.bundle import BundleError, load_bundle
+    from pipeline.playfield import load_playfield
+
+    path = Path(args.predictor) if args.predictor else DEFAULT_BUNDLE
+    try:
+        bundle = load_bundle(path)
+    except FileNotFoundError:
+        hint = " (run `make repro` or `dvc repro train` first)" if args.predictor is None else ""
+        raise CommandError(f"--predictor {path}: no such controller bundle{hint}") from None
+    except BundleError as e:
+        raise CommandError(f"--predictor {path}: {e}") from None
+    check_rate(args, bundle.profile.camera_hz, f"the bundle {path}")
+    name = getattr(args, "playfield", None) or bundle.playfield
+    try:
+        pf = load_playfield(name)
+        bundle.check_playfield(pf)
+    except (FileNotFoundError, ValueError) as e:
+        raise CommandError(f"--playfield {name}: {e}") from None
+    return bundle, pf
 
 
 def add_actuator(p: argparse.ArgumentParser, default: str = "sim") -> None:
@@ -76,21 +147,31 @@ def add_render(p: argparse.ArgumentParser) -> None:
     )
 
 
-def make_renderer(args, playfield, rate_hz: float):
-    """The synthetic overhead camera of ``--render`` (None without it)."""
+def sim_camera(args, profile, background=None):
+    """The simulated machine's camera of ``--params`` at ``--render``'s size (None without
+    ``--render``: truth-only frames), a :class:`rig.perception.SimCameraSpec`."""
     size = getattr(args, "render", None)
     if size is None:
         return None
-    from pipeline.camera.synthetic import SyntheticCamera, SyntheticCameraParams
+    from rig.perception import sim_camera_spec
 
-    w, h = size
-    params = SyntheticCameraParams(width=w, height=h, fps=rate_hz)
-    return SyntheticCamera(playfield, params, seed=args.seed)
+    try:
+        return sim_camera_spec(args.params, background or "", profile, size)
+    except (ValueError, FileNotFoundError) as e:
+        raise CommandError(f"--params {args.params}: {e}") from None
+
+
+def make_renderer(args, profile):
+    """The synthetic overhead camera of ``--render`` (None without it)."""
+    spec = sim_camera(args, profile)
+    return None if spec is None else spec.renderer(profile.camera_hz)
 
 
 def add_world(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--playfield", default="default", help="table in playfields/ (default: %(default)s)"
+        "--playfield",
+        default=None,
+        help="table in playfields/ (default: the loop profile's, or the bundle's)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of every random thing (default: 0)")
 
@@ -110,10 +191,11 @@ def add_record(p: argparse.ArgumentParser, required: bool = False) -> None:
 def add_perception(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--perception",
-        choices=("auto", "truth_noise", "tracker"),
-        default="auto",
-        help="ball measurement: the tracker on pixels, or simulator truth + noise; auto: "
-        "truth_noise on frames that carry truth and no pixels, else tracker",
+        choices=("truth_noise", "tracker"),
+        default=None,
+        help="ball measurement (default: the loop profile's): the tracker on pixels, or "
+        "simulator truth + noise; overriding the profile's changes only how the ball is "
+        "measured, the rest of the loop stays the profile's",
     )
     p.add_argument("--background", default=None, help="background model (.npz, `rig background`)")
     p.add_argument("--mapping", default=None, help="playfield mapping YAML of the camera")
@@ -128,7 +210,12 @@ def add_controller(p: argparse.ArgumentParser, default: str) -> None:
         "(default: %(default)s)",
     )
     p.add_argument("--target", default="A", help="target to aim at (mpc; default: A)")
-    p.add_argument("--predictor", default=None, help="trained trajectory predictor (mpc)")
+    p.add_argument(
+        "--predictor",
+        default=None,
+        help=f"controller bundle of the train stage (mpc; default: {DEFAULT_BUNDLE}); its loop "
+        "profile drives the loop",
+    )
     p.add_argument("--mode", choices=("asac", "sac"), default="asac", help="mpc timing mode")
     p.add_argument(
         "--position",
@@ -145,8 +232,7 @@ def need(module: str, what: str):
     except ModuleNotFoundError as e:
         if e.name and module.startswith(e.name):
             raise CommandError(
-                f"{what} needs {module.replace('.', '/')}.py, which this checkout does not have "
-                "yet (issue 5)"
+                f"{what} needs {module.replace('.', '/')}.py, which this checkout does not have"
             ) from None
         raise CommandError(
             f"{what} needs the Python package {e.name!r}, which is not installed: install the "
@@ -170,14 +256,16 @@ class Source:
         return self.game is not None
 
 
-def load_world(args):
-    """The simulated game of ``--playfield``/``--seed``."""
+def load_world(args, playfield=None):
+    """The simulated game of ``playfield`` (default ``--playfield``, or the default table)
+    and ``--seed``."""
     from pipeline.sim import PinballGame
 
+    name = playfield or getattr(args, "playfield", None) or "default"
     try:
-        return PinballGame(args.playfield, seed=args.seed)
+        return PinballGame(name, seed=args.seed)
     except (FileNotFoundError, ValueError) as e:
-        raise CommandError(f"--playfield {args.playfield}: {e}") from e
+        raise CommandError(f"--playfield {name}: {e}") from e
 
 
 def open_actuator(spec: str, game=None, seed: int | None = None):
@@ -193,16 +281,18 @@ def open_actuator(spec: str, game=None, seed: int | None = None):
 
 
 def open_source(
-    args, actuator_spec: str | None, pace: bool = False
+    args, actuator_spec: str | None, profile, pace: bool = False, renderer=None
 ) -> tuple[Source, object | None]:
-    """Open ``--camera``; for ``sim`` also the game and the actuator it is synchronised with
-    (``actuator_spec``, or a sim actuator that only runs the world when None). Returns the
+    """Open ``--camera`` at ``profile``'s rate; for ``sim`` also the game of the profile's
+    playfield and the actuator it is synchronised with (``actuator_spec``, or a sim actuator
+    that only runs the world when None), ``renderer`` rendering its frames. Returns the
     source and the actuator to command (None when ``actuator_spec`` is None). ``pace``: a
     file camera keeps its frame rate, as a live one does."""
     from rig.cameras import CameraError, open_camera
 
+    rate = profile.camera_hz
     if args.camera == "sim":
-        game = load_world(args)
+        game = load_world(args, profile.playfield)
         if actuator_spec is None or actuator_spec == "sim":
             from rig.actuators.sim import SimActuator
 
@@ -211,53 +301,87 @@ def open_source(
         else:
             actuator = open_actuator(actuator_spec, game, args.seed)
             world = actuator
-        rate = args.fps or 118.0
-        renderer = make_renderer(args, game.pf, rate)
         try:
             camera = open_camera("sim", rate_hz=rate, game=game, actuator=world, renderer=renderer)
         except CameraError as e:
             raise CommandError(str(e)) from e
         return Source(camera, 1.0 / rate, game, world, renderer), actuator
     try:
-        camera = open_camera(args.camera, rate_hz=args.fps, pace=pace)
+        # A recording or a video states its own rate: opened as it is, it must be the
+        # loop's; an image folder has none and is stamped at the loop's.
+        ask = None if args.camera.startswith("file:") else rate
+        camera = open_camera(args.camera, rate_hz=ask, pace=pace)
+        if getattr(camera, "kind", None) == "images" or getattr(camera, "rate_hz", 0) is None:
+            camera.close()
+            camera = open_camera(args.camera, rate_hz=rate, pace=pace)
     except CameraError as e:
         raise CommandError(str(e)) from e
-    rate = getattr(camera, "rate_hz", None) or 118.0
+    actual = getattr(camera, "rate_hz", None)
+    if actual is not None and abs(float(actual) - rate) > 1e-6:
+        camera.close()
+        raise CommandError(
+            f"camera {args.camera} runs at {actual:g} Hz but the loop profile's rate is "
+            f"{rate:g} Hz: set the camera to {rate:g} Hz (or collect and train at its rate)"
+        )
     actuator = None if actuator_spec is None else open_actuator(actuator_spec, None, args.seed)
     return Source(camera, 1.0 / rate), actuator
 
 
-def make_perception(args, frame, playfield=None, renderer=None):
-    """The perception ``--perception`` names, chosen for ``frame`` (the first frame) when auto.
-    ``renderer`` (the synthetic camera) gives the tracker its exact mapping."""
-    from rig.perception import make_perception as make
+def perception_kind(args, profile) -> str:
+    """The perception this command runs: the profile's unless ``--perception`` overrides
+    it (said on stderr: it is the one setting of the loop that may differ from the
+    profile's, since both measure the same ball)."""
+    import sys
 
-    kind = args.perception
-    if kind == "auto":
-        kind = "truth_noise" if frame.truth is not None and frame.image.size == 0 else "tracker"
+    kind = getattr(args, "perception", None) or profile.perception.kind
+    if kind != profile.perception.kind:
+        print(
+            f"note: --perception {kind} overrides the loop profile's "
+            f"{profile.perception.kind}; every other loop setting is the profile's",
+            file=sys.stderr,
+        )
+    return kind
+
+
+def with_perception(profile, kind: str):
+    """``profile`` measuring the ball by ``kind``."""
+    if kind == profile.perception.kind:
+        return profile
+    return profile.model_copy(
+        update={"perception": profile.perception.model_copy(update={"kind": kind})}
+    )
+
+
+def make_perception(args, frame, profile, playfield, renderer=None):
+    """The perception of ``profile`` (after ``--perception``) for frames like ``frame``
+    (the first one); ``renderer`` (the synthetic camera) gives the tracker its exact
+    mapping, else ``--mapping``."""
+    from rig.perception import TrackerPerception, TruthNoisePerception
+
+    kind = perception_kind(args, profile)
     if kind == "truth_noise":
         if frame.truth is None:
             raise CommandError(
-                "--perception truth_noise needs simulator truth; these frames have none: "
-                "use --perception tracker"
+                "perception truth_noise needs simulator truth; these frames have none (a real "
+                "camera or a recording without truth): use --perception tracker"
             )
-        return make("truth_noise", seed=args.seed)
+        return TruthNoisePerception(profile.perception.sigma_m, args.seed)
     if frame.image.size == 0:
         raise CommandError(
             "the tracker needs pixels; these frames are truth-only: render them (--render "
             "WxH) or use --perception truth_noise"
         )
-    shape = frame.image.shape[:2]
-    return make("tracker", tracker=make_tracker(args, shape, playfield, renderer))
+    tracker = make_tracker(args, frame.image.shape[:2], profile, playfield, renderer)
+    return TrackerPerception(tracker, tracker.mapping)
 
 
-def make_tracker(args, shape, playfield=None, renderer=None):
-    """A BallTracker on ``--background`` for images of ``shape`` (H, W), mapping by
-    ``--mapping`` (or the synthetic camera's exact pose)."""
+def make_tracker(args, shape, profile, playfield, renderer=None):
+    """The ball tracker of ``profile`` on ``--background`` for images of ``shape`` (H, W),
+    mapping by ``--mapping`` (or the synthetic camera's exact pose), built as the stages
+    build it (:func:`pipeline.vision.build.build_tracker`)."""
     from pipeline.camera.mapping import MappingError, PlayfieldMapping
-    from pipeline.playfield import load_playfield
     from pipeline.vision.background import load_background
-    from pipeline.vision.tracker import BallTracker, geometry_from_playfield
+    from pipeline.vision.build import build_tracker
 
     mapping_path = getattr(args, "mapping", None)
     missing = ["--background"] if args.background is None else []
@@ -266,8 +390,7 @@ def make_tracker(args, shape, playfield=None, renderer=None):
     if missing:
         raise CommandError(
             f"the tracker needs {' and '.join(missing)} (a background model from `rig "
-            "background` and the camera's playfield mapping); on simulated frames "
-            "--perception truth_noise works without"
+            "background` and the camera's playfield mapping from `rig map`)"
         )
     try:
         model = load_background(Path(args.background))
@@ -277,37 +400,110 @@ def make_tracker(args, shape, playfield=None, renderer=None):
             mapping = PlayfieldMapping.from_pose(renderer.model)
     except (OSError, ValueError, MappingError) as e:
         raise CommandError(str(e)) from e
-    pf = playfield or load_playfield(args.playfield)
+    if tuple(model.shape[:2]) != tuple(shape):
+        raise CommandError(
+            f"--background {args.background} is {model.shape[1]}x{model.shape[0]} but the "
+            f"frames are {shape[1]}x{shape[0]}: fit it on this camera (`rig background`)"
+        )
     try:
-        geometry = geometry_from_playfield(pf, mapping, tuple(shape))
-        # The ball's image centre is its centre's, one radius above the playfield.
-        return BallTracker(model, geometry, mapping=mapping.at_height(pf.ball.radius))
+        return build_tracker(playfield, mapping, tuple(shape), model, profile.perception)
     except ValueError as e:
         raise CommandError(f"tracker: {e}") from e
 
 
-def make_controller(args, playfield):
-    """The controller ``--controller`` names."""
+def sim_rig(args, profile, playfield, actuator: str):
+    """The simulator standing in for the machine, as ``--render``, ``--background`` and
+    ``--perception`` say, under ``profile`` (a :class:`rig.session.SimRig`)."""
+    from rig.session import SimRig
+
+    if actuator not in ("sim", "simavr"):
+        raise CommandError(
+            f"--camera sim presses a simulated table: use --actuator sim or simavr (the "
+            f"firmware in the loop), not {actuator}"
+        )
+    kind = perception_kind(args, profile)
+    profile = with_perception(profile, kind)
+    if kind != "tracker":
+        return SimRig(playfield, profile, actuator)
+    if getattr(args, "render", None) is None:
+        raise CommandError(
+            "perception tracker on the simulator needs pixels: add --render WxH (and the "
+            "--background that `rig background --camera sim --render WxH` fitted)"
+        )
+    if args.background is None:
+        raise CommandError(
+            "the tracker needs --background (fit it with `rig background --camera sim "
+            "--render WxH --out bg.npz`)"
+        )
+    from pipeline.camera.mapping import MappingError, PlayfieldMapping
+    from rig.perception import sim_tracker_path
+
+    spec = sim_camera(args, profile, args.background)
+    try:
+        # --mapping: the fiducials' mapping (`rig map`), as a real camera has; else the
+        # synthetic camera's exact one
+        mapping = PlayfieldMapping.load(args.mapping) if args.mapping else None
+        renderer, tracker = sim_tracker_path(spec, profile, mapping)
+    except (ValueError, FileNotFoundError, MappingError) as e:
+        raise CommandError(f"tracker: {e}") from e
+    return SimRig(playfield, profile, actuator, renderer, tracker)
+
+
+def check_position(playfield, position: float, what: str = "--position") -> float:
+    """A distance of the ball's centre along the left bat (m, from its pivot) at which the
+    ball can still touch the bat: up to its rounded tip plus the ball's radius."""
+    bat = playfield.flippers["left"]
+    reach = bat.length + bat.tip_radius + playfield.ball.radius
+    if not (math.isfinite(position) and 0.0 <= position <= reach):
+        raise CommandError(
+            f"{what} {position:g} m is off the bat: the left flipper of {playfield.name} "
+            f"reaches {reach:g} m from its pivot (allowed: 0 to {reach:g})"
+        )
+    return position
+
+
+def make_controller(args, playfield, profile, bundle=None):
+    """The controller ``--controller`` names: the sweep controller flipping at
+    ``--position``, or the MPC of ``bundle`` (its profile's solver and timing)."""
     if args.controller == "sweep":
-        from pipeline.shots.scenario import SweepController
+        from pipeline.control.sweep import SweepController
 
         position = args.position
         if position is None:
             position = 0.5 * playfield.flippers["left"].length
-        return SweepController(playfield, position)
-    if args.predictor is None:
-        raise CommandError(
-            "--controller mpc needs --predictor PATH (a trained trajectory predictor, as the "
-            "train stage writes it); or use --controller sweep"
+        check_position(playfield, position)
+        return SweepController(
+            playfield, position, hold_s=profile.hold_s, lead_frames=profile.lead_frames
         )
-    from pipeline.control.mpc import MPCController
-    from pipeline.models.base import load_predictor
+    from rig.session import mpc_for
 
     try:
-        predictor = load_predictor(args.predictor)
-        return MPCController(predictor, args.target, playfield, mode=args.mode)
-    except (OSError, ValueError, KeyError) as e:
-        raise CommandError(f"--predictor {args.predictor} / --target {args.target}: {e}") from e
+        return mpc_for(bundle.predictor, args.target, playfield, profile, args.mode,
+                       enforce_deadline=args.camera != "sim")  # fmt: skip
+    except (ValueError, KeyError) as e:
+        raise CommandError(f"--target {args.target}: {e}") from e
+
+
+def target_of(args, playfield) -> str:
+    """``--target``, checked against the playfield's targets."""
+    if args.target not in playfield.targets:
+        raise CommandError(
+            f"--target {args.target}: playfield {playfield.name} has {sorted(playfield.targets)}"
+        )
+    return args.target
+
+
+def starts_of(args, default) -> list[str]:
+    """``--starts`` (comma-separated) or ``default``, each one of the scenario's starts."""
+    from pipeline.shots.schema import STARTS
+
+    starts = args.starts.split(",") if getattr(args, "starts", None) else list(default)
+    unknown = [s for s in starts if s not in STARTS]
+    if unknown or not starts or len(set(starts)) != len(starts):
+        raise CommandError(
+            f"--starts {args.starts}: distinct names from {','.join(STARTS)}, comma-separated"
+        )
+    return starts
 
 
 def make_recorder(args, info: dict, lockstep: bool = False):

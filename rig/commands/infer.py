@@ -1,55 +1,80 @@
-"""``rig infer``: the thesis' inference mode, a dry run of a controller on a recording or a
-live stream. It opens no actuator and hands the loop none: nothing can be pressed."""
+"""``rig infer``: the thesis' inference mode, a dry run of a controller bundle on a recording
+or a live stream, with the bundle's loop profile. It opens no actuator and hands the loop
+none: nothing can be pressed."""
 
 from __future__ import annotations
 
-from rig.commands.common import make_controller, make_recorder, open_source
+from rig.commands.common import (
+    load_controller,
+    make_controller,
+    make_recorder,
+    open_source,
+    starts_of,
+    target_of,
+)
 from rig.recorder import shutdown_guard
 
 
 def run(args) -> int:
     """Decide on every frame, print the decisions, optionally record them."""
-    from pipeline.playfield import load_playfield
     from rig.commands.stream import dry_loop
 
-    playfield = load_playfield(args.playfield)
-    controller = make_controller(args, playfield)
+    bundle, playfield = load_controller(args)
+    target_of(args, playfield)
+    profile = bundle.profile
+    controller = make_controller(args, playfield, profile, bundle)
     if args.camera == "sim":
-        return _live_sim(args, playfield, controller)
-    source, _ = open_source(args, None)  # a file or a live camera; no actuator is opened
+        return _live_sim(args, playfield, profile, controller)
+    if args.camera.startswith("file:") and args.mapping is None:
+        from pathlib import Path
+
+        from rig.session import MAPPING_NAME
+
+        beside = Path(args.camera[5:]) / MAPPING_NAME
+        if beside.is_file():
+            args.mapping = str(beside)  # a rendered simulator recording carries its mapping
+    source, _ = open_source(args, None, profile)  # a file or a live camera; no actuator
     # A dry run keeps no real time (thesis 4.3): its recorder may wait instead of drop.
     recorder = make_recorder(args, {"command": "infer", "camera": args.camera}, lockstep=True)
     with shutdown_guard(None, recorder):
         try:
-            loop, reason, _ = dry_loop(args, source, controller, playfield, recorder, args.frames)
+            loop, reason, segments = dry_loop(
+                args, source, controller, profile, playfield, recorder, args.frames
+            )
         finally:
             source.camera.close()
-    fires = [r for r in loop.records if r.fire]
+    fires = [(r, s) for r, s in zip(loop.records, segments, strict=True) if r.fire]
     print(
         f"rig infer: {loop.frames} frames ({reason}), {sum(r.found for r in loop.records)} with "
         f"the ball, {len(fires)} fire decisions, nothing actuated"
     )
-    for r in fires:
+    for r, shot in fires:
         why = f" [{r.stale}]" if r.stale else ""
         print(
-            f"  frame {r.counter}: fire {r.output} at edge {r.fire_frame} + "
+            f"  shot {shot} frame {r.counter}: fire {r.output} at edge {r.fire_frame} + "
             f"{r.delay_s * 1e3:.3f} ms, hold {r.hold_s:.2f} s ({r.reason}){why}"
         )
     return 0
 
 
-def _live_sim(args, playfield, controller) -> int:
+def _live_sim(args, playfield, profile, controller) -> int:
     """Rolling shots on the simulator with the loop in dry run: the simulated actuator only
     runs the game's clock; the loop sends it nothing, so the ball rolls off the bat."""
     from pipeline.shots.schema import STARTS
-    from rig.commands.shots import run_sim_shots
+    from rig.commands.common import sim_rig
+    from rig.session import shot_seed
 
-    starts = args.starts.split(",") if args.starts else list(STARTS)
-    results, _ = run_sim_shots(args, playfield, lambda i: controller, starts, dry_run=True)
-    flips = sum(r.fired for r in results)
-    decided = sum(r.decided for r in results)
+    rig = sim_rig(args, profile, playfield, "sim")
+    starts = starts_of(args, STARTS)
+    decided = flips = 0
+    for i in range(args.shots):
+        start = starts[i % len(starts)]
+        seed = shot_seed(args.seed or 0, "infer", args.target, start, i // len(starts))
+        shot = rig.shot(start, controller, seed, dry_run=True)
+        decided += sum(r.fire for r in shot.records)
+        flips += shot.fire is not None
     print(
-        f"rig infer: {len(results)} simulated shots in dry run, {decided} fire decisions, "
+        f"rig infer: {args.shots} simulated shots in dry run, {decided} fire decisions, "
         f"{flips} flips, nothing actuated"
     )
     if flips:

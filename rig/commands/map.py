@@ -8,7 +8,7 @@ playfield plane. The result is the ``--mapping`` file that ``collect``, ``contro
 
 from __future__ import annotations
 
-from rig.commands.common import CommandError, open_source
+from rig.commands.common import CommandError, loop_profile, make_renderer, open_source
 
 
 def run(args) -> int:
@@ -17,11 +17,12 @@ def run(args) -> int:
     from pipeline.camera.mapping import PlayfieldMapping
     from pipeline.camera.model import CameraModel, CameraModelError
 
-    source, _ = open_source(args, None)
+    profile = loop_profile(args)
+    source, _ = open_source(args, None, profile, renderer=make_renderer(args, profile))
     try:
         if source.renderer is not None:
             model = source.renderer.model  # the synthetic camera knows its own lens
-            frame = source.renderer.empty_frames(1, seed=args.seed)[0]
+            frame = source.renderer.empty_frames(1)[0]
         else:
             if args.camera_model is None:
                 raise CommandError("--camera-model camera.yaml is needed (from `rig calibrate`)")
@@ -40,19 +41,23 @@ def run(args) -> int:
             f"{model.image_width}x{model.image_height}: calibrate at the capture resolution"
         )
     try:
-        mapping: PlayfieldMapping = find_mapping(frame.image, model, source_playfield(args))
+        mapping: PlayfieldMapping = find_mapping(frame.image, model, source_playfield(profile))
     except FiducialError as e:
         raise CommandError(str(e)) from e
     mapping.save(args.out)
-    pf = source_playfield(args)
+    pf = source_playfield(profile)
     mid = ((pf.flippers["left"].pivot[0] + pf.flippers["right"].pivot[0]) / 2, 0.0)
     scale = mapping.scale_m_per_px(mid) / 0.0254
     print(f"rig map: {scale:.4f} in/px between the flippers -> {args.out}")
     return 0
 
 
-def source_playfield(args):
-    """The playfield of ``--playfield`` (its fiducial layout is what the frame must show)."""
+def source_playfield(profile):
+    """The loop profile's playfield (``--playfield``; its fiducial layout is what the frame
+    must show)."""
     from pipeline.playfield import load_playfield
 
-    return load_playfield(args.playfield)
+    try:
+        return load_playfield(profile.playfield)
+    except (FileNotFoundError, ValueError) as e:
+        raise CommandError(f"--playfield {profile.playfield}: {e}") from None

@@ -1,5 +1,6 @@
-"""``rig replay``: a recording (or any file camera source) through the tracker and the Kalman
-filter, written as a tracks table (rig.schemas.TRACKS, Parquet)."""
+"""``rig replay``: a recording (or any file camera source) through the perception and the
+Kalman filter of the loop profile (``--params``), written as a tracks table
+(rig.schemas.TRACKS, Parquet)."""
 
 from __future__ import annotations
 
@@ -8,9 +9,9 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from pipeline.io import atomic_write
-from rig.commands.common import open_source
-from rig.commands.shots import MAPPING_NAME
+from rig.commands.common import loop_profile, open_source
 from rig.commands.stream import dry_loop, track_table
+from rig.session import MAPPING_NAME
 
 
 def run(args) -> int:
@@ -19,9 +20,16 @@ def run(args) -> int:
     beside = Path(args.recording) / MAPPING_NAME
     if args.mapping is None and beside.is_file():
         args.mapping = str(beside)  # a rendered simulator recording carries its mapping
-    source, _ = open_source(args, None)
+    from pipeline.playfield import load_playfield
+
+    if args.perception is None:
+        args.perception = "tracker"  # what a replay is for: the tracker on recorded pixels
+    profile = loop_profile(args)
+    source, _ = open_source(args, None, profile)
     try:
-        loop, _, shots = dry_loop(args, source, None, max_frames=args.frames)
+        loop, _, shots = dry_loop(
+            args, source, None, profile, load_playfield(profile.playfield), max_frames=args.frames
+        )
     finally:
         source.camera.close()
     table = track_table(loop.records, shots)

@@ -1,157 +1,118 @@
-"""Shots through the rig loop: what ``rig collect`` (sample collection mode) and ``rig
-control`` (real-time control mode) share.
+"""Shot sessions from the command line: what ``rig collect`` (sample collection mode) and
+``rig control`` (real-time control mode) share.
 
-On the simulator (``--camera sim --actuator sim``) each shot is one rolling shot of the
-thesis' scenario run by :func:`rig.loop.run_sim_shot`, the loop the collect stage uses too.
-On hardware the loop runs under :class:`rig.loop.ThreadedRunner` on the live camera until
-``--shots`` flips have fired (balls are fed by the machine or a person) or Ctrl-C; every
-exit releases all outputs first, then flushes the recording.
+Both run the rig's sessions (:mod:`rig.session`): on the simulator (``--camera sim``) each
+shot is :func:`rig.session.collect_shot` / :func:`rig.session.control_shot` on a
+:class:`rig.session.SimRig`, the very code the collect and evaluate stages run, so the same
+seed gives the same shot. On hardware the loop runs under :class:`rig.loop.ThreadedRunner` on
+the live camera until every planned shot has fired (balls are fed by the machine or a
+person) or Ctrl-C; every exit releases all outputs first, then flushes the recording.
+
+With ``--record DIR`` the session is recorded into DIR: the recorder's MCAP and, rewritten
+after every shot, the session's own tables and ``session.json``
+(:mod:`pipeline.shots.sessions`), which the collect and evaluate stages read.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
-from dataclasses import dataclass
 
-from rig.commands.common import (
-    CommandError,
-    make_perception,
-    make_recorder,
-    make_renderer,
-    make_tracker,
-    open_source,
-)
+from pipeline.shots.sessions import CONTROL_SHOTS, CONTROL_TRACKS, session_info
+from rig.commands.common import CommandError, make_recorder
 from rig.commands.stream import Prepended
 from rig.recorder import RecordingTap, shutdown_guard
+from rig.session import MAPPING_NAME, DetectionWatch, SessionTables
 
-MAPPING_NAME = "mapping.yaml"  # beside a rendered recording: its camera's exact mapping
-
-
-@dataclass
-class ShotResult:
-    """One shot as the commands report it."""
-
-    index: int
-    start: str
-    fired: bool
-    flip_time: float  # s on the camera clock (NaN: never fired)
-    delay_s: float  # after the sync edge (NaN: never fired)
-    end: str
-    frames: int
-    decided: int = 0  # frames on which the controller decided to fire
-    error_m: float | None = None  # e_d of the launch line to the target (control only)
-    hit: bool | None = None
+INCH = 0.0254
 
 
-def launch_error(shot, playfield, target: str) -> float | None:
-    """e_d (eq 5.9, m) of ``shot``'s measured launch line to ``target``; None when the shot
-    has no usable launch (never fired, too few launch frames). Judged as the evaluate
-    stage judges (:func:`pipeline.control.evaluation.launch_error`, the label stage's
-    segmentation and Deming fit)."""
-    from pipeline.control.evaluation import launch_error as judge
-    from pipeline.control.mpc import target_point
-    from pipeline.shots.labels import LabelParams
-
-    if shot.fire is None:
-        return None
-    lp = LabelParams()
-    error, flag = judge(
-        shot.records, shot.fire.t_s, target_point(target, playfield), playfield, lp.launch(),
-        lp.delta,
-    )  # fmt: skip
-    return None if flag else error
+def _warn(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
 
 
-def run_sim_shots(
-    args,
-    playfield,
-    controller_for: Callable[[int], object],
-    starts: list[str],
-    target: str | None = None,
-    dry_run: bool = False,
-) -> tuple[list[ShotResult], dict | None]:
-    """``args.shots`` rolling shots on the simulator, shot i from ``starts[i % n]`` with
-    ``controller_for(i)``; recorded into ``--record`` when given. ``dry_run``: the
-    controller decides but the loop sends nothing (the flipper never moves)."""
-    from rig.loop import run_sim_shot, shot_seeds
-    from rig.perception import TrackerPerception, TruthNoisePerception
-
-    actuator = getattr(args, "actuator", "sim")
-    if actuator not in ("sim", "simavr"):
-        raise CommandError(
-            f"--camera sim presses a simulated table: use --actuator sim or simavr (the "
-            f"firmware in the loop), not {actuator}"
-        )
-    rate = args.fps or 118.0
-    renderer = make_renderer(args, playfield, rate)
-    kind = getattr(args, "perception", "auto")
-    tracker = None
-    if kind == "tracker" or (kind == "auto" and renderer is not None):
-        if renderer is None:
-            raise CommandError(
-                "--perception tracker on the simulator needs pixels: add --render WxH"
-            )
-        shape = (renderer.model.image_height, renderer.model.image_width)
-        tracker = TrackerPerception(make_tracker(args, shape, playfield, renderer))
+def open_session(args, mode: str, profile, pf, camera: dict, lockstep: bool, **extra):
+    """(recorder, tap, tables) of ``--record`` (all None without it)."""
+    info = session_info(mode, profile, pf, camera, command=args.command, **extra)
     recorder = make_recorder(
         args,
-        {"command": args.command, "camera": "sim", "actuator": actuator, "rate_hz": rate},
-        lockstep=True,
-    )
-    tap = None if recorder is None else RecordingTap(recorder)
-    if recorder is not None and renderer is not None:
+        {"command": args.command, "mode": mode, "camera": camera.get("kind", ""),
+         "rate_hz": profile.camera_hz},
+        lockstep=lockstep,
+    )  # fmt: skip
+    if recorder is None:
+        return None, None, None
+    from pipeline.shots.schema import SHOTS, TRACKS
+
+    schemas = (SHOTS, TRACKS) if mode == "collect" else (CONTROL_SHOTS, CONTROL_TRACKS)
+    return recorder, RecordingTap(recorder), SessionTables(recorder.path, info, *schemas)
+
+
+def control_track(shot: int, records) -> dict:
+    """CONTROL_TRACKS columns of one aimed shot's frame records."""
+    return {
+        "shot": [shot] * len(records),
+        "t": [r.t for r in records],
+        "found": [bool(r.found) for r in records],
+        "x": [r.x for r in records],
+        "y": [r.y for r in records],
+    }
+
+
+def run_sim_session(args, rig, mode: str, tasks, shoot: Callable, line: Callable) -> dict:
+    """Every task of ``tasks`` through ``shoot(task, wrap, sink) -> result`` on the
+    simulator ``rig``, recorded into ``--record``; prints ``line(task, result)`` per shot
+    and warns when the tracker misses the ball. Returns the session's facts."""
+    camera = {"kind": "sim", "render": list(args.render) if args.render else None,
+              "actuator": rig.actuator}  # fmt: skip
+    recorder, tap, tables = open_session(args, mode, rig.profile, rig.pf, camera, lockstep=True)
+    if recorder is not None and rig.renderer is not None:
         # The rendering camera's exact mapping, for `rig replay` of this recording.
         from pipeline.camera.mapping import PlayfieldMapping
 
-        PlayfieldMapping.from_pose(renderer.model).save(recorder.path / MAPPING_NAME)
+        PlayfieldMapping.from_pose(rig.renderer.model).save(recorder.path / MAPPING_NAME)
+    watch = DetectionWatch(rig.profile.perception.min_detection, _warn)
     results = []
-    summary = None
     with shutdown_guard(None, recorder) as interrupt:
-        for i in range(args.shots):
+        for i, task in enumerate(tasks):
             interrupt.check()
-            seed = args.seed + i
-            if tracker is not None:
-                perception = tracker  # reset by the loop at each shot
-                renderer.reseed(seed)
-            else:
-                perception = TruthNoisePerception(seed=shot_seeds(seed)[1])
             if tap is not None:
                 tap.shot = i
-                perception = tap.perception(perception)
-            shot = run_sim_shot(
-                playfield,
-                starts[i % len(starts)],
-                controller_for(i),
-                seed,
-                perception=perception,
-                camera_hz=rate,
-                renderer=renderer,
-                sink=tap,
-                dry_run=dry_run,
-                actuator=actuator,
-            )
-            fire = shot.fire
-            res = ShotResult(
-                i,
-                shot.start,
-                fire is not None,
-                fire.t_s if fire is not None else math.nan,
-                fire.delay_s if fire is not None else math.nan,
-                shot.end,
-                len(shot.records),
-                decided=sum(r.fire for r in shot.records),
-            )
-            if target is not None:
-                res.error_m = launch_error(shot, playfield, target)
-                if res.error_m is not None:
-                    half = playfield.targets[target].width / 2
-                    res.hit = abs(res.error_m) <= half
-            results.append(res)
-            print(_shot_line(res), flush=True)
+            out = shoot(task, None if tap is None else tap.perception, tap)
+            results.append(out)
+            if rig.tracker is not None:
+                watch.add(out["visible"], out["found"])
+            if tables is not None:
+                tables.add(*_session_rows(mode, i, task, out))
+            print(line(task, out), flush=True)
+    facts = {"shots": len(results)}
+    if rig.tracker is not None and watch.visible:
+        facts["detection"] = watch.share
+        print(
+            f"tracker: ball found in {100 * watch.share:.1f}% of {watch.visible} frames with "
+            "a ball in view", flush=True,
+        )  # fmt: skip
+        if watch.low:
+            _warn(watch.message("in this session"))
     if recorder is not None:
-        summary = recorder.close()
-    return results, summary
+        facts["recording"] = recorder.close()
+        tables.close(facts)
+        print(f"recorded {len(results)} shots into {args.record}")
+    return {"results": results, **facts}
+
+
+def _session_rows(mode: str, i: int, task, out) -> tuple[dict, dict]:
+    if mode == "collect":
+        return out["row"], out["tracks"]
+    r = out["row"]
+    row = {
+        "shot": i, "start": r["start"], "target": r["target"], "model": r["model"],
+        "controller": r["controller"], "seed": r["seed"], "fired": r["fired"],
+        "flip_time": r["flip_time"], "delay_s": r["delay_s"],
+        "decision_latency_us": r["decision_latency_us"],
+    }  # fmt: skip
+    return row, control_track(i, out["records"])
 
 
 class Continuous:
@@ -184,52 +145,89 @@ class Continuous:
         self.camera.close()
 
 
-def run_hardware_shots(args, playfield, controller) -> dict:
-    """The real-time loop on a live camera and actuator until ``args.shots`` flips fired."""
+def run_live_session(args, mode: str, profile, pf, shots: list, controller_for: Callable,
+                     row_for: Callable) -> dict:  # fmt: skip
+    """The real-time loop on a live camera and actuator until each of ``shots`` (planned
+    shots: CollectTasks or (start, target) pairs) has fired: shot i is flipped by
+    ``controller_for(i)``; ``row_for(i, shot, records, fire_t, delay)`` gives its session
+    rows. Recorded into ``--record``."""
+    from rig.commands.common import make_perception, open_source
     from rig.loop import RigLoop, ThreadedRunner
 
-    source, actuator = open_source(args, args.actuator, pace=True)
-    recorder = make_recorder(
-        args,
-        {"command": args.command, "camera": args.camera, "actuator": args.actuator},
-    )
+    source, actuator = open_source(args, args.actuator, profile, pace=True)
+    camera = {"kind": args.camera, "actuator": args.actuator, "rate_hz": profile.camera_hz}
+    recorder, tap, tables = open_session(args, mode, profile, pf, camera, lockstep=False)
     with shutdown_guard(actuator, recorder) as interrupt:
         first = source.camera.grab()
         if first is None:
             raise CommandError(f"camera {args.camera} delivered no frame")
-        perception = make_perception(args, first, playfield, source.renderer)
-        camera = Continuous(Prepended(source.camera, first))
-        tap = None
-        if recorder is not None:
-            tap = RecordingTap(recorder)
-            camera = tap.camera(camera)
+        camera["size"] = [int(first.image.shape[1]), int(first.image.shape[0])]
+        if tables is not None:
+            tables.info["camera"] = camera
+        perception = make_perception(args, first, profile, pf, source.renderer)
+        cam = Continuous(Prepended(source.camera, first))
+        if tap is not None:
+            cam = tap.camera(cam)
         commanded = actuator if tap is None else tap.actuator(actuator)
-        loop = RigLoop(perception, controller, commanded, source.period_s, sink=tap)
-        shots = args.shots
+        state = {"i": 0, "since": 0}
+        loop = RigLoop(perception, controller_for(0), commanded, profile, sink=tap)
+        if tap is not None:
+            tap.shot = 0
+        print(f"shot 0: feed a ball from {_start_of(shots[0])}", flush=True)
 
         def stop(rec) -> str | None:
             interrupt.check()
-            if rec.fired and controller is not None:
-                controller.reset()  # one flip per ball; the next ball is a new shot
-                if tap is not None:
-                    tap.shot += 1
-            return "shots" if loop.fired >= shots else None
+            if not rec.fired:
+                return None
+            i = state["i"]
+            fire_t = rec.fire_time_ns(loop.period_ns, loop.lead_frames) * 1e-9
+            # The shot's frames: from the last shot's flip to the end of this one's launch.
+            records = loop.records[state["since"] :]
+            if tables is not None:
+                tables.add(*row_for(i, shots[i], records, fire_t, rec.delay_s))
+            print(f"  shot {i:3d} {_start_of(shots[i]):<12} flip at {fire_t:.4f} s", flush=True)
+            state["i"], state["since"] = i + 1, len(loop.records)
+            if state["i"] >= len(shots):
+                return "shots"
+            loop.controller = controller_for(state["i"])  # one flip per ball
+            loop.controller.reset()
+            if tap is not None:
+                tap.shot = state["i"]
+            print(f"shot {state['i']}: feed a ball from {_start_of(shots[state['i']])}", flush=True)
+            return None
 
-        if tap is not None:
-            tap.shot = 0
-        out = ThreadedRunner(loop, camera).run(stop=stop, duration_s=args.seconds)
+        out = ThreadedRunner(loop, cam).run(stop=stop, duration_s=args.seconds)
     print(
         f"rig {args.command}: {out['frames']} frames, {out['fired']} fired, "
         f"{out['dropped_frames']} dropped, stale {out['stale']} ({out['reason']})"
     )
+    facts = {"shots": state["i"], "frames": out["frames"], "fired": out["fired"]}
+    if recorder is not None:
+        facts["recording"] = recorder.close()
+        tables.close(facts)
     return out
 
 
-def _shot_line(r: ShotResult) -> str:
-    head = f"  shot {r.index:3d} {r.start:<12}"
-    if not r.fired:
-        return f"{head} no flip ({r.end}, {r.frames} frames, {r.decided} fire decisions)"
-    line = f"{head} flip at {r.flip_time:.4f} s (+{r.delay_s * 1e3:.3f} ms), {r.end}"
-    if r.error_m is not None:
-        line += f", e_d {r.error_m / 0.0254:+.2f} in, {'hit' if r.hit else 'miss'}"
+def _start_of(shot) -> str:
+    return getattr(shot, "start", None) or (shot[0] if isinstance(shot, tuple) else str(shot))
+
+
+def shot_line(
+    index: int,
+    start: str,
+    fired: bool,
+    flip_t: float,
+    delay_s: float,
+    end: str,
+    frames: int,
+    error_in: float | None = None,
+    hit: bool | None = None,
+) -> str:
+    """One shot as the commands print it."""
+    head = f"  shot {index:3d} {start:<12}"
+    if not fired:
+        return f"{head} no flip ({end}, {frames} frames)"
+    line = f"{head} flip at {flip_t:.4f} s (+{delay_s * 1e3:.3f} ms), {end}"
+    if error_in is not None and math.isfinite(error_in):
+        line += f", e_d {error_in:+.2f} in, {'hit' if hit else 'miss'}"
     return line

@@ -32,17 +32,18 @@ class Prepended:
         self.camera.close()
 
 
-def dry_loop(args, source, controller, playfield=None, recorder=None, max_frames=None):
+def dry_loop(args, source, controller, profile, playfield, recorder=None, max_frames=None):
     """Run every frame of ``source`` through perception, Kalman and ``controller`` with no
-    actuator at all (the loop's dry run); returns (loop, why it stopped, the stream index of
-    each record: a recording of several simulated shots restarts its counter per shot)."""
+    actuator at all (the loop's dry run) under ``profile``; returns (loop, why it stopped,
+    the stream index of each record: a recording of several simulated shots restarts its
+    counter per shot)."""
     from rig.loop import RigLoop
     from rig.recorder import RecordingTap
 
     first = source.camera.grab()
     if first is None:
         raise CommandError(f"camera {args.camera} delivered no frame")
-    perception = make_perception(args, first, playfield, source.renderer)
+    perception = make_perception(args, first, profile, playfield, source.renderer)
     camera = Prepended(source.camera, first)
     tap = None
     if recorder is not None:
@@ -52,7 +53,7 @@ def dry_loop(args, source, controller, playfield=None, recorder=None, max_frames
         perception,
         controller,
         None,  # never an actuator: a dry run cannot press a button by mistake
-        source.period_s,
+        profile,
         dry_run=True,
         enforce_deadline=False,  # a dry run does not keep real time (thesis 4.3)
         sink=tap,

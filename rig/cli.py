@@ -230,6 +230,12 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_perception(replay)
     replay.add_argument("--frames", type=common.positive_int, default=None, help="stop after N")
     replay.add_argument("--out", required=True, help="tracks table to write (.parquet)")
+    replay.add_argument(
+        "--accept-partial",
+        action="store_true",
+        help="replay a damaged, cut or unclosed recording as far as it can be read (without "
+        "it such a recording is refused, saying what was lost)",
+    )
     replay.set_defaults(handler=_command("replay"))
 
     status = commands.add_parser(

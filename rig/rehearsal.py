@@ -36,6 +36,8 @@ from pathlib import Path
 
 import yaml
 
+from pipeline.provenance import git_commit
+
 ROOT = Path(__file__).resolve().parents[1]
 TARGETS = ("A", "B", "C", "D")
 STARTS = ("ramp_middle", "cradled")
@@ -174,7 +176,7 @@ def rehearse(args) -> dict:
         "detection": detection,
         "lowest_detection": min(v for v in detection.values() if v is not None),
         "wall_s": {**run.times, "total": wall},
-        "commit": _commit(),
+        "commit": git_commit(ROOT),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
         "date": time.strftime("%Y-%m-%d"),
     }
@@ -187,16 +189,6 @@ def _cell(rows) -> dict:
         "hit_rate": float(rows.hit.mean()) if len(rows) else 0.0,
         "mean_abs_error_in": float(rows.error_in.abs().mean()) if len(rows) else None,
     }
-
-
-def _commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
-            capture_output=True, text=True, check=True,
-        ).stdout.strip()  # fmt: skip
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def main(argv=None) -> int:

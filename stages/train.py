@@ -15,9 +15,7 @@ training-set size; the evaluation calls it for hit rate versus training-set size
 
 from __future__ import annotations
 
-import hashlib
 import json
-import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,6 +29,7 @@ from pipeline.models.training import per_start, scores, subsample, train_all
 from pipeline.params import load_section
 from pipeline.playfield import load_playfield
 from pipeline.profile import LoopProfile
+from pipeline.provenance import file_digest, git_commit
 from pipeline.shots.labels import labelled
 from stages._cli import stage_main
 from stages.label import labels_profile
@@ -56,22 +55,6 @@ class TrainParams(BaseModel):
 def bundle_path(root: Path, name: str) -> Path:
     """Where the train stage writes the bundle of predictor ``name``."""
     return root / MODELS / f"{name}{BUNDLE_SUFFIX}"
-
-
-def git_commit(root: Path) -> str:
-    """The checkout's commit (with ``-dirty`` for uncommitted changes), or "unknown"."""
-    try:
-        head = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
-            capture_output=True, text=True, check=True,
-        ).stdout.strip()  # fmt: skip
-        dirty = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True, text=True, check=True,
-        ).stdout.strip()  # fmt: skip
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return head + ("-dirty" if dirty else "")
 
 
 def make_bundle(name: str, model, profile: LoopProfile, provenance: dict) -> ControllerBundle:
@@ -101,13 +84,8 @@ def run(p: TrainParams, root: Path, params_path: Path = Path("params.yaml")) -> 
         "validation_shots": int(len(val)),
         "profile_digest": profile.digest(),
     }
-    params_digest = (
-        hashlib.sha256(Path(params_path).read_bytes()).hexdigest()[:16]
-        if Path(params_path).is_file()
-        else None
-    )
     provenance = {
-        "params_sha256": params_digest,
+        "params_sha256": file_digest(params_path),
         "git_commit": git_commit(root),
         "train_shots": int(len(train)),
         "train_shots_per_start": per_start(train),

@@ -5,11 +5,14 @@ flippers, under the same rig loop as the simulated actuator.
 (a) fire instants in the game against the commanded sync edge + delay, within one Timer1
     tick plus the documented coupling quantum, and the same instants as the simulated
     actuator's; close releases and shuts the emulator down; the factory's specs;
-(b) the MPC, with a predictor fitted on a small collected and labelled dataset, aims at
-    target A through the emulated firmware: same decisions and fire instants as through the
-    simulated actuator (delay-0 decisions included: both fire those at the firmware's
-    minimum delay), same aim errors, hits reported;
-(c) ``rig control --camera sim --actuator simavr --target A`` runs and prints the hits.
+(b) the MPC, with a controller bundle trained on a small dataset collected by the rig's
+    collection session and labelled by the label stage's code under the project's loop
+    profile, aims at target A through the emulated firmware: same decisions and fire
+    instants as through the simulated actuator (delay-0 decisions included: both fire those
+    at the firmware's minimum delay), same aim errors, and it hits;
+(c) ``rig control --camera sim --actuator simavr --target A`` with that bundle hits target A
+    (a loop that is not the bundle's, e.g. another camera rate or Kalman filter, misses it
+    every time: issue 19).
 """
 
 from __future__ import annotations
@@ -30,8 +33,8 @@ from rig.actuators.factory import make_actuator
 from rig.actuators.sim import TICK_S, SimActuator
 from rig.actuators.simavr import CPU_HZ
 from rig.cameras.sim import SimCamera
-from rig.loop import run_sim_shot
 from rig.protocol import MIN_DELAY_S
+from rig.session import SimRig
 
 PF = load_playfield("default")
 START = "ramp_middle"
@@ -125,65 +128,57 @@ def test_factory_specs():
 
 
 # --- (b) the closed loop with the MPC ----------------------------------------------------------
-def _label(shot) -> dict | None:
-    from pipeline.shots.labels import LabelParams, label_shot
-
-    rec = shot.records
-    track = pd.DataFrame(
-        {
-            "t": [r.t for r in rec],
-            "x": [r.x if r.found else math.nan for r in rec],
-            "y": [r.y if r.found else math.nan for r in rec],
-            "phase": ["approach"] * len(rec),
-        }
-    )
-    row, _ = label_shot({"flip_time": shot.fire.t_s}, track, PF, LabelParams())
-    return row if row["flags"] == "" else None
-
-
 @pytest.fixture(scope="module")
-def predictor(tmp_path_factory):
-    """A polynomial TPE fitted on 40 sweep shots collected through the rig loop and labelled
-    by the label stage's code (the thesis' collection, 5.1.2, on tiny params)."""
+def trained(tmp_path_factory, profile):
+    """A polynomial TPE fitted on 40 sweep shots from START collected by the rig's collection
+    session and labelled by the label stage's code, under the project's loop profile (the
+    thesis' collection, 5.1.2, on tiny params), saved as a controller bundle with it."""
+    from pipeline.models.bundle import ControllerBundle, playfield_digest
     from pipeline.models.polynomial import PolynomialPredictor
-    from pipeline.shots.scenario import SweepController, sweep_positions
+    from pipeline.shots.labels import arrays, label_shots, labelled
+    from rig.session import CollectPlan, collect_shot, collect_tasks
 
-    rng = np.random.default_rng(0)
-    Z, Y = [], []
-    for i, pos in enumerate(sweep_positions(40, 0.0, 0.07, rng)):
-        shot = run_sim_shot(PF, START, SweepController(PF, float(pos)), 1000 + i)
-        row = _label(shot) if shot.fire is not None else None
-        if row is not None:
-            Z.append([row[c] for c in ("x_F", "y_F", "xdot_F", "ydot_F")])
-            Y.append([row["beta1"], row["beta0"]])
+    rig = SimRig(PF, profile)
+    tasks = collect_tasks(CollectPlan(0, (START,), 40, 0, (0.0, 0.07)))
+    outs = [collect_shot(rig, task) for task in tasks]
+    shots = pd.DataFrame([o["row"] for o in outs])
+    tracks = pd.concat([pd.DataFrame(o["tracks"]) for o in outs], ignore_index=True)
+    labels, _, _ = label_shots(shots, tracks, PF, profile)
+    Z, Y = arrays(labelled(labels))
     assert len(Z) >= 30
-    model = PolynomialPredictor(degree=2).fit(np.array(Z), np.array(Y))
-    path = tmp_path_factory.mktemp("tpe") / "tpe.pkl"
-    model.save(path)
+    model = PolynomialPredictor(degree=2).fit(Z, Y)
+    path = tmp_path_factory.mktemp("tpe") / "tpe.npz"
+    bundle = ControllerBundle(
+        "tpe", model, profile, "default", playfield_digest(PF), {"train_shots": len(Z)}
+    )
+    bundle.save(path)
     return model, path
 
 
-def _aim(model, actuator: str, seed: int):
-    from pipeline.control.mpc import MPCController
-    from rig.commands.shots import launch_error
+def _aim(model, profile, actuator: str, mode: str, seed: int):
+    from pipeline.control.evaluation import judge_shot
+    from rig.session import mpc_for
 
-    # No wall-clock deadline: the two runs must make the same decisions on a busy machine.
-    ctl = MPCController(model, "A", PF, enforce_deadline=False)
-    shot = run_sim_shot(PF, START, ctl, seed, actuator=actuator, jitter_s=0.0)
+    # No wall-clock deadline (mpc_for's default): the two runs must make the same
+    # decisions on a busy machine.
+    shot = SimRig(PF, profile, actuator).shot(START, mpc_for(model, "A", PF, profile, mode), seed)
     decision = next(((r.fire_frame, r.delay_s) for r in shot.records if r.fired), None)
-    return shot, decision, launch_error(shot, PF, "A")
+    fire = shot.fire
+    t, d = (fire.t_s, fire.delay_s) if fire is not None else (math.nan, math.nan)
+    return shot, decision, judge_shot(shot.records, t, d, PF, profile.judging, "A", shot.events)
 
 
 @pytest.mark.slow
-def test_mpc_aims_through_the_emulated_firmware_as_through_the_simulated_actuator(predictor):
-    model, _ = predictor
-    half = PF.targets["A"].width / 2
+def test_mpc_aims_through_the_emulated_firmware_as_through_the_simulated_actuator(trained, profile):
+    model, _ = trained
+    exact = profile.model_copy(update={"actuator_jitter_s": 0.0})
     compared = hits = zero = 0
-    # Seeds 1, 5 and 12 decide "fire at the next edge" (delay 0): both backends fire those
-    # at edge + the firmware's minimum delay.
-    for seed in (50, 52, 55, 1, 5, 12):
-        emu, d_emu, e_emu = _aim(model, "simavr", seed)
-        sim, d_sim, e_sim = _aim(model, "sim", seed)
+    # A-SAC fires at its sub-frame instant; SAC only at frame edges ("fire at the next edge",
+    # delay 0): both backends fire those at edge + the firmware's minimum delay.
+    cases = [("asac", s) for s in (50, 52, 55, 57)] + [("sac", s) for s in (1, 5)]
+    for mode, seed in cases:
+        emu, d_emu, r_emu = _aim(model, exact, "simavr", mode, seed)
+        sim, d_sim, r_sim = _aim(model, exact, "sim", mode, seed)
         assert d_emu == d_sim is not None  # the same decision on the same frames
         assert emu.summary["clock"]["slips"] == 0
         assert abs(emu.summary["clock"]["drift_ppm"]) < 1.0  # the emulator's crystal is exact
@@ -193,26 +188,31 @@ def test_mpc_aims_through_the_emulated_firmware_as_through_the_simulated_actuato
         want = f_emu.edge_s + max(f_emu.delay_s, MIN_DELAY_S)
         assert abs(f_emu.t_s - want) <= FIRE_TOLERANCE_S
         assert abs(f_emu.t_s - f_sim.t_s) <= FIRE_TOLERANCE_S
-        assert e_emu is not None and e_sim is not None
-        assert abs(e_emu - e_sim) < 0.002  # m: a sub-microsecond fire shift moves no shot
+        e_emu, e_sim = r_emu["error_in"], r_sim["error_in"]
+        assert math.isfinite(e_emu) and math.isfinite(e_sim)
+        assert abs(e_emu - e_sim) * 0.0254 < 0.002  # m: a sub-microsecond fire shift moves no shot
         compared += 1
-        hits += abs(e_emu) <= half
-    print(f"target A through the emulated firmware: {hits} hits of {compared}")
-    assert compared == 6 and zero >= 1
+        hits += mode == "asac" and r_emu["hit"]
+    assert compared == len(cases) and zero >= 2
+    # The bundle's own loop aims: every A-SAC shot through the firmware hits target A.
+    assert hits == 4, f"target A through the emulated firmware: {hits} A-SAC hits of 4"
 
 
 # --- (c) the command ---------------------------------------------------------------------------
 @pytest.mark.slow
-def test_rig_control_through_the_emulated_firmware(predictor, capsys):
+def test_rig_control_through_the_emulated_firmware_hits(trained, capsys):
     from rig.cli import main
 
-    _, path = predictor
+    _, path = trained
     argv = ["control", "--camera", "sim", "--actuator", "simavr", "--target", "A"]
-    argv += ["--shots", "3", "--starts", START, "--predictor", str(path), "--seed", "50"]
+    argv += ["--shots", "6", "--starts", START, "--predictor", str(path), "--seed", "50"]
     code = main(argv)
     out, err = capsys.readouterr()
     assert code == 0, err
-    m = re.search(r"rig control: target A, 3 shots, (\d+) fired, (\d+) hits", out)
+    m = re.search(r"rig control: target A, 6 shots, (\d+) fired, (\d+) hits", out)
     assert m, out
-    assert int(m.group(1)) == out.count(" flip at ") >= 1
+    assert int(m.group(1)) == out.count(" flip at ") == 6
     assert int(m.group(2)) == out.count(", hit")
+    # The command drives the bundle with the loop it was trained under: it hits (issue 19:
+    # the command's own rate and Kalman filter made 0 hits of 10 with a 100% model).
+    assert int(m.group(2)) >= 5, out

@@ -155,9 +155,16 @@ def test_bad_data_is_named(tmp_path):
         PolynomialPredictor().fit(Z, Y)
     with pytest.raises(FileNotFoundError, match="train stage"):
         load_predictor(tmp_path / "none.pkl")
+    # A pickle (what predictors used to be saved as) is refused, never unpickled.
     (tmp_path / "junk.pkl").write_bytes(b"\x80\x04K\x01.")
-    with pytest.raises(ValueError, match="format"):
+    with pytest.raises(ValueError, match="pickled predictor is refused"):
         load_predictor(tmp_path / "junk.pkl")
+    # One of our data files that holds no predictor names the format it is not.
+    from pipeline import datafile
+
+    datafile.save(tmp_path / "other.npz", {"format": "something/else"})
+    with pytest.raises(ValueError, match="format"):
+        load_predictor(tmp_path / "other.npz")
 
 
 def test_mlp_keeps_the_weights_of_its_best_validation_epoch():

@@ -46,7 +46,7 @@ def test_status_of_the_sim_actuator(capsys):
     assert main(["status", "--actuator", "sim", "--json"]) == 0
     status = json.loads(capsys.readouterr().out)
     assert status["backend"] == "sim" and status["tick_s"] == 0.5e-6
-    assert status["fired"] == 0 and status["max_hold_s"] > 0
+    assert status["fired"] == 0 and set(status["max_hold_s"]) == {"left", "right", "start"}
     assert main(["status"]) == 0
     assert "backend" in capsys.readouterr().out
 
@@ -58,11 +58,34 @@ def test_unknown_actuator_is_a_clear_error(capsys):
 
 
 @pytest.fixture(scope="module")
+def bundle(tmp_path_factory, profile) -> Path:
+    """A controller bundle under the project's loop profile whose predictor's launch line
+    crosses target A when the ball is mid-bat (fitted here on synthetic data: no trained
+    model is needed to test the wiring)."""
+    from pipeline.models.bundle import ControllerBundle, playfield_digest
+    from pipeline.models.polynomial import PolynomialPredictor, player_state
+    from pipeline.playfield import load_playfield
+
+    pf = load_playfield("default")
+    xt, _ = pf.targets["A"].center
+    rng = np.random.default_rng(0)
+    Z = np.column_stack([rng.uniform(0, 0.08, 200), rng.uniform(-0.05, 0.02, 200)])
+    Z = np.column_stack([Z, rng.uniform(-0.5, 0.5, (200, 2))])
+    s = player_state(Z, -31.0)[:, 0]
+    Y = np.column_stack([np.zeros(200), xt - 2.0 * (s - 0.035)])  # x = beta0: vertical lines
+    model = PolynomialPredictor(degree=1).fit(Z, Y)
+    path = tmp_path_factory.mktemp("bundle") / "tpe.npz"
+    ControllerBundle("tpe", model, profile, "default", playfield_digest(pf)).save(path)
+    return path
+
+
+@pytest.fixture(scope="module")
 def session(tmp_path_factory):
-    """Two collected shots, recorded (truth-only simulated frames)."""
+    """Two collected shots (one per split), recorded (truth-only simulated frames)."""
     folder = tmp_path_factory.mktemp("collect")
     rec = folder / "rec"
-    argv = ["collect", "--camera", "sim", "--actuator", "sim", "--shots", "2"]
+    argv = ["collect", "--camera", "sim", "--actuator", "sim", "--starts", "ramp_middle"]
+    argv += ["--train-shots", "1", "--validation-shots", "1"]
     proc = subprocess.run(
         [sys.executable, "-m", "rig.cli", *argv, "--record", str(rec), "--seed", "3"],
         capture_output=True,
@@ -73,9 +96,20 @@ def session(tmp_path_factory):
     return rec, proc.stdout
 
 
-def test_collect_records_shots_commands_and_tracks(session):
+def test_collect_records_shots_commands_and_tracks(session, profile):
+    from pipeline.shots.sessions import read_collect_sessions
+
     rec, out = session
     assert "rig collect: 2 shots, 2 flipped" in out
+    # The session's own tables, in the form the collect stage reads.
+    shots, session_tracks, _ = read_collect_sessions([rec], profile)
+    rows = shots.to_pylist()
+    assert [(r["shot_id"], r["split"], r["start"]) for r in rows] == [
+        (0, "train", "ramp_middle"),
+        (1, "validation", "ramp_middle"),
+    ]
+    assert all(np.isfinite(r["flip_time"]) for r in rows)
+    assert set(session_tracks.column("shot_id").to_pylist()) == {0, 1}
     recording = read_recording(rec)
     topics = Counter(m.topic for m in recording.messages())
     frames = topics["/ball"]
@@ -118,7 +152,7 @@ class RaisingActuator(Actuator):
         raise AssertionError("close")
 
 
-def test_infer_on_a_recording_never_actuates(session, tmp_path, monkeypatch, capsys):
+def test_infer_on_a_recording_never_actuates(session, bundle, tmp_path, monkeypatch, capsys):
     import rig.actuators.sim
     import rig.commands.common
 
@@ -128,7 +162,7 @@ def test_infer_on_a_recording_never_actuates(session, tmp_path, monkeypatch, cap
     rec, _ = session
     dry = tmp_path / "dry"
     argv = ["infer", "--camera", f"file:{rec}", "--controller", "sweep", "--record", str(dry)]
-    assert main(argv) == 0
+    assert main([*argv, "--predictor", str(bundle)]) == 0
     out = capsys.readouterr().out
     assert "nothing actuated" in out
     assert RaisingActuator.made == 0
@@ -156,19 +190,55 @@ def test_replay_writes_tracks(session, tmp_path, capsys):
     assert found["kx"].notna().all()  # and the Kalman state
 
 
-def test_control_reports_aim_errors(capsys):
-    argv = ["control", "--shots", "2", "--controller", "sweep", "--target", "A", "--seed", "5"]
-    assert main(argv) == 0
+def test_control_reports_aim_errors(bundle, capsys):
+    argv = ["control", "--shots", "2", "--target", "A", "--seed", "5"]
+    assert main([*argv, "--predictor", str(bundle)]) == 0
     out = capsys.readouterr().out
     assert "rig control: target A, 2 shots, 2 fired" in out
     assert out.count(", e_d ") == 2 and "over 2 scored" in out
+    # Control aims with the MPC; the sweep controller is collection's.
+    assert main([*argv, "--predictor", str(bundle), "--controller", "sweep"]) == 1
+    assert "--controller mpc" in capsys.readouterr().err
 
 
-def test_control_mpc_needs_a_predictor(capsys):
+def test_control_defaults_to_the_train_stages_bundle(bundle, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    monkeypatch.chdir(tmp_path)  # no datasets/models/mlp.npz here
     assert main(["control", "--shots", "1", "--target", "A"]) == 1
-    assert "--controller mpc needs --predictor" in capsys.readouterr().err
-    assert main(["control", "--shots", "1", "--target", "Z", "--controller", "sweep"]) == 1
+    err = capsys.readouterr().err
+    assert "--predictor datasets/models/mlp.npz: no such controller bundle" in err
+    assert "dvc repro train" in err
+    (tmp_path / "datasets" / "models").mkdir(parents=True)
+    shutil.copy(bundle, tmp_path / "datasets" / "models" / "mlp.npz")
+    assert main(["control", "--shots", "1", "--target", "A"]) == 0
+    assert "rig control: target A, 1 shots, 1 fired" in capsys.readouterr().out
+    assert main(["control", "--shots", "1", "--target", "Z"]) == 1
     assert "--target Z" in capsys.readouterr().err
+
+
+def test_control_refuses_what_contradicts_the_bundle(bundle, tmp_path, capsys):
+    from pipeline.models.polynomial import PolynomialPredictor
+
+    argv = ["control", "--shots", "1", "--target", "A"]
+    # A camera rate other than the one its shots were taken at.
+    assert main([*argv, "--predictor", str(bundle), "--fps", "118"]) == 1
+    err = capsys.readouterr().err
+    assert "--fps 118 contradicts the loop's camera rate 50 Hz" in err
+    # Another table than the one it was trained on.
+    assert main([*argv, "--predictor", str(bundle), "--playfield", "wide_body"]) == 1
+    assert "trained on playfield 'default'" in capsys.readouterr().err
+    # A bare predictor carries no loop profile: it is no controller bundle.
+    bare = tmp_path / "bare.npz"
+    Z = np.random.default_rng(1).normal(size=(20, 4))
+    PolynomialPredictor(degree=1).fit(Z, Z[:, :2]).save(bare)
+    assert main([*argv, "--predictor", str(bare)]) == 1
+    assert "not a controller bundle" in capsys.readouterr().err
+    # An old pickle is refused without being unpickled.
+    old = tmp_path / "old.pkl"
+    old.write_bytes(b"\x80\x04K\x01.")
+    assert main([*argv, "--predictor", str(old)]) == 1
+    assert f"--predictor {old}" in capsys.readouterr().err
 
 
 def test_background_from_a_file_camera(tmp_path, capsys):
@@ -184,9 +254,10 @@ def test_background_from_a_file_camera(tmp_path, capsys):
     out = tmp_path / "bg.npz"
     argv = ["background", "--camera", f"file:{frames}", "--frames", "10", "--out", str(out)]
     assert main(argv) == 0
-    assert "gmm model of 10 frames 32x24" in capsys.readouterr().out
+    # The loop profile compensates GI: the model is fitted on GI-normalised frames.
+    assert "gmm model of 10 GI-normalised frames 32x24" in capsys.readouterr().out
     model = load_background(out)
-    assert isinstance(model, GMMBackground)
+    assert isinstance(model, GMMBackground) and model.gi_normalised
     assert np.abs(model.mean - base).max() < 6
     assert main([*argv[:-2], "--frames", "50", "--out", str(tmp_path / "x.npz")]) == 1
     assert "ended after 12 of 50 frames" in capsys.readouterr().err
@@ -224,8 +295,9 @@ def _default_sigint():
 
 def test_ctrl_c_during_collect_flushes_the_recording(tmp_path):
     rec = tmp_path / "rec"
+    argv = ["collect", "--train-shots", "500", "--record", str(rec)]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rig.cli", "collect", "--shots", "500", "--record", str(rec)],
+        [sys.executable, "-m", "rig.cli", *argv],
         preexec_fn=_default_sigint,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -242,11 +314,16 @@ def test_ctrl_c_during_collect_flushes_the_recording(tmp_path):
     assert summary is not None and summary["frames"] > 0  # closed: flushed, not cut off
     assert len(list(recording.messages({"/ball"}))) == summary["frames"]
     assert not recording.truncated
+    # The session's own tables keep every finished shot; it says it was not closed.
+    from pipeline.shots.sessions import read_session_info
+
+    assert pq.read_table(rec / "shots.parquet").num_rows >= 1
+    assert read_session_info(rec)["complete"] is False
 
 
-def test_infer_live_on_the_simulator_decides_but_never_flips(capsys):
+def test_infer_live_on_the_simulator_decides_but_never_flips(bundle, capsys):
     argv = ["infer", "--camera", "sim", "--controller", "sweep", "--shots", "1", "--seed", "2"]
-    assert main(argv) == 0
+    assert main([*argv, "--predictor", str(bundle)]) == 0
     out = capsys.readouterr().out
     assert "1 fire decisions, 0 flips, nothing actuated" in out
 
@@ -258,7 +335,7 @@ def test_replay_through_the_tracker(tmp_path, capsys):
     from pipeline.camera.mapping import PlayfieldMapping
     from pipeline.camera.overhead import overhead_camera
     from pipeline.playfield import load_playfield
-    from pipeline.vision.background import GMMBackground
+    from pipeline.vision.background import BackgroundParams, fit_backgrounds
     from pipeline.vision.tracker import geometry_from_playfield
     from rig.recorder import Recorder, RecorderParams
 
@@ -278,7 +355,9 @@ def test_replay_through_the_tracker(tmp_path, capsys):
             cv2.circle(img, centre, int(round(radius)), (235, 235, 235), -1, cv2.LINE_AA)
         return np.clip(img, 0, 255).astype(np.uint8)
 
-    GMMBackground.fit(np.stack([image() for _ in range(10)])).save(tmp_path / "bg.npz")
+    # Fitted as `rig background` fits it under the loop profile (GI-normalised frames).
+    gmm, _ = fit_backgrounds(np.stack([image() for _ in range(10)]), BackgroundParams(), True)
+    gmm.save(tmp_path / "bg.npz")
     mapping.save(tmp_path / "mapping.yaml")
     px, py = pf.flippers["left"].pivot
     truth = [(px + 0.05 + 0.004 * k, py + 0.25 - 0.006 * k) for k in range(15)]
@@ -345,29 +424,18 @@ def test_status_over_a_serial_port(capsys):
     assert status["firmware"] and status["heartbeat_timeout_s"] > 0
 
 
-def test_control_with_the_mpc_controller(tmp_path, capsys):
-    """MPC through `rig control`, with a predictor whose launch line crosses target A when
-    the ball is mid-bat (fitted here: no trained model is needed to test the wiring)."""
-    from pipeline.models.polynomial import PolynomialPredictor, player_state
-    from pipeline.playfield import load_playfield
-
-    pf = load_playfield("default")
-    xt, _ = pf.targets["A"].center
-    rng = np.random.default_rng(0)
-    Z = np.column_stack([rng.uniform(0, 0.08, 200), rng.uniform(-0.05, 0.02, 200)])
-    Z = np.column_stack([Z, rng.uniform(-0.5, 0.5, (200, 2))])
-    s = player_state(Z, -31.0)[:, 0]
-    Y = np.column_stack([np.zeros(200), xt - 2.0 * (s - 0.035)])  # x = beta0: vertical lines
-    PolynomialPredictor(degree=1).fit(Z, Y).save(tmp_path / "p.pkl")
-    argv = ["control", "--shots", "2", "--target", "A", "--predictor", str(tmp_path / "p.pkl")]
+def test_control_with_the_mpc_controller(bundle, capsys):
+    """MPC through `rig control`, with a bundle whose launch line crosses target A when the
+    ball is mid-bat (fitted here: no trained model is needed to test the wiring)."""
+    argv = ["control", "--shots", "2", "--target", "A", "--predictor", str(bundle)]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "rig control: target A, 2 shots, 2 fired" in out
 
 
 @pytest.mark.slow
-def test_control_on_hardware_path_through_the_serial_firmware(session, tmp_path):
-    """The threaded real-time runner: a recording replayed at 60 fps as a live camera, the
+def test_control_on_hardware_path_through_the_serial_firmware(session, bundle, tmp_path):
+    """The threaded real-time runner: a recording replayed at its 50 fps as a live camera, the
     serial backend talking to the firmware running free in simavr. Without a shared sync
     line the firmware cannot know the camera's frames and refuses the fire ("frame gone"):
     the refusal comes back as an acknowledgement with its sequence number and MCU time, and
@@ -380,8 +448,8 @@ def test_control_on_hardware_path_through_the_serial_firmware(session, tmp_path)
     out = tmp_path / "hw"
     harness = Harness(realtime=True, sync_hz=118)
     try:
-        argv = ["control", "--camera", f"file:{rec}", "--fps", "60"]
-        argv += ["--actuator", f"serial:{harness.pty}", "--controller", "sweep", "--shots", "1"]
+        argv = ["control", "--camera", f"file:{rec}", "--predictor", str(bundle)]
+        argv += ["--actuator", f"serial:{harness.pty}", "--shots", "1"]
         argv += ["--seconds", "3.5", "--perception", "truth_noise", "--record", str(out)]
         proc = subprocess.run(
             [sys.executable, "-m", "rig.cli", *argv], capture_output=True, text=True, cwd=ROOT
@@ -412,11 +480,11 @@ def test_control_on_hardware_path_through_the_serial_firmware(session, tmp_path)
 
 
 @pytest.mark.slow
-def test_control_closed_loop_through_the_emulated_firmware(capsys):
+def test_control_closed_loop_through_the_emulated_firmware(bundle, capsys):
     """`--actuator simavr`: the real firmware in simavr presses the simulated flipper; its
     flip lands where the simulated synchroniser's does (within the printed 0.1 ms)."""
     _firmware_built()
-    argv = ["control", "--controller", "sweep", "--target", "A", "--shots", "1", "--seed", "5"]
+    argv = ["control", "--target", "A", "--shots", "1", "--seed", "5", "--predictor", str(bundle)]
     assert main([*argv, "--actuator", "simavr"]) == 0
     emulated = capsys.readouterr().out
     assert main([*argv, "--actuator", "sim"]) == 0

@@ -17,10 +17,16 @@ from pipeline.sim.game import PinballGame
 from rig.actuators.base import ActuatorError
 from rig.actuators.sim import TICK_S, SimActuator
 from rig.cameras.sim import EMPTY_IMAGE, ReplayCamera, SimCamera
-from rig.loop import LATENCY_FIELDS, ClockMap, RigLoop, ThreadedRunner, run_lockstep, run_sim_shot
-from rig.perception import TruthNoisePerception, make_perception
+from rig.loop import LATENCY_FIELDS, ClockMap, RigLoop, ThreadedRunner, run_lockstep
+from rig.perception import TruthNoisePerception
+from rig.session import SimRig
 
 PF = load_playfield("default")
+
+
+def at(profile, rate_hz: float):
+    """``profile`` (the project's loop profile) at camera rate ``rate_hz`` (validated)."""
+    return type(profile).model_validate({**profile.model_dump(), "camera_hz": float(rate_hz)})
 
 
 class FireAt(Controller):
@@ -67,8 +73,8 @@ class ListCamera:
         pass
 
 
-def test_latency_split_is_recorded_for_every_frame():
-    shot = run_sim_shot(PF, "ramp_middle", FireAt(100), seed=3, camera_hz=100.0)
+def test_latency_split_is_recorded_for_every_frame(profile):
+    shot = SimRig(PF, at(profile, 100.0)).shot("ramp_middle", FireAt(100), seed=3)
     assert shot.records and shot.fire is not None
     for r in shot.records:
         parts = [getattr(r, k) for k in LATENCY_FIELDS]
@@ -81,10 +87,10 @@ def test_latency_split_is_recorded_for_every_frame():
     assert shot.summary["frames"] == len(shot.records)
 
 
-def test_dropped_frames_are_counted_from_counter_gaps():
+def test_dropped_frames_are_counted_from_counter_gaps(profile):
     counters = [0, 1, 2, 5, 6, 9, 10]
     frames = [_truth_frame(c, 1_000_000 + c * 10_000_000) for c in counters]
-    loop = RigLoop(TruthNoisePerception(0.0, 0), None, None, period_s=0.01)
+    loop = RigLoop(TruthNoisePerception(0.0, 0), None, None, at(profile, 100.0))
     assert run_lockstep(loop, ListCamera(frames)) == "end_of_stream"
     assert [r.dropped for r in loop.records] == [0, 0, 0, 2, 0, 2, 0]
     assert loop.summary()["dropped_frames"] == 4
@@ -92,9 +98,9 @@ def test_dropped_frames_are_counted_from_counter_gaps():
         loop.process(_truth_frame(3, 2_000_000_000))
 
 
-def test_a_decision_without_a_ball_fires_nothing():
+def test_a_decision_without_a_ball_fires_nothing(profile):
     game, act, cam = _rig(drop=None)  # no ball on the table: nothing is tracked
-    loop = RigLoop(TruthNoisePerception(0.0, 0), FireAt(5), act, cam.period_s)
+    loop = RigLoop(TruthNoisePerception(0.0, 0), FireAt(5), act, at(profile, cam.rate_hz))
     run_lockstep(loop, cam, max_frames=20)
     rec = loop.records[5]
     assert rec.fire and not rec.fired and rec.stale == "ball_lost"
@@ -103,7 +109,7 @@ def test_a_decision_without_a_ball_fires_nothing():
 
 
 @pytest.mark.parametrize("fire_at, stale", [(11, ""), (13, "ball_lost")])
-def test_a_decision_on_a_ball_unseen_for_frames_fires_nothing(fire_at, stale):
+def test_a_decision_on_a_ball_unseen_for_frames_fires_nothing(profile, fire_at, stale):
     game, act, cam = _rig()
     frames = []
     for k in range(16):
@@ -113,25 +119,27 @@ def test_a_decision_on_a_ball_unseen_for_frames_fires_nothing(fire_at, stale):
         frames.append(f)
     for k in range(16):
         act.sync(k, k * 0.01)
-    loop = RigLoop(TruthNoisePerception(0.0, 0), FireAt(fire_at), act, 0.01)
+    loop = RigLoop(TruthNoisePerception(0.0, 0), FireAt(fire_at), act, at(profile, 100.0))
     run_lockstep(loop, ListCamera(frames))
     rec = loop.records[fire_at]
     assert rec.state is not None and rec.stale == stale and rec.fired == (not stale)
 
 
-def test_a_decision_after_its_deadline_fires_nothing():
+def test_a_decision_after_its_deadline_fires_nothing(profile):
     game, act, cam = _rig(rate=500.0)  # a 2 ms period
     ctl = FireAt(10, nap_s=0.01)  # the decision takes 10 ms: five periods late
-    loop = RigLoop(TruthNoisePerception(0.0, 0), ctl, act, cam.period_s, enforce_deadline=True)
+    loop = RigLoop(
+        TruthNoisePerception(0.0, 0), ctl, act, at(profile, 500.0), enforce_deadline=True
+    )
     run_lockstep(loop, cam, max_frames=30)
     rec = loop.records[10]
     assert rec.over_deadline and rec.stale.startswith("late") and not rec.fired
     assert act.fired == []
 
 
-def test_a_delay_outside_the_frame_period_is_refused():
+def test_a_delay_outside_the_frame_period_is_refused(profile):
     game, act, cam = _rig()
-    loop = RigLoop(TruthNoisePerception(0.0, 0), FireAt(3, delay_s=0.02), act, cam.period_s)
+    loop = RigLoop(TruthNoisePerception(0.0, 0), FireAt(3, delay_s=0.02), act, at(profile, 100.0))
     run_lockstep(loop, cam, max_frames=10)
     assert loop.records[3].stale.startswith("refused") and act.fired == []
 
@@ -145,14 +153,14 @@ def test_the_actuator_refuses_a_fire_in_the_past():
     with pytest.raises(ActuatorError, match="unknown output"):
         act.fire("middle", 6, 0.0, 0.1)
     with pytest.raises(ActuatorError, match="hold_s"):
-        act.fire("left", 6, 0.0, 10.0)
+        act.fire("left", 6, 0.0, 120.0)  # over the longest press any command may ask (60 s)
     assert act.refused == 1
 
 
 @pytest.mark.parametrize("delay_s", [0.0, 0.00123425, 0.0071234])
-def test_fire_time_in_the_game_is_the_edge_plus_the_delay(delay_s):
-    game, act, cam = _rig(rate=118.0)
-    loop = RigLoop(TruthNoisePerception(0.0, 0), FireAt(40, delay_s), act, cam.period_s)
+def test_fire_time_in_the_game_is_the_edge_plus_the_delay(profile, delay_s):
+    game, act, cam = _rig(rate=125.0)  # an 8 ms period: a whole number of physics steps
+    loop = RigLoop(TruthNoisePerception(0.0, 0), FireAt(40, delay_s), act, at(profile, 125.0))
     run_lockstep(loop, cam, max_frames=60)
     (fire,) = act.fired
     rec = loop.records[40]
@@ -167,7 +175,9 @@ def test_fire_time_in_the_game_is_the_edge_plus_the_delay(delay_s):
     pressed = [e for e in game.events if e.kind == ev.FLIPPER and e.detail == "pressed"]
     assert pressed and pressed[0].t <= fire.t_s < pressed[0].t + game.dt
     # the record keeps the commanded (nominal) instant: edge + delay
-    assert rec.fire_time_ns(loop.period_ns) == pytest.approx((edge + delay_s) * 1e9, abs=1e3)
+    assert rec.fire_time_ns(loop.period_ns, loop.lead_frames) == pytest.approx(
+        (edge + delay_s) * 1e9, abs=1e3
+    )
 
 
 def test_a_later_fire_within_one_physics_step_swings_the_bat_later():
@@ -183,16 +193,19 @@ def test_a_later_fire_within_one_physics_step_swings_the_bat_later():
     assert angles[0] > angles[1] > angles[2]  # the left bat swings up counter-clockwise
 
 
-def test_the_same_seed_gives_the_same_shot():
-    a = run_sim_shot(PF, "ramp_lower", FireAt(80, 0.003), seed=9)
-    b = run_sim_shot(PF, "ramp_lower", FireAt(80, 0.003), seed=9)
+def test_the_same_seed_gives_the_same_shot(profile):
+    rig = SimRig(PF, profile)  # the profile's 50 Hz: frame 34 is 0.68 s into the shot
+    a = rig.shot("ramp_lower", FireAt(34, 0.003), seed=9)
+    b = rig.shot("ramp_lower", FireAt(34, 0.003), seed=9)
     assert [(r.x, r.y, r.state) for r in a.records] == [(r.x, r.y, r.state) for r in b.records]
-    assert a.fire == b.fire and a.end == b.end
+    assert a.fire is not None and a.fire == b.fire and a.end == b.end
+    other = rig.shot("ramp_lower", FireAt(34, 0.003), seed=10)
+    assert [r.x for r in other.records] != [r.x for r in a.records]
 
 
-def test_clock_map_reports_the_actuator_drift():
+def test_clock_map_reports_the_actuator_drift(profile):
     game, act, cam = _rig(ppm=50.0)
-    loop = RigLoop(TruthNoisePerception(0.0, 0), None, act, cam.period_s, clock_every=10)
+    loop = RigLoop(TruthNoisePerception(0.0, 0), None, act, at(profile, 100.0), clock_every=10)
     run_lockstep(loop, cam, max_frames=300)
     clock = loop.summary()["clock"]
     assert clock["samples"] == 30 and clock["offset"] == 0 and clock["slips"] == 0
@@ -203,18 +216,24 @@ def test_clock_map_reports_the_actuator_drift():
     assert cm.slips == 1 and cm.to_actuator_frame(20) == 121
 
 
-def test_make_perception_names_the_choices():
+def test_the_perception_choices_are_named(profile):
+    from pipeline.profile import LoopProfile
+
+    doc = profile.model_dump(mode="json")
+    doc["perception"]["kind"] = "oracle"
     with pytest.raises(ValueError, match="truth_noise"):
-        make_perception("oracle")
+        LoopProfile.model_validate(doc)
+    with pytest.raises(TypeError, match="LoopProfile"):
+        RigLoop(TruthNoisePerception(0.0, 0), None, None, 0.01)  # a bare period: no profile
     real = Frame(np.zeros((4, 4, 3), np.uint8), 0, 0, None)
-    with pytest.raises(ValueError, match="perception: tracker"):
-        TruthNoisePerception().measure(real)
+    with pytest.raises(ValueError, match="perception tracker"):
+        TruthNoisePerception(0.0, 0).measure(real)
 
 
-def test_threaded_runner_processes_a_stream_in_order():
+def test_threaded_runner_processes_a_stream_in_order(profile):
     frames = [_truth_frame(0, 0, (0.01 * i, 0.2)) for i in range(5)]
-    cam = ReplayCamera(frames, rate_hz=2000.0, count=40)
-    loop = RigLoop(TruthNoisePerception(0.0, 0), None, None, period_s=1 / 2000)
+    cam = ReplayCamera(frames, rate_hz=1000.0, count=40)
+    loop = RigLoop(TruthNoisePerception(0.0, 0), None, None, at(profile, 1000.0))
     out = ThreadedRunner(loop, cam, queue_size=64).run()
     assert out["reason"] == "end_of_stream" and out["frames"] == 40
     assert [r.counter for r in loop.records] == list(range(40))
@@ -261,9 +280,9 @@ class _BlockingPerception(TruthNoisePerception):
         return super().measure(frame)
 
 
-def test_threaded_runner_drops_frames_when_the_queue_is_full():
+def test_threaded_runner_drops_frames_when_the_queue_is_full(profile):
     cam = _BurstCamera()
-    loop = RigLoop(_BlockingPerception(cam), None, None, period_s=0.01)
+    loop = RigLoop(_BlockingPerception(cam), None, None, at(profile, 100.0))
     out = ThreadedRunner(loop, cam, queue_size=2).run()
     assert [r.counter for r in loop.records] == [0, 1, 2, 9]
     assert out["queue_overflow"] == 6 and out["dropped_frames"] == 6
@@ -276,12 +295,12 @@ class _Exploding(TruthNoisePerception):
         return super().measure(frame)
 
 
-def test_threaded_runner_releases_the_outputs_on_an_error():
+def test_threaded_runner_releases_the_outputs_on_an_error(profile):
     game, act, _ = _rig()
     act.press("left")
     assert game.bats["left"].pressed
     frames = [_truth_frame(0, 0)]
-    loop = RigLoop(_Exploding(0.0, 0), None, act, period_s=0.01)
+    loop = RigLoop(_Exploding(0.0, 0), None, act, at(profile, 100.0))
     with pytest.raises(RuntimeError, match="tracker crashed"):
         ThreadedRunner(loop, ReplayCamera(frames, 1000.0, count=10)).run()
     assert not game.bats["left"].pressed

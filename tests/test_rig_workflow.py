@@ -206,3 +206,20 @@ def test_hardware_collect_flips_each_shot_at_its_own_sweep_position(monkeypatch,
     }
     assert seen["row"]["start"] == "ramp_middle" and seen["row"]["split"] == "train"
     assert seen["row"]["flip_time"] == 1.25 and seen["row"]["flags"] == "unlabelled"
+
+
+def test_replay_of_a_cut_recording_says_what_was_lost_and_writes_nothing(tmp_path):
+    params = write_params(tmp_path / "params.yaml", {})
+    _rig("collect", "--params", str(params), "--train-shots", "3", "--validation-shots", "0",
+         "--starts", "ramp_middle,cradled", "--record", "rec", cwd=tmp_path)  # fmt: skip
+    mcap = tmp_path / "rec/recording.mcap"
+    blob = mcap.read_bytes()
+    mcap.write_bytes(blob[: len(blob) // 2])
+    args = ["replay", "rec", "--params", str(params), "--perception", "truth_noise",
+            "--out", "t.parquet"]  # fmt: skip
+    proc = _rig(*args, cwd=tmp_path, ok=False)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert "frames read" in proc.stderr and "nothing written" in proc.stderr, proc.stderr
+    assert not (tmp_path / "t.parquet").exists()
+    ok = _rig(*args, "--accept-partial", cwd=tmp_path)
+    assert "partial recording accepted" in ok.stderr and (tmp_path / "t.parquet").exists()

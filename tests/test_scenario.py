@@ -6,23 +6,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pipeline.control.mpc import in_polygon
+from pipeline.control.sweep import SweepController, along_bat, sweep_positions
 from pipeline.playfield import load_playfield
-from pipeline.shots.scenario import (
-    END_REASONS,
-    ScenarioParams,
-    ShotEnd,
-    SweepController,
-    along_bat,
-    in_polygon,
-    start_shot,
-    sweep_positions,
-)
+from pipeline.shots.scenario import END_REASONS, ScenarioParams, ShotEnd, start_shot
 from pipeline.shots.schema import STARTS
 from pipeline.sim.game import PinballGame
 from rig.actuators.sim import SimActuator
 from rig.cameras.sim import SimCamera
-from rig.loop import RigLoop, run_lockstep, run_sim_shot
+from rig.loop import RigLoop, run_lockstep
 from rig.perception import TruthNoisePerception
+from rig.session import SimRig
 
 PF = load_playfield("default")
 REGION = PF.control_region["left"]
@@ -36,7 +30,7 @@ def test_each_start_reaches_the_left_flippers_control_region(start):
     for _ in range(400):  # 4 s
         game.advance(0.01)
         x, y, _, _ = game.ball_state()
-        if game.ball_in_play and in_polygon((x, y), REGION):
+        if game.ball_in_play and in_polygon(x, y, REGION):
             inside.append(along_bat(PF, (x, y)))
     assert len(inside) >= 5, f"{start}: the ball never rolled over the left flipper"
     # ... and it rolls along the bat, from near the pivot out towards the tip
@@ -67,12 +61,18 @@ def test_sweep_positions_put_one_shot_in_each_stratum():
 
 
 @pytest.mark.parametrize("start, target", [("ramp_middle", 0.03), ("ramp_lower", 0.05)])
-def test_the_sweep_controller_fires_when_the_ball_reaches_its_target(start, target):
+def test_the_sweep_controller_fires_when_the_ball_reaches_its_target(profile, start, target):
     game = PinballGame(PF, seed=7)
     start_shot(game, start)
     act = SimActuator(game, seed=7)
-    cam = SimCamera(game, act, 118.0)
-    loop = RigLoop(TruthNoisePerception(0.0, 7), SweepController(PF, target), act, cam.period_s)
+    # 125 Hz (8 ms: whole physics steps) and a responsive filter (sigma_a 0.5, gate 5), so
+    # that this checks the controller's own timing. The profile's stiff filter (sigma_a
+    # 0.005) keeps a velocity that lags the ball's on the bat: it flips 4-5 mm early.
+    kalman = profile.kalman.model_copy(update={"sigma_a": 0.5, "gate": 5.0})
+    fast = profile.model_copy(update={"camera_hz": 125.0, "kalman": kalman})
+    cam = SimCamera(game, act, fast.camera_hz)
+    ctl = SweepController(PF, target, hold_s=fast.hold_s, lead_frames=fast.lead_frames)
+    loop = RigLoop(TruthNoisePerception(0.0, 7), ctl, act, fast)
     truth = []
 
     def stop(rec):
@@ -90,14 +90,17 @@ def test_the_sweep_controller_fires_when_the_ball_reaches_its_target(start, targ
     assert at_fire == pytest.approx(target, abs=0.003)
 
 
-def test_shots_end_with_a_reason():
-    fired = run_sim_shot(PF, "ramp_upper", SweepController(PF, 0.04), seed=2)
+def test_shots_end_with_a_reason(profile):
+    ctl = SweepController(PF, 0.04, hold_s=profile.hold_s, lead_frames=profile.lead_frames)
+    fired = SimRig(PF, profile).shot("ramp_upper", ctl, seed=2)
     assert fired.fire is not None and fired.end in END_REASONS
     flip = fired.fire.t_s
-    assert fired.end != "launch_over" or fired.records[-1].t >= flip + 0.4 - 1e-9
+    after = profile.after_flip_s
+    assert fired.end != "launch_over" or fired.records[-1].t >= flip + after - 1e-9
     pressed = [e for e in fired.events if e.kind == "flipper" and e.detail == "pressed"]
     assert len(pressed) == 1 and pressed[0].t <= flip < pressed[0].t + 0.001
-    never = run_sim_shot(PF, "ramp_upper", None, seed=2, scenario=ScenarioParams(timeout_s=1.0))
+    short = profile.model_copy(update={"timeout_s": 1.0})
+    never = SimRig(PF, short).shot("ramp_upper", None, seed=2)
     assert never.fire is None and never.end in ("timeout", "drain")
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -15,15 +16,26 @@ from pipeline.vision.rim_bias import RimBias
 from stages import background as background_stage
 from stages import tracking as tracking_stage
 
+
+def _loop() -> dict:
+    """The project's loop profile with the small camera's tracker settings and a quick rim
+    bias (the tracker and its rim-bias correction are the profile's)."""
+    root = Path(__file__).resolve().parents[1]
+    loop = yaml.safe_load((root / "params.yaml").read_text())["loop"]
+    perception = loop["perception"]
+    perception["tracker"].update(kernel=3, acquire_stride=2, min_blob_area=4.0)
+    perception["rim_bias"]["samples"] = 100
+    return loop
+
+
 PARAMS = {
+    "loop": _loop(),
     "camera": {"width": 512, "height": 285},
     "background": {"seed": 3, "frames": 20},
-    "tracker": {"kernel": 3, "acquire_stride": 2, "min_blob_area": 4.0},
     "tracking": {
         "seed": 4,
         "duration_s": 1.0,
         "mog2": {"every": 2, "prime_frames": 10, "threads": 1},
-        "rim_bias": {"samples": 100},
         "progress": False,
     },
 }

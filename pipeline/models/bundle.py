@@ -28,8 +28,9 @@ class BundleError(ValueError):
 
 
 def playfield_digest(pf: Playfield) -> str:
-    """A short hash of everything the playfield file says (geometry, targets, materials)."""
-    text = pf.model_dump_json()
+    """A short hash of everything the playfield file says (geometry, targets, materials),
+    not where it was read from: the same table in another checkout is the same table."""
+    text = pf.model_dump_json(exclude={"source"})
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from rig.commands.common import (
     load_controller,
+    loop_profile,
     make_controller,
     make_recorder,
     open_source,
@@ -19,9 +20,16 @@ def run(args) -> int:
     """Decide on every frame, print the decisions, optionally record them."""
     from rig.commands.stream import dry_loop
 
-    bundle, playfield = load_controller(args)
-    target_of(args, playfield)
-    profile = bundle.profile
+    if args.controller == "sweep" and args.predictor is None:
+        # The sweep controller needs no predictor: the loop of --params.
+        from pipeline.playfield import load_playfield
+
+        bundle, profile = None, loop_profile(args)
+        playfield = load_playfield(profile.playfield)
+    else:
+        bundle, playfield = load_controller(args)
+        target_of(args, playfield)
+        profile = bundle.profile
     controller = make_controller(args, playfield, profile, bundle)
     if args.camera == "sim":
         return _live_sim(args, playfield, profile, controller)

@@ -4,6 +4,7 @@ Kalman filter of the loop profile (``--params``), written as a tracks table
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -25,6 +26,7 @@ def run(args) -> int:
     if args.perception is None:
         args.perception = "tracker"  # what a replay is for: the tracker on recorded pixels
     profile = loop_profile(args)
+    report = _check(args)
     source, _ = open_source(args, None, profile)
     try:
         loop, _, shots = dry_loop(
@@ -39,4 +41,23 @@ def run(args) -> int:
         f"rig replay: {loop.frames} frames, ball found in {found}, {loop.dropped} dropped "
         f"(counter gaps) -> {args.out}"
     )
+    if report is not None and not report.ok:
+        print(f"rig replay: partial recording accepted: {report.message}", file=sys.stderr)
     return 0
+
+
+def _check(args):
+    """What the recording lost; a damaged, cut or unclosed one stops the replay (one line
+    saying exactly what was lost) unless ``--accept-partial``. None for a video or images."""
+    from rig.commands.common import CommandError
+    from rig.recorder import check_recording
+
+    path = Path(args.recording)
+    if not (path.is_dir() and (path / "recording.mcap").exists()) and path.suffix != ".mcap":
+        return None
+    report = check_recording(path)
+    if not report.ok and not args.accept_partial:
+        raise CommandError(
+            f"{report.message}; nothing written (--accept-partial replays what is there)"
+        )
+    return report

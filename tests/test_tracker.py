@@ -1047,3 +1047,42 @@ def test_a_tracked_ball_ringed_by_foreground_is_found(tracker, monkeypatch):
     tracker.reset()
     det = run(tracker)
     assert not (det.found and math.dist(det.uv, (195.0, 121.0)) < 1.5), det
+
+
+def test_a_cradled_ball_beside_the_raised_bat_is_acquired(profile):
+    """A shot from the cradle starts with the ball at rest against the raised bat and no
+    track yet: the bat's part the mask leaves merges with the ball, and only its disc finds
+    it (it was missed for the first three frames of every cradled shot)."""
+    from pipeline.camera.synthetic import SyntheticCameraParams
+    from pipeline.playfield import load_playfield
+    from rig.perception import SimCameraSpec, sim_tracker_path
+    from rig.session import SimRig
+
+    rim = profile.perception.rim_bias.model_copy(update={"correct": False})
+    seeing = profile.perception.model_copy(update={"kind": "tracker", "rim_bias": rim})
+    prof = profile.model_copy(update={"perception": seeing})
+    camera = SyntheticCameraParams(width=1024, height=570).model_dump_json(exclude={"fps"})
+    renderer, tracker = sim_tracker_path(SimCameraSpec("default", camera, 21, ""), prof)
+    rig = SimRig(load_playfield("default"), prof, "sim", renderer, tracker)
+    seen, errors = [], []
+
+    class Watch:
+        source = "tracker"
+
+        def reset(self):
+            tracker.reset()
+            self.k = 0
+
+        def measure(self, frame):
+            m = tracker.measure(frame)
+            self.k += 1
+            if self.k <= 3 and frame.truth.ball_visible:
+                seen.append(m.found)
+                if m.found:
+                    errors.append(math.dist(m.uv, frame.truth.ball_uv))
+            return m
+
+    for seed in range(4):
+        rig.shot("cradled", None, seed, wrap=lambda p: Watch())
+    assert sum(seen) >= len(seen) - 1  # at most one of the 12 first frames missed
+    assert max(errors) < 0.3 * tracker.tracker.radius  # its disc, not the bat's blob

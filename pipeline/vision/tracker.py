@@ -802,7 +802,30 @@ class BallTracker:
             ball, others, region = self._search(image, region, fmask, b.centroid, new_track=True)
             if ball is not None:
                 return ball, others, region
+        if fmask is not None:
+            found = self._acquire_beside_bat(image, fmask, blobs, side)
+            if found[0] is not None:
+                return found
         return None, [], last
+
+    def _acquire_beside_bat(self, image, fmask, blobs, side: int):
+        """A new ball that touches a raised bat (a cradled ball at rest, the bat still up or
+        on its way down): one blob with the bat's part its mask leaves, too big for a ball,
+        so only its disc (:func:`steps.ball_in_merged`) finds it. Looked for in the blobs
+        over a bat's place only: elsewhere a disc in a merged blob may be a bumper's cap."""
+        zones = [s.region for s in self.geo.flippers]
+        m = self.p.kernel + 2 * self.acquire_stride
+        for b in blobs:
+            if not any(_overlaps(b.box, z) for z in zones):
+                continue
+            x, y, w, h = b.box
+            window = steps.clip_region((x - m, y - m, w + 2 * m, h + 2 * m), self.shape)
+            ball, others, _ = self._search_full(
+                image, window, fmask, b.centroid, allow_merged=True, new_track=True
+            )
+            if ball is not None:
+                return ball, others, steps.search_region(ball.centroid, side, self.shape)
+        return None, [], None
 
     def _mask_others(self, others: list[Blob], ball: Blob | None) -> None:
         """Rule 4(a): blobs beside the ball (not near it, not on a flipper) are masked."""

@@ -108,6 +108,11 @@ def _refused(cli_root, params_doc, session, fragment):
     return dst
 
 
+def _cut(path: Path) -> None:
+    blob = path.read_bytes()
+    path.write_bytes(blob[: len(blob) // 2])
+
+
 def _copy_session(cli_root, name, edit):
     src, dst = cli_root / "sessions/day1", cli_root / f"sessions/{name}"
     subprocess.run(["rm", "-rf", str(dst)], check=True)
@@ -125,6 +130,8 @@ def _copy_session(cli_root, name, edit):
         ("open", lambda i, d: i.update(complete=False), "not closed"),
         ("table", lambda i, d: i.update(playfield="wide_body"), "playfield"),
         ("empty", lambda i, d: (d / "shots.parquet").unlink(), "shots.parquet"),
+        ("cut", lambda i, d: _cut(d / "tracks.parquet"), "tracks.parquet"),
+        ("version", lambda i, d: i.update(format="pinball-lab/session/0"), "session/1"),
         ("mode", lambda i, d: i.update(mode="control"), "control session"),
     ],
 )

@@ -4,8 +4,9 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
 # Debian packages the tests need: the AVR toolchain for firmware/, simavr + libelf + pkg-config
-# for its harness (`pkg-config simavr` fails without libelf-dev), make and a C compiler.
-DEBS ?= gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev pkg-config make gcc
+# for its harness (`pkg-config simavr` fails without libelf-dev), make and a C compiler;
+# chromium for the headless-browser check of `dvc plots show` (tests/test_dvc_plots.py).
+DEBS ?= gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev pkg-config make gcc chromium
 
 # Tests and stages call `python`/`dvc` as subprocesses: they must resolve to the venv.
 RUN_ENV := PATH="$(abspath $(VENV))/bin:$$PATH" DVC_NO_ANALYTICS=1

@@ -206,7 +206,7 @@ train:
 # sac_vs_asac (MLP, SAC vs A-SAC, Fig 5.16), models (polynomial / SVR / MLP with A-SAC,
 # Figs 5.17-5.19), oracle (the floor: true state, exact timing), train_size (the MLP refitted
 # on train_sizes training shots per start condition, as collect counts them: 120 is the whole
-# train split). oracle_step_m: ball travel between the oracle's coarse forks. sessions:
+# train split; the small sizes show where the hit rate stops saturating). oracle_step_m: ball travel between the oracle's coarse forks. sessions:
 # folders of recorded `rig control --record` sessions to score beside the trials (the same
 # judging; rows with trial "session").
 evaluate:
@@ -215,7 +215,7 @@ evaluate:
   starts: [ramp_middle, cradled]
   models: [polynomial, svr, mlp]
   shots: {sac_vs_asac: 20, models: 30, oracle: 10, train_size: 20}
-  train_sizes: [30, 40, 60, 120]
+  train_sizes: [5, 10, 20, 40, 120]
   oracle_step_m: 0.003
   processes: 2
   sessions: []

@@ -6,6 +6,7 @@ import json
 import os
 import tempfile
 from collections.abc import Callable
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -36,3 +37,49 @@ def write_json(path: Path, data) -> None:
             f.write("\n")
 
     atomic_write(path, write)
+
+
+def read_json(path: Path, what: str = "JSON file", expect: type | None = None):
+    """The JSON document at ``path`` (when ``expect`` is given, of that type: ``dict``, a
+    JSON object); a ValueError names a file that is a folder, not JSON or of another shape (a
+    missing one is a FileNotFoundError naming it)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder, not a {what}")
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: no such {what}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not a readable {what} ({e})") from None
+    if expect is not None and not isinstance(doc, expect):
+        shape = {dict: "an object", list: "a list"}.get(expect, expect.__name__)
+        raise ValueError(f"{path}: a {what} is {shape}, this is a {type(doc).__name__}")
+    return doc
+
+
+def read_parquet(path: Path, what: str = "Parquet table", **kwargs):
+    """The Parquet table at ``path`` as a pandas DataFrame (``pd.read_parquet``); a
+    ValueError names a file that is a folder, cut short or not Parquet at all."""
+    import pandas as pd
+
+    with reading(path, what):
+        return pd.read_parquet(path, **kwargs)
+
+
+@contextmanager
+def reading(path: Path, what: str):
+    """Within: reading the table ``path`` (a ``what``); an unreadable one becomes a
+    ValueError (a missing one a FileNotFoundError) that names the file."""
+    import pyarrow as pa
+
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder, not a {what}")
+    try:
+        yield
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: no such {what}") from None
+    except (pa.ArrowException, OSError, ValueError) as e:
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ValueError(f"{path}: not a readable {what} ({first})") from None

@@ -265,6 +265,20 @@ class Playfield(_Strict):
                 )
         return self
 
+    @model_validator(mode="after")
+    def _physically_possible(self) -> Playfield:
+        # A file can be well-formed and still describe no table: a 5 m bat on a 0.5 m table,
+        # a ball that does not fit its shooter lane. The simulator would build it anyway.
+        for side, f in self.flippers.items():
+            _check_bat(f"flippers.{side}", f, self.table)
+        if 2 * self.ball.radius >= self.plunger.lane_width:
+            raise ValueError(
+                f"ball.radius {self.ball.radius:g} m: the ball must fit the shooter lane "
+                f"(plunger.lane_width {self.plunger.lane_width:g} m, so a radius below "
+                f"{self.plunger.lane_width / 2:g} m)"
+            )
+        return self
+
     def _material_uses(self):
         for side, f in self.flippers.items():
             yield f"flippers.{side}", f.material
@@ -301,6 +315,23 @@ class Playfield(_Strict):
             raise KeyError(f"unknown drop point '{ref}'; {self.name} has {allowed}") from None
 
 
+def _check_bat(key: str, f: Flipper, table: Table) -> None:
+    """Refuse a bat that does not fit inside the cabinet, at rest or raised."""
+    for angle in (f.rest_deg, f.up_deg):
+        a = math.radians(angle)
+        tip = (f.pivot[0] + f.length * math.cos(a), f.pivot[1] + f.length * math.sin(a))
+        for (x, y), r in ((f.pivot, f.base_radius), (tip, f.tip_radius)):
+            inside = (table.x_min + r <= x <= table.x_max - r) and (
+                table.y_min + r <= y <= table.y_max - r
+            )
+            if not inside:
+                raise ValueError(
+                    f"{key}: the bat (length {f.length:g} m from its pivot {tuple(f.pivot)}) "
+                    f"reaches ({x:.3f}, {y:.3f}) at {angle:g} deg, outside the cabinet "
+                    f"(x {table.x_min:g}..{table.x_max:g}, y {table.y_min:g}..{table.y_max:g} m)"
+                )
+
+
 def available_playfields() -> list[str]:
     """Names of the playfields shipped under ``playfields/``."""
     return sorted(p.stem for p in PLAYFIELD_DIR.glob("*.yaml"))
@@ -311,14 +342,18 @@ def load_playfield(name_or_path: str | Path) -> Playfield:
     path = Path(name_or_path)
     if path.suffix not in (".yaml", ".yml"):
         path = PLAYFIELD_DIR / f"{name_or_path}.yaml"
+    if path.is_dir():
+        raise PlayfieldError(f"{path}: is a folder, not a playfield file")
     if not path.is_file():
         raise PlayfieldError(
             f"{path}: no such playfield file; shipped playfields: {available_playfields()}"
         )
     try:
         raw = yaml.safe_load(path.read_text())
+    except UnicodeDecodeError:
+        raise PlayfieldError(f"{path}: not a text file (a playfield is YAML)") from None
     except yaml.YAMLError as e:
-        raise PlayfieldError(f"{path}: not valid YAML: {e}") from None
+        raise PlayfieldError(f"{path}: not valid YAML: {str(e).splitlines()[0]}") from None
     if not isinstance(raw, dict):
         raise PlayfieldError(
             f"{path}: top level must be a mapping of keys, got {type(raw).__name__}"
@@ -331,44 +366,10 @@ def load_playfield(name_or_path: str | Path) -> Playfield:
 
 
 def _describe(path: Path, err: ValidationError) -> str:
-    lines = [f"{path}: {err.error_count()} problem(s)"]
-    for e in err.errors():
-        key = ".".join(str(p) for p in e["loc"]) or "(top level)"
-        msg = e["msg"]
-        if e["type"] == "extra_forbidden":
-            parent = _model_at(Playfield, e["loc"][:-1])
-            allowed = sorted(parent.model_fields) if parent else []
-            msg = f"unknown key; allowed keys here: {[a for a in allowed if a != 'source']}"
-        elif e["type"] == "missing":
-            msg = "required key is missing"
-        got = e.get("input")
-        shown = "" if e["type"] in ("missing", "value_error") else f" (got {got!r:.60})"
-        lines.append(f"  key '{key}': {msg}{shown}")
+    from pipeline.params import problems
+
+    found = problems(Playfield, err, hidden=("source",))
+    lines = [f"{path}: {len(found)} problem(s)"]
+    for loc, what in found:
+        lines.append(f"  key '{'.'.join(loc)}': {what}" if loc else f"  {what}")
     return "\n".join(lines)
-
-
-def _model_at(model: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
-    """Follow a pydantic error location down the model tree, for the allowed-keys hint."""
-    for part in loc:
-        if isinstance(part, int):
-            continue
-        field = model.model_fields.get(str(part))
-        if field is None:
-            # dict[str, Model]: the part is a key of the mapping; stay on the value model
-            continue
-        ann = field.annotation
-        for cand in _models_in(ann):
-            model = cand
-            break
-        else:
-            return None
-    return model
-
-
-def _models_in(ann) -> list[type[BaseModel]]:
-    if isinstance(ann, type) and issubclass(ann, BaseModel):
-        return [ann]
-    out = []
-    for a in getattr(ann, "__args__", ()):
-        out += _models_in(a)
-    return out

@@ -146,6 +146,23 @@ def _diff(a, b, prefix: str) -> list[str]:
     return [] if a == b else [f"{prefix[:-1]} ({a!r} vs {b!r})"]
 
 
+def check_frame_rate(profile: LoopProfile, playfield) -> None:
+    """Refuse a camera rate the simulator cannot run on ``playfield``: it shows the game at a
+    physics step, so a frame period must be a whole number of the table's steps
+    (``physics.dt``); a ValueError names the key and rates that are."""
+    step_hz = 1.0 / playfield.physics.dt
+    steps = step_hz / profile.camera_hz
+    if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+        whole = [step_hz / n for n in range(1, 1000) if 20 <= step_hz / n <= 500]
+        rates = ", ".join(f"{r:g}" for r in sorted(whole) if abs(r - round(r)) < 1e-9)
+        raise ValueError(
+            f"loop.camera_hz {profile.camera_hz:g}: its frame period "
+            f"({1e3 / profile.camera_hz:.4g} ms) is not a whole number of {playfield.name}'s "
+            f"{playfield.physics.dt * 1e3:g} ms physics steps (physics.dt); rates that are: "
+            f"{rates} Hz"
+        )
+
+
 def load_profile(params_path: str | Path) -> LoopProfile:
     """The ``loop:`` section of ``params_path`` (an error names the file and the key)."""
     from pipeline.params import load_section

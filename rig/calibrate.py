@@ -10,6 +10,7 @@ import cv2
 
 from pipeline.camera.calibrate import CalibrationError, calibrate, load_images
 from pipeline.camera.charuco import BoardSpec
+from rig.stop import note_saved
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff"}
 
@@ -31,25 +32,39 @@ def capture_views(camera, spec: BoardSpec, folder: Path, views: int, every: int,
     """
     from pipeline.camera.charuco import detect
 
+    check_capture_folder(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    if any(p.suffix.lower() in IMAGE_SUFFIXES for p in folder.iterdir()):
-        raise ValueError(f"--images {folder} already holds images: capture into a new folder")
     board = spec.build()
     written, last = 0, None
-    for k, frame in enumerate(camera.frames()):
-        if written >= views:
-            break
-        if last is not None and k - last < every:
-            continue
-        if frame.image.size == 0:
-            raise ValueError("this camera delivers no pixels: capture the board with a real one")
-        corners, _ = detect(frame.image, board)
-        if len(corners) < min_corners:
-            continue
-        cv2.imwrite(str(folder / f"view_{written:03d}.png"), frame.image)
-        written, last = written + 1, k
-        print(f"  captured frame {frame.counter}: {len(corners)} corners")
+    try:
+        for k, frame in enumerate(camera.frames()):
+            if written >= views:
+                break
+            if last is not None and k - last < every:
+                continue
+            if frame.image.size == 0:
+                raise ValueError(
+                    "this camera delivers no pixels: capture the board with a real one"
+                )
+            corners, _ = detect(frame.image, board)
+            if len(corners) < min_corners:
+                continue
+            cv2.imwrite(str(folder / f"view_{written:03d}.png"), frame.image)
+            written, last = written + 1, k
+            print(f"  captured frame {frame.counter}: {len(corners)} corners")
+    except KeyboardInterrupt as stop:
+        note_saved(stop, f"{written} views captured into {folder}")
+        raise
     return written
+
+
+def check_capture_folder(folder: Path) -> None:
+    """Refuse to capture into a file or a folder that already holds images: new views are
+    never mixed with old ones."""
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"--images {folder}: is a file; capture into a new folder")
+    if folder.is_dir() and any(p.suffix.lower() in IMAGE_SUFFIXES for p in folder.iterdir()):
+        raise ValueError(f"--images {folder} already holds images: capture into a new folder")
 
 
 class _Views:
@@ -104,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
         if args.capture:
             from rig.cameras import CameraError
 
+            check_capture_folder(Path(args.images))  # before the camera: views take a while
             try:
                 with _board_camera(args, spec) as camera:
                     n = capture_views(

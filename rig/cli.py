@@ -1,9 +1,15 @@
-"""Command line of the rig runner: ``rig <command> [options]``."""
+"""Command line of the rig runner: rig COMMAND [options].
+
+Every refusal is one line, ``rig COMMAND: message``: a bad flag (exit 2), a bad input or
+setting (exit 1). Ctrl-C or SIGTERM anywhere releases every output first, then prints one
+line saying what was saved and where, and exits 130 or 143.
+"""
 
 from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -18,8 +24,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+class _Parser(argparse.ArgumentParser):
+    """Refuses a bad flag in one line (``rig play: argument --speed: ...``), not under the
+    usage block: every bad input reads the same."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rig", description=__doc__)
+    parser = _Parser(prog="rig", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     play = commands.add_parser("play", help="play a simulated table by hand")
@@ -93,7 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="skip the second detection through the first estimate's distortion",
     )
-    calibrate.add_argument("--out", required=True, help="camera model YAML to write")
+    calibrate.add_argument(
+        "--out", required=True, type=common.output_file, help="camera model YAML to write"
+    )
     calibrate.add_argument(
         "--capture",
         action="store_true",
@@ -129,7 +145,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--frames", type=common.positive_int, default=100, help="frames to fit (default: 100)"
     )
     background.add_argument(
-        "--skip", type=int, default=0, help="frames skipped between captured ones (default: 0)"
+        "--skip",
+        type=common.non_negative_int,
+        default=0,
+        help="frames skipped between captured ones (default: 0)",
     )
     background.add_argument(
         "--kind",
@@ -149,7 +168,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="averaging: grey-level threshold (default: background.averaging_threshold)",
     )
-    background.add_argument("--out", required=True, help="background model file (.npz)")
+    background.add_argument(
+        "--out", required=True, type=common.output_file, help="background model file (.npz)"
+    )
     background.set_defaults(handler=_command("background"))
 
     mapping = commands.add_parser(
@@ -161,7 +182,9 @@ def build_parser() -> argparse.ArgumentParser:
     mapping.add_argument(
         "--camera-model", default=None, help="calibrated camera YAML (`rig calibrate`)"
     )
-    mapping.add_argument("--out", required=True, help="mapping YAML to write")
+    mapping.add_argument(
+        "--out", required=True, type=common.output_file, help="mapping YAML to write"
+    )
     mapping.set_defaults(handler=_command("map"))
 
     collect = commands.add_parser(
@@ -179,17 +202,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     collect.add_argument(
         "--train-shots",
-        type=int,
+        type=common.non_negative_int,
         default=None,
         help="training shots per start (default: collect.train_shots of --params)",
     )
     collect.add_argument(
         "--validation-shots",
-        type=int,
+        type=common.non_negative_int,
         default=None,
         help="validation shots per start (default: collect.validation_shots of --params)",
     )
-    collect.set_defaults(handler=_command("collect"), seed=None)
+    # None: collect refuses a controller flag given to it (it would be ignored).
+    collect.set_defaults(
+        handler=_command("collect"), seed=None, controller=None, target=None, predictor=None,
+        mode=None, position=None,
+    )  # fmt: skip
 
     control = commands.add_parser("control", help="real-time control mode: aim shots at a target")
     _session_options(control, controller="mpc")
@@ -229,7 +256,9 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_world(replay)
     common.add_perception(replay)
     replay.add_argument("--frames", type=common.positive_int, default=None, help="stop after N")
-    replay.add_argument("--out", required=True, help="tracks table to write (.parquet)")
+    replay.add_argument(
+        "--out", required=True, type=common.output_file, help="tracks table to write (.parquet)"
+    )
     replay.add_argument(
         "--accept-partial",
         action="store_true",
@@ -273,15 +302,18 @@ def _command(name: str):
     def handler(args: argparse.Namespace) -> int | None:
         import importlib
 
+        from pipeline.playfield import PlayfieldError
         from rig.actuators.base import ActuatorError
         from rig.cameras.base import CameraError
         from rig.protocol import ProtocolError
         from rig.recorder import RecorderError
 
         module = importlib.import_module(f"rig.commands.{name}")
+        user_errors = (common.CommandError, CameraError, ActuatorError, RecorderError,
+                       PlayfieldError)  # fmt: skip
         try:
             return module.run(args)
-        except (common.CommandError, CameraError, ActuatorError, RecorderError) as e:
+        except user_errors as e:
             print(f"rig {name}: {e}", file=sys.stderr)
             return 1
         except ProtocolError as e:
@@ -298,29 +330,64 @@ def _play(args: argparse.Namespace) -> int | None:
     # Imported only when used: pygame and the simulator are slow to load and need no
     # loading for `rig --help` or the other commands.
     import rig.play
+    from pipeline.playfield import PlayfieldError
 
-    return rig.play.run(args)
+    try:
+        return rig.play.run(args)
+    except PlayfieldError as e:
+        print(f"rig play: --playfield {args.playfield}: {e}", file=sys.stderr)
+        return 1
 
 
 def _calibrate(args: argparse.Namespace) -> int | None:
     # Imported only when used: OpenCV takes a while to load.
     import rig.calibrate
+    from pipeline.playfield import PlayfieldError
 
     try:
         return rig.calibrate.run(args)
-    except common.CommandError as e:
+    except (common.CommandError, PlayfieldError) as e:
         print(f"rig calibrate: {e}", file=sys.stderr)
         return 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``rig ARGV``; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help(sys.stderr)
         return 2
-    status = args.handler(args)
+    with _stop_signals():
+        try:
+            status = args.handler(args)
+        except KeyboardInterrupt as stop:
+            return _stopped(args.command, stop)
     return 0 if status is None else int(status)
+
+
+class _stop_signals:
+    """SIGTERM stops a command as Ctrl-C does (a KeyboardInterrupt that says which signal),
+    so that it too releases the outputs and says what was saved; restored on exit."""
+
+    def __enter__(self):
+        from rig.stop import stop_signal
+
+        self._old = signal.getsignal(signal.SIGTERM)
+        signal.signal(signal.SIGTERM, stop_signal)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        signal.signal(signal.SIGTERM, self._old)
+
+
+def _stopped(command: str, stop: KeyboardInterrupt) -> int:
+    """One line for a command stopped by a signal; returns 128 + the signal's number."""
+    from rig.stop import stop_summary
+
+    signum, line = stop_summary(stop)
+    print(f"rig {command}: {line}", file=sys.stderr, flush=True)
+    return 128 + signum
 
 
 if __name__ == "__main__":

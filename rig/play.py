@@ -33,6 +33,7 @@ from pipeline.sim.game import SIDES, PinballGame  # noqa: E402
 from pipeline.sim.realtime import RealTimeRunner  # noqa: E402
 from pipeline.sim.render import render_rgb, table_view  # noqa: E402
 from pipeline.sim.scripted import Buttons, ScriptedPlayer  # noqa: E402
+from rig.stop import note_saved  # noqa: E402
 
 WINDOW_HEIGHT = 800
 HUD_HEIGHT = 40  # status bar above the table
@@ -362,8 +363,10 @@ def run(args: argparse.Namespace) -> int:
                     continue
                 pygame.display.flip()
                 clock.tick(FPS)
-        except KeyboardInterrupt:
-            pass
+        except KeyboardInterrupt as stop:
+            # One line for the stop (rig.cli): the game so far; a play session saves nothing.
+            note_saved(stop, f"{session.summary().removeprefix('rig play: ')}; nothing was saved")
+            raise
         print(session.summary(), flush=True)
     finally:
         pygame.quit()

@@ -4,9 +4,18 @@ facts to a bounded in-memory buffer and goes on; a background thread writes them
 A recording is a folder::
 
     recording.mcap        camera frames (foxglove.CompressedImage), ball overlay, ball, flippers,
-                          simulator truth, decisions, actuator commands and acks (rig/schemas.py)
+                          simulator truth, decisions, actuator commands and acks; for Foxglove's
+                          3D panel the table, ball and bats (foxglove.SceneUpdate), the camera's
+                          calibration and pose; the loop's log (foxglove.Log) (rig/schemas.py)
     tracks/part-*.parquet one row per frame (rig.schemas.TRACKS), one part file per chunk
-    summary.json          written by close(): counts written and dropped; absent after a crash
+    summary.json          written by close(): counts written and dropped, how log times map to
+                          the camera's; absent after a crash
+
+Log times are Unix time: the first message at the recorder's start by the wall clock, the
+camera clock running on from there (the camera's own stamps stay in the payloads). A
+``reproducible`` recording (RecorderParams) holds no wall-clock fact at all: it starts at a
+fixed instant and leaves the measured latencies out, so the same session gives the same
+bytes, as the collect stage's per-shot recordings must (DVC hashes them).
 
 Crash safety: the writer ends an MCAP chunk every ``chunk_frames`` frames (or ``chunk_bytes``,
 or ``chunk_seconds`` of wall time), hands it to the operating system and writes the chunk's
@@ -43,18 +52,27 @@ import pyarrow.parquet as pq
 from mcap.records import Channel as McapChannel
 from mcap.records import Header, Message, Metadata, Statistics
 from mcap.writer import CompressionType, Writer
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from pipeline.camera.frame import Frame, FrameTruth
 from pipeline.io import atomic_write, write_json
-from rig import schemas
+from rig import foxglove, schemas
 from rig.mcap_recover import MAGIC, Gap, RecoveringReader, is_closed
 from rig.protocol import FIRE as _FIRE_CMD
+from rig.stop import make_stop, note_saved
 
 MCAP_NAME = "recording.mcap"
 TRACKS_DIR = "tracks"
 SUMMARY_NAME = "summary.json"
 LIBRARY = "pinball-lab rig recorder"  # the MCAP header's library field of our recordings
+# Where a reproducible recording's log times start (2026-01-01 00:00 UTC): a fixed instant,
+# so that Foxglove shows a date (not 1970) and the same session gives the same bytes.
+REPRODUCIBLE_START_NS = 1_767_225_600 * 1_000_000_000
+# What a reproducible recording leaves out: the loop's measured latencies (wall clock).
+WALL_CLOCK_FIELDS = {
+    "/rig/loop": ("capture_us", "track_us", "estimate_us", "decide_us", "send_us", "total_us"),
+    "/control/decision": ("latency_us",),
+}
 
 
 class RecorderError(RuntimeError):
@@ -89,6 +107,23 @@ class RecorderParams(BaseModel):
         description="wait for room instead of dropping: only for runs that keep no real time "
         "(the lockstep simulator); a real-time loop must never block",
     )
+    reproducible: bool = Field(
+        False,
+        description="leave every wall-clock fact out, so that the same session gives the same "
+        "bytes (the collect stage's per-shot recordings, which DVC hashes): log times start "
+        "at REPRODUCIBLE_START_NS instead of now, the loop's measured latencies are not "
+        "written, chunks end by frame count and size only; needs block_when_full (a full "
+        "buffer drops by timing)",
+    )
+
+    @model_validator(mode="after")
+    def _reproducible_blocks(self) -> RecorderParams:
+        if self.reproducible and not self.block_when_full:
+            raise ValueError(
+                "reproducible: true needs block_when_full: true (a buffer that drops when full "
+                "drops by timing, different frames on every run)"
+            )
+        return self
 
 
 @dataclass(frozen=True)
@@ -104,7 +139,9 @@ class FrameEntry:
     flipper_angles: dict[str, float] | None = None
     shot: int = -1
     loop: dict | None = None  # the rig loop's facts (rig.schemas.LOOP): latency split, gap
-    log_ns: int | None = None  # MCAP log time when it is not the camera's t_ns
+    # The recording's own running clock where the camera's restarts (one simulated game per
+    # shot); the log time is this (else t_ns) mapped onto the recording's start.
+    log_ns: int | None = None
 
 
 class DataBuffer:
@@ -221,8 +258,19 @@ class Recorder:
     """Records one session into the folder ``path`` (created; must not hold a recording).
 
     Call :meth:`record_frame` once per frame and :meth:`record_event` (or the helpers
-    :meth:`record_decision`, :meth:`record_command`, :meth:`record_ack`) from the loop; both
-    return at once. :meth:`close` (also on ``with`` exit) drains the buffer and finishes the file.
+    :meth:`record_decision`, :meth:`record_command`, :meth:`record_ack`, :meth:`log`) from
+    the loop; all return at once. :meth:`close` (also on ``with`` exit) drains the buffer and
+    finishes the file.
+
+    ``playfield`` and ``camera`` (or :meth:`describe`, later) give Foxglove its scene: the
+    table once, the ball and the flipper bats every frame, the camera's calibration and its
+    pose in the playfield (rig/foxglove.py).
+
+    Log times: the first message is logged at the wall clock's time when the recorder
+    started (``REPRODUCIBLE_START_NS`` for a reproducible one), the camera clock running
+    on from there: log time = start + (camera time - the first message's camera time). The
+    camera's own time stays in the payloads (``/ball``'s ``t_ns``); the metadata record and
+    summary.json say how the two map.
     """
 
     def __init__(
@@ -230,6 +278,8 @@ class Recorder:
         path: str | Path,
         params: RecorderParams | None = None,
         info: dict[str, str] | None = None,
+        playfield=None,
+        camera=None,
     ):
         self.path = Path(path)
         self.params = params or RecorderParams()
@@ -253,13 +303,20 @@ class Recorder:
         self._writer = Writer(self._file, chunk_size=1 << 62, compression=compression)
         self._writer.start(profile="", library=LIBRARY)
         self._channels: dict[str, int] = {}
+        schema_ids: dict[str, int] = {}  # one schema record per schema, shared by its topics
         for topic, schema in schemas.TOPICS.items():
-            sid = self._writer.register_schema(
-                schema["title"], "jsonschema", schemas.schema_bytes(schema)
-            )
-            self._channels[topic] = self._writer.register_channel(topic, "json", sid)
+            name = schema["title"]
+            if name not in schema_ids:
+                schema_ids[name] = self._writer.register_schema(
+                    name, "jsonschema", schemas.schema_bytes(schema)
+                )
+            self._channels[topic] = self._writer.register_channel(topic, "json", schema_ids[name])
+        # The one wall-clock fact of a recording, and none in a reproducible one.
+        self.start_ns = REPRODUCIBLE_START_NS if p.reproducible else time.time_ns()
         meta = {
-            "created_unix_ns": str(time.time_ns()),
+            "start_time_ns": str(self.start_ns),
+            "clock": "fixed" if p.reproducible else "wall",
+            "log_time": "start_time_ns + camera ns since the first message (/ball: t_ns)",
             **{k: str(v) for k, v in (info or {}).items()},
             # The channel table lives in the first chunk; this copy lets a reader place the
             # later chunks' messages when that chunk is damaged.
@@ -278,10 +335,16 @@ class Recorder:
         self._chunk_bytes = 0
         self._chunk_started = time.monotonic()
         self._frames_seen = 0
+        self._offset_ns: int | None = None  # log time - camera time; set by the first message
+        self._last_log = self.start_ns  # the latest log time written
+        self._static: list = []  # builders of the scene's one-off messages, until time starts
+        self._playfield = None  # the writer thread's: set by describe(), in order with frames
         self._error: BaseException | None = None
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="rig-recorder", daemon=True)
         self._thread.start()
+        if playfield is not None or camera is not None:
+            self.describe(playfield, camera)
 
     # -- producer side (the real-time loop) ------------------------------------------------
 
@@ -294,16 +357,16 @@ class Recorder:
             return False
         return self.buffer.put("frame", record, "frame", self.params.block_when_full)
 
-    def record_event(self, topic: str, t_ns: int, payload: dict) -> bool:
-        """Queue a JSON message on ``topic`` (one of rig.schemas.TOPICS) at camera time t_ns."""
+    def record_event(self, topic: str, t_ns: int | None, payload: dict) -> bool:
+        """Queue a JSON message on ``topic`` (one of rig.schemas.TOPICS) at camera time t_ns
+        (None: at the latest log time written, the recording's start before any)."""
         if topic not in self._channels:
             raise ValueError(f"unknown topic {topic!r}; known: {', '.join(self._channels)}")
         if self._error is not None or self._closed:
             self.buffer.dropped[topic] += 1
             return False
-        return self.buffer.put(
-            "event", (topic, int(t_ns), payload), topic, self.params.block_when_full
-        )
+        t = None if t_ns is None else int(t_ns)
+        return self.buffer.put("event", (topic, t, payload), topic, self.params.block_when_full)
 
     def record_decision(self, t_ns: int, counter: int, decision) -> bool:
         """Log a pipeline.control.base.Decision taken at frame ``counter``."""
@@ -361,6 +424,31 @@ class Recorder:
             {"seq": seq, "ok": bool(ok), "mcu_time": mcu_time, "frame": frame, "error": error},
         )
 
+    def describe(self, playfield=None, camera=None) -> None:
+        """Give Foxglove the scene: ``playfield`` (a pipeline.playfield.Playfield) is drawn
+        once (``/playfield/table``) and the ball and bats every frame from now on
+        (``/playfield/scene``); ``camera`` (a PlayfieldMapping, or a CameraModel) gives
+        ``/camera/calibration`` and, where its pose in the playfield is known, ``/tf``
+        (playfield -> camera). They are logged at the recording's first log time (or now,
+        when frames were already written)."""
+        static: list[tuple[str, object]] = []
+        if playfield is not None:
+            static.append(("/playfield/table", lambda t, pf=playfield: foxglove.table_scene(pf, t)))
+        if camera is not None:
+            model = getattr(camera, "camera", camera)  # a mapping's camera model
+            static.append(("/camera/calibration", lambda t: foxglove.camera_calibration(model, t)))
+            pose = foxglove.camera_pose(camera)
+            if pose is not None:
+                static.append(("/tf", lambda t: foxglove.camera_transform(*pose, t)))
+        if static or playfield is not None:
+            self.buffer.put_control(("describe", playfield, static))
+
+    def log(self, t_ns: int | None, message: str, level: str = "INFO", name: str = "rig") -> bool:
+        """Log a line (``foxglove.Log``) at camera time ``t_ns`` (None: at the latest log
+        time, the start before any message) (level DEBUG, INFO, WARNING, ERROR or FATAL)."""
+        payload = foxglove.log_message(0, message, level, name)  # stamped when written
+        return self.record_event("/log", t_ns, payload)
+
     def recent(self, n: int | None = None) -> list[dict]:
         """The last ``n`` (all kept when None) written ball rows, oldest first."""
         rows = list(self.buffer.history)
@@ -373,18 +461,49 @@ class Recorder:
 
     # -- writer thread ---------------------------------------------------------------------
 
-    def _add(self, topic: str, t_ns: int, payload: dict, sequence: int = 0) -> None:
+    def _add(self, topic: str, log_ns: int, payload: dict, sequence: int = 0) -> None:
         data = json.dumps(payload, separators=(",", ":")).encode()
-        self._writer.add_message(self._channels[topic], t_ns, data, t_ns, sequence)
+        self._writer.add_message(self._channels[topic], log_ns, data, log_ns, sequence)
+        self._last_log = max(self._last_log, log_ns)
         self._chunk_bytes += len(data)
         self.written[topic] += 1
+
+    def _log_time(self, t_ns: int) -> int:
+        """The log time of camera time ``t_ns``. The first message maps the camera clock
+        onto the recording's start (once), and the scene's one-off messages go there."""
+        if self._offset_ns is None:
+            self._offset_ns = self.start_ns - int(t_ns)
+            self._write_static()
+        return int(t_ns) + self._offset_ns
+
+    def _write_static(self) -> None:
+        static, self._static = self._static, []
+        for topic, build in static:
+            self._add(topic, self._last_log, build(self._last_log))
+
+    def _describe(self, playfield, static: list) -> None:
+        if playfield is not None:
+            self._playfield = playfield
+        self._static.extend(static)
+        if self._offset_ns is not None:
+            self._write_static()  # time runs already: now
+
+    def _wall_clock_free(self, topic: str, payload: dict) -> dict:
+        drop = WALL_CLOCK_FIELDS.get(topic) if self.params.reproducible else None
+        return {k: v for k, v in payload.items() if k not in drop} if drop else payload
+
+    def _write_event(self, topic: str, t_ns: int | None, payload: dict) -> None:
+        # No time: now on the recording's clock (which does not set the clock's start).
+        t = self._last_log if t_ns is None else self._log_time(t_ns)
+        payload = self._wall_clock_free(topic, payload)
+        if topic == "/log":
+            payload = {**payload, "timestamp": foxglove.stamp(t)}
+        self._add(topic, t, payload)
 
     def _write_frame(self, rec: FrameEntry) -> None:
         f = rec.frame
         n = int(f.counter)
-        # MCAP log time: the camera's, or the caller's where the camera clock restarts
-        # (one simulated game per shot) and a player needs time to run on.
-        t = int(f.t_ns) if rec.log_ns is None else int(rec.log_ns)
+        t = self._log_time(int(f.t_ns) if rec.log_ns is None else int(rec.log_ns))
         if f.truth is not None:
             self._add("/sim/truth", t, _truth_dict(n, f.truth), n)
         if rec.flippers_up is not None or rec.flipper_angles is not None:
@@ -402,7 +521,22 @@ class Recorder:
                 n,
             )
         if rec.loop is not None:
-            self._add("/rig/loop", t, {"counter": n, **rec.loop}, n)
+            self._add(
+                "/rig/loop", t, self._wall_clock_free("/rig/loop", {"counter": n, **rec.loop}), n
+            )
+        if self._playfield is not None:
+            truth = f.truth
+            self._add(
+                "/playfield/scene",
+                t,
+                foxglove.frame_scene(
+                    self._playfield, t, rec.xy,
+                    None if truth is None else truth.ball_xy,
+                    rec.flipper_angles or (None if truth is None else truth.flipper_angles),
+                    rec.flippers_up or (None if truth is None else truth.flippers_up),
+                ),
+                n,
+            )  # fmt: skip
         every = self.params.image_every
         if every and self._frames_seen % every == 0 and f.image.size:
             p = self.params
@@ -478,10 +612,12 @@ class Recorder:
 
     def _chunk_due(self) -> bool:
         p = self.params
+        # A reproducible recording's chunks must not end by the wall clock.
+        aged = not p.reproducible and time.monotonic() - self._chunk_started >= p.chunk_seconds
         return (
             len(self._rows) >= p.chunk_frames
             or self._chunk_bytes >= p.chunk_bytes
-            or (time.monotonic() - self._chunk_started >= p.chunk_seconds and self._chunk_bytes)
+            or bool(aged and self._chunk_bytes)
         )
 
     def _run(self) -> None:
@@ -491,11 +627,13 @@ class Recorder:
                 if got is not None:
                     kind, item = got
                     if kind == "control":
-                        break
-                    if kind == "frame":
+                        if item == "stop":
+                            break
+                        self._describe(*item[1:])
+                    elif kind == "frame":
                         self._write_frame(item)
                     else:
-                        self._add(*item)
+                        self._write_event(*item)
                 if self._chunk_due():
                     self._end_chunk()
             self._end_chunk()
@@ -521,8 +659,9 @@ class Recorder:
                     "images_skipped": self.images_skipped,
                 }
                 stats["chunks"] = self.chunks + 1
+                self._write_static()  # a recording that never started its clock still has them
                 data = json.dumps(stats).encode()
-                t = max((r["t_ns"] for r in self.buffer.history), default=0)
+                t = self._last_log
                 self._writer.add_message(self._channels["/rig/stats"], t, data, t)
                 self._writer.finish()
                 self.chunks += 1
@@ -544,6 +683,11 @@ class Recorder:
             "images_skipped": self.images_skipped,
             "chunks": self.chunks,
             "error": None if self._error is None else repr(self._error),
+            # How log times map to the camera's: log = camera (or the session's running
+            # clock) + offset; the start is the wall clock's unless clock is "fixed".
+            "clock": "fixed" if self.params.reproducible else "wall",
+            "start_time_ns": self.start_ns,
+            "log_offset_ns": self._offset_ns,
         }
 
     def __enter__(self) -> Recorder:
@@ -613,10 +757,15 @@ class RecordingTap:
     ``shot`` (settable) tags the rows of the shot in progress. Hand the loop
     :meth:`actuator` (the wrapped actuator) to record the firmware's acknowledgement of each
     fire (a rig.protocol.Ack: sequence number, MCU time, frame counter) with it.
+
+    The loop's log lines go to ``/log`` (``foxglove.Log``, name ``rig.loop``): each shot's
+    first frame, dropped frames, every fire decision and what became of it; :meth:`log`
+    adds the session's own lines at the latest frame's time.
     """
 
-    def __init__(self, recorder: Recorder, keep: int = 64):
+    def __init__(self, recorder: Recorder, keep: int = 64, name: str = "rig"):
         self.recorder = recorder
+        self.name = name  # the name of the session's own log lines (:meth:`log`)
         self._acks: dict[int, object] = {}  # fire frame -> the firmware's answer
         self.shot = -1
         self._frames: dict[int, Frame] = {}
@@ -625,6 +774,7 @@ class RecordingTap:
         self._lock = threading.Lock()
         self._offset_ns = 0  # added to camera time so the log time never runs back
         self._last: tuple[int, int] | None = None  # (counter, log time) of the last record
+        self._logged_shot: int | None = None
 
     def camera(self, camera):
         """``camera`` with each grabbed frame shown to the tap."""
@@ -644,6 +794,12 @@ class RecordingTap:
         if ack is not None and getattr(ack, "cmd", None) == _FIRE_CMD:
             with self._lock:
                 self._acks[int(frame)] = ack
+
+    def log(self, message: str, level: str = "INFO", name: str | None = None) -> bool:
+        """Log a line (``foxglove.Log``, named ``name`` or the tap's) at the latest recorded
+        frame's time."""
+        t = None if self._last is None else self._last[1]
+        return self.recorder.log(t, message, level, name or self.name)
 
     def saw(self, frame: Frame) -> None:
         """Keep ``frame`` until the loop's record of it arrives."""
@@ -683,6 +839,7 @@ class RecordingTap:
                 log_ns=t_log,
             )
         )
+        self._log_loop(rec, t_log)
         if rec.fire or rec.reason:
             r.record_event(
                 "/control/decision",
@@ -722,6 +879,32 @@ class RecordingTap:
             else:
                 r.record_ack(t_log, bool(rec.fired), frame=rec.fire_frame, error=rec.stale)
 
+    def _log_loop(self, rec, t_log: int) -> None:
+        """The loop's log lines of the frame record ``rec``."""
+        r = self.recorder
+        if self.shot != self._logged_shot:
+            self._logged_shot = self.shot
+            if self.shot >= 0:  # -1: no shot (a dry run over a stream)
+                r.log(t_log, f"shot {self.shot}: frame {rec.counter}", name="rig.loop")
+        if rec.dropped:
+            r.log(t_log, f"{rec.dropped} frame(s) dropped before frame {rec.counter}",
+                  "WARNING", "rig.loop")  # fmt: skip
+        if not rec.fire:
+            return
+        what = (
+            f"frame {rec.counter}: fire {rec.output} at frame {rec.fire_frame} "
+            f"+{(_finite(rec.delay_s) or 0.0) * 1e3:.3f} ms, hold "
+            f"{(_finite(rec.hold_s) or 0.0) * 1e3:.0f} ms"
+        )
+        if rec.reason:
+            what += f" ({rec.reason})"
+        if rec.fired:
+            r.log(t_log, what, name="rig.loop")
+        elif rec.stale:
+            r.log(t_log, f"{what}: not sent, {rec.stale}", "WARNING", "rig.loop")
+        else:
+            r.log(t_log, f"{what}: not sent (dry run)", name="rig.loop")
+
 
 class Interrupt:
     """What :func:`shutdown_guard` yields: whether a stop signal came. Call :meth:`check`
@@ -738,7 +921,7 @@ class Interrupt:
     def check(self) -> None:
         """Raise KeyboardInterrupt if a stop signal came."""
         if self.signal is not None:
-            raise KeyboardInterrupt(f"signal {self.signal}")
+            raise make_stop(self.signal)
 
 
 @contextmanager
@@ -748,14 +931,17 @@ def shutdown_guard(actuator=None, recorder: Recorder | None = None):
 
     Yields an :class:`Interrupt`. SIGTERM is turned into KeyboardInterrupt while the block
     runs (SIGINT too, unless the process was started with it ignored); a second Ctrl-C
-    during the cleanup is ignored, so that it cannot cut the release or the flush short.
+    during the cleanup is ignored, so that it cannot cut the release or the flush short. A
+    stop notes on its KeyboardInterrupt what was released and saved (rig.stop.note_saved),
+    for the one line the command line ends with.
     """
     main = threading.current_thread() is threading.main_thread()
     state = Interrupt()
+    stopped: list[BaseException] = []
 
     def _interrupt(signum, _frame):
         state.signal = signum
-        raise KeyboardInterrupt(f"signal {signum}")
+        raise make_stop(signum)
 
     previous: dict[int, object] = {}
     if main:
@@ -764,6 +950,9 @@ def shutdown_guard(actuator=None, recorder: Recorder | None = None):
                 previous[sig] = signal.signal(sig, _interrupt)
     try:
         yield state
+    except KeyboardInterrupt as stop:
+        stopped.append(stop)
+        raise
     finally:
         old_int = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
         try:
@@ -772,10 +961,15 @@ def shutdown_guard(actuator=None, recorder: Recorder | None = None):
                     actuator.release()
                 finally:
                     actuator.close()
+                for stop in stopped:
+                    note_saved(stop, "every actuator output released")
         finally:
             try:
                 if recorder is not None:
-                    recorder.close()
+                    summary = recorder.close()
+                    for stop in stopped:
+                        note_saved(stop, f"recorded {summary['frames']} frames into "
+                                         f"{recorder.path} (closed)")  # fmt: skip
             finally:
                 if main:
                     signal.signal(signal.SIGINT, old_int)

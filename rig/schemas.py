@@ -1,31 +1,27 @@
 """Message schemas of a rig recording: Foxglove's where one exists, our own JSON schemas else.
 
 Every channel is JSON-encoded with a JSON Schema, so Foxglove opens a recording with no
-plugin: camera frames as ``foxglove.CompressedImage`` (bytes base64, as JSON encoding
-requires), the ball drawn over them as ``foxglove.ImageAnnotations``, and the rig's own facts
-(ball, flippers, simulator truth, decisions, actuator commands and acks) as ``pinball.*``
-objects that its plot and raw-message panels read. ``TRACKS`` is the Parquet table of the
-per-frame ball track written beside the MCAP file.
+plugin. Foxglove's well-known messages carry Foxglove's own official schemas (the files of
+the npm package @foxglove/schemas in rig/foxglove_schemas/, so Foxglove recognises them):
+camera frames as ``foxglove.CompressedImage`` (bytes base64, as JSON encoding requires), the
+ball drawn over them as ``foxglove.ImageAnnotations``, the table, the ball and the flipper
+bats in the playfield frame as ``foxglove.SceneUpdate`` (its 3D panel), the camera's
+intrinsics as ``foxglove.CameraCalibration``, its pose as a ``foxglove.FrameTransform`` from
+"playfield" to "camera", and the loop's log lines as ``foxglove.Log`` (rig/foxglove.py builds
+them). The rig's own facts (ball, flippers, simulator truth, decisions, actuator commands and
+acks) are ``pinball.*`` objects that its plot and raw-message panels read. ``TRACKS`` is the
+Parquet table of the per-frame ball track written beside the MCAP file.
 """
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pyarrow as pa
 
 _NUMBER_OR_NULL = {"type": ["number", "null"]}
 _BOOL_OR_NULL = {"type": ["boolean", "null"]}
-_TIME = {
-    "type": "object",
-    "title": "time",
-    "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer"}},
-}
-_POINT2 = {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}}}
-_COLOR = {
-    "type": "object",
-    "properties": {c: {"type": "number", "minimum": 0, "maximum": 1} for c in "rgba"},
-}
 
 
 def _object(title: str, description: str, properties: dict) -> dict:
@@ -38,39 +34,21 @@ def _object(title: str, description: str, properties: dict) -> dict:
     }
 
 
-COMPRESSED_IMAGE = _object(
-    "foxglove.CompressedImage",
-    "A compressed image",
-    {
-        "timestamp": _TIME,
-        "frame_id": {"type": "string"},
-        "data": {"type": "string", "contentEncoding": "base64"},
-        "format": {"type": "string", "description": "jpeg or png"},
-    },
-)
+FOXGLOVE_SCHEMAS = Path(__file__).resolve().parent / "foxglove_schemas"
 
-IMAGE_ANNOTATIONS = _object(
-    "foxglove.ImageAnnotations",
-    "Array of annotations for a 2D image",
-    {
-        "circles": {
-            "type": "array",
-            "items": {
-                "type": "object",
-                "properties": {
-                    "timestamp": _TIME,
-                    "position": _POINT2,
-                    "diameter": {"type": "number"},
-                    "thickness": {"type": "number"},
-                    "fill_color": _COLOR,
-                    "outline_color": _COLOR,
-                },
-            },
-        },
-        "points": {"type": "array", "items": {"type": "object"}},
-        "texts": {"type": "array", "items": {"type": "object"}},
-    },
-)
+
+def foxglove_schema(name: str) -> dict:
+    """Foxglove's official JSON schema of ``name`` (e.g. ``"foxglove.SceneUpdate"``), as the
+    npm package @foxglove/schemas ships it (rig/foxglove_schemas/, MIT)."""
+    return json.loads((FOXGLOVE_SCHEMAS / f"{name}.json").read_text())
+
+
+COMPRESSED_IMAGE = foxglove_schema("foxglove.CompressedImage")
+IMAGE_ANNOTATIONS = foxglove_schema("foxglove.ImageAnnotations")
+SCENE_UPDATE = foxglove_schema("foxglove.SceneUpdate")
+CAMERA_CALIBRATION = foxglove_schema("foxglove.CameraCalibration")
+FRAME_TRANSFORM = foxglove_schema("foxglove.FrameTransform")
+LOG = foxglove_schema("foxglove.Log")
 
 BALL = _object(
     "pinball.Ball",
@@ -184,7 +162,8 @@ RECORDER_STATS = _object(
     },
 )
 
-# topic -> schema; a recording registers exactly these channels.
+# topic -> schema; a recording registers exactly these channels, in this order (a reader
+# that lost the channel table places channel k on the k-th topic: add new ones at the end).
 TOPICS: dict[str, dict] = {
     "/camera/image": COMPRESSED_IMAGE,
     "/camera/annotations": IMAGE_ANNOTATIONS,
@@ -196,6 +175,12 @@ TOPICS: dict[str, dict] = {
     "/actuator/ack": ACK,
     "/rig/loop": LOOP,
     "/rig/stats": RECORDER_STATS,
+    # Foxglove's 3D panel: the table once, the ball and bats every frame, in "playfield".
+    "/playfield/table": SCENE_UPDATE,
+    "/playfield/scene": SCENE_UPDATE,
+    "/camera/calibration": CAMERA_CALIBRATION,  # frame "camera", from the camera model
+    "/tf": FRAME_TRANSFORM,  # playfield -> camera
+    "/log": LOG,  # the loop's and the session's log lines
 }
 
 

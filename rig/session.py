@@ -40,7 +40,7 @@ from pipeline.control.oracle import FixedTimeController, OracleController
 from pipeline.control.sweep import SweepController, sweep_positions
 from pipeline.io import write_json
 from pipeline.playfield import Playfield
-from pipeline.profile import LoopProfile
+from pipeline.profile import LoopProfile, check_frame_rate
 from pipeline.shots.scenario import ScenarioParams, ShotEnd, start_shot
 from pipeline.shots.schema import NO_FLIP, SPLITS, UNLABELLED
 from pipeline.shots.sessions import SESSION_NAME, SHOTS_NAME, TRACKS_NAME
@@ -106,15 +106,7 @@ class SimRig:
             raise ValueError(
                 f"the simulator presses a simulated table: actuator sim or simavr, not {actuator}"
             )
-        steps = 1.0 / playfield.physics.dt / profile.camera_hz
-        if abs(steps - round(steps)) > 1e-9:
-            # A frame shows the game at a physics step: a period that is not a whole number
-            # of steps would show the game up to a step before its sync edge.
-            raise ValueError(
-                f"camera_hz {profile.camera_hz:g} is not a whole number of "
-                f"{playfield.physics.dt * 1e3:g} ms physics steps per frame: the simulator "
-                "runs e.g. 50, 100, 125, 200 or 250 Hz"
-            )
+        check_frame_rate(profile, playfield)
         if profile.perception.kind == "tracker" and (renderer is None or tracker is None):
             raise ValueError("perception 'tracker' on the simulator needs a renderer and a tracker")
         self.pf = playfield
@@ -276,6 +268,17 @@ def track_rows(shot_id: int, records, flip_t: float, source: str) -> dict:
     }
 
 
+def _collect_line(task: CollectTask, attempt: int, shot: SimShot) -> str:
+    """The log line of a collected shot's attempt (in its recording)."""
+    head = f"shot {task.shot_id} ({task.split}, {task.start}, attempt {attempt})"
+    if shot.fire is None:
+        return f"{head}: never fired ({shot.end})"
+    return (
+        f"{head}: flip at {shot.fire.t_s:.4f} s (+{shot.fire.delay_s * 1e3:.3f} ms), aimed "
+        f"{task.target_m * 100:.1f} cm along the bat, {shot.end}"
+    )
+
+
 def collect_shot(rig: SimRig, task: CollectTask, recorder_for=None) -> dict:
     """Run one collection shot on ``rig`` (retrying one that never fired, with a new seed);
     returns its SHOTS row, TRACKS columns and facts. ``recorder_for(task, seed, attempt)``
@@ -292,6 +295,8 @@ def collect_shot(rig: SimRig, task: CollectTask, recorder_for=None) -> dict:
                 task.start, ctl, seed, wrap=None if rec is None else rec[1].perception,
                 sink=None if rec is None else rec[1],
             )  # fmt: skip
+            if rec is not None:
+                rec[1].log(_collect_line(task, attempt, shot), name="rig.collect")
         finally:
             if rec is not None:
                 rec[0].close()
@@ -532,26 +537,35 @@ def _rig(setup: SimSetup) -> SimRig:
 
 def lockstep_recorder_params(image_every: int):
     """Recorder settings of a lockstep run: it keeps no real time, so the recorder waits for
-    room (never drops), and chunks end by frame count only (not by wall time), so that a
-    recording's parts are the same from run to run."""
+    room (never drops), and the recording is reproducible: no wall-clock fact in it (log
+    times from a fixed start, no measured latencies, chunks ended by frame count only), so
+    the same shot gives the same bytes from run to run (DVC hashes the stage's)."""
     from rig.recorder import RecorderParams
 
-    return RecorderParams(block_when_full=True, chunk_seconds=3600.0, image_every=image_every)
+    return RecorderParams(
+        block_when_full=True, reproducible=True, chunk_seconds=3600.0, image_every=image_every
+    )
 
 
-def shot_recorder(folder: Path, info: dict, image_every: int, renderer=None):
+def shot_recorder(folder: Path, info: dict, image_every: int, renderer=None, playfield=None):
     """A (recorder, tap) recording one shot into ``folder`` (emptied first: a discarded
-    attempt may have left one); a rendered camera's exact mapping goes beside it."""
+    attempt may have left one); a rendered camera's exact mapping goes beside it and into
+    the recording (its calibration and pose), with ``playfield``'s scene."""
     import shutil
 
     from rig.recorder import Recorder, RecordingTap
 
     shutil.rmtree(folder, ignore_errors=True)
-    recorder = Recorder(folder, lockstep_recorder_params(image_every), info)
+    mapping = None
     if renderer is not None:
         from pipeline.camera.mapping import PlayfieldMapping
 
-        PlayfieldMapping.from_pose(renderer.model).save(folder / MAPPING_NAME)
+        mapping = PlayfieldMapping.from_pose(renderer.model)
+    recorder = Recorder(
+        folder, lockstep_recorder_params(image_every), info, playfield=playfield, camera=mapping
+    )
+    if mapping is not None:
+        mapping.save(folder / MAPPING_NAME)
     return recorder, RecordingTap(recorder)
 
 
@@ -570,7 +584,7 @@ def collect_worker(task: CollectTask, setup: SimSetup, record_dir=None, image_ev
                 "perception": rig.profile.perception.kind, "camera_hz": rig.profile.camera_hz,
                 "playfield": rig.profile.playfield,
             }  # fmt: skip
-            recorder, tap = shot_recorder(folder, info, image_every, rig.renderer)
+            recorder, tap = shot_recorder(folder, info, image_every, rig.renderer, rig.pf)
             tap.shot = t.shot_id
             return recorder, tap
 

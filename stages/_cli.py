@@ -1,8 +1,8 @@
 """The command line every stage shares: ``python -m stages.NAME [--params FILE] [--root DIR]``.
 
 A stage's ``main`` names what it runs and how it reports; this module parses the common
-arguments and turns a bad param or a missing input into one line on stderr and exit code 2,
-the same for every stage.
+arguments and turns a bad param, a bad flag or a missing or unreadable input into one line on
+stderr and exit code 2, the same for every stage.
 """
 
 from __future__ import annotations
@@ -14,6 +14,33 @@ from pathlib import Path
 from typing import Any
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose refusals are one line (``prog: message (see prog --help)``),
+    not the usage block: a bad flag reads like every other bad input."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def check_root(root: Path, must_exist: bool = False) -> None:
+    """Refuse a ``--root`` that is a file (or, when ``must_exist``, that does not exist)."""
+    if root.exists() and not root.is_dir():
+        raise ValueError(f"--root {root}: is a file, not the folder of the stage's inputs")
+    if must_exist and not root.is_dir():
+        raise ValueError(f"--root {root}: no such folder (the repository root to read)")
+
+
 def stage_main(
     name: str,
     doc: str | None,
@@ -22,24 +49,37 @@ def stage_main(
     report: Callable[[Any], None],
     *,
     processes: bool = False,
+    params: bool = True,
+    reads_root: bool = False,
+    user_errors: tuple[type[BaseException], ...] = (),
 ) -> int:
     """Parse ``argv``, call ``run(args)``, then ``report(result)``; returns the exit code.
 
-    ``args`` has ``params`` and ``root``; with ``processes`` also ``processes`` (-j) and
-    ``no_progress``, for stages that fan out over worker processes.
+    ``args`` has ``root`` and (unless not ``params``) ``params``; with ``processes`` also
+    ``processes`` (-j) and ``no_progress``, for stages that fan out over worker processes.
+    ``reads_root``: the stage only reads what others wrote under ``--root``, so it must exist.
+    ``user_errors``: the stage's own exceptions that mean a bad input, reported alike.
     """
-    ap = argparse.ArgumentParser(prog=f"stages.{name}", description=(doc or "").splitlines()[0])
-    ap.add_argument("--params", type=Path, default=Path("params.yaml"), help="params file")
+    ap = OneLineParser(prog=f"stages.{name}", description=(doc or "").splitlines()[0])
+    if params:
+        ap.add_argument("--params", type=Path, default=Path("params.yaml"), help="params file")
     ap.add_argument("--root", type=Path, default=Path("."), help="where inputs and outputs are")
     if processes:
         ap.add_argument(
-            "-j", "--processes", type=int, default=None, help="worker processes (default: params)"
+            "-j",
+            "--processes",
+            type=positive_int,
+            default=None,
+            help="worker processes (default: params)",
         )
         ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     try:
+        check_root(args.root, must_exist=reads_root)
         result = run(args)
-    except (ValueError, FileNotFoundError) as e:
+    # ValueError: bad params or inputs (pydantic's, the stages' own, an unreadable table);
+    # OSError: a file that is missing, a folder, or cannot be written. Both name the file.
+    except (ValueError, OSError, *user_errors) as e:
         print(f"{name}: {e}", file=sys.stderr)
         return 2
     report(result)

@@ -6,8 +6,10 @@ from the synthetic overhead camera of params section ``camera``; each frame's ge
 illumination gain is divided out first (``pipeline.vision.illumination``).
 Writes ``datasets/background/model.npz`` (the GMM), ``datasets/background/averaging.npz``
 (the eq 4.2 average of the same frames, the tracking evaluation's peer) and
-``reports/metrics/background.json``. Whether the GI gain is divided out is the loop
-profile's ``perception.gi_compensation`` (the tracker then corrects each frame alike);
+``reports/details/background.json`` (sizes, timings, the empty-frame foreground share; a
+plain output: what experiments compare is the tracking stage's metric). Whether the GI gain
+is divided out is the loop profile's ``perception.gi_compensation`` (the tracker then
+corrects each frame alike);
 ``rig background`` fits a real camera's model with the same function.
 """
 
@@ -27,12 +29,13 @@ from pipeline.profile import LoopProfile, load_profile
 from pipeline.vision.background import BackgroundParams, fit_backgrounds
 from pipeline.vision.illumination import GainCompensated
 from stages._cli import stage_main
+from stages._outputs import details_path
 
 __all__ = ["BackgroundParams", "load_params", "run"]
 
 MODEL_PATH = Path("datasets/background/model.npz")
 AVERAGING_PATH = Path("datasets/background/averaging.npz")
-METRICS_PATH = Path("reports/metrics/background.json")
+DETAILS_PATH = details_path("background")
 
 
 def load_params(path: Path) -> tuple[BackgroundParams, SyntheticCameraParams, LoopProfile]:
@@ -90,7 +93,7 @@ def run(p: BackgroundParams, cam: SyntheticCameraParams, profile: LoopProfile, r
         "median_sigma": float(np.median(m.sigma[0])),
         "empty_frame_foreground_fraction": false_fg,
     }
-    write_json(root / METRICS_PATH, metrics)
+    write_json(root / DETAILS_PATH, metrics)
     return metrics
 
 

@@ -4,12 +4,12 @@ With ``calibrate.source: synthetic`` the views are rendered from a known wide-an
 (``calibrate.synthetic_camera``) at random poses, so the stage also reports how far the
 recovered intrinsics are from the truth; with a folder path it calibrates from the photos
 in it, exactly as ``rig calibrate`` does. Writes ``datasets/calibration/camera.yaml``
-(OpenCV's names) and ``reports/metrics/calibrate.json``.
+(OpenCV's names), ``reports/details/calibrate.json`` (views, per-view errors, intrinsics) and
+``reports/metrics/calibrate.json`` (the RMS, git-tracked).
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -22,9 +22,11 @@ from pipeline.camera.model import CameraModel
 from pipeline.camera.views import board_views
 from pipeline.io import write_json
 from pipeline.params import load_section
+from stages._outputs import details_path, metrics_path, write_metrics
 
 CAMERA_PATH = Path("datasets/calibration/camera.yaml")
-METRICS_PATH = Path("reports/metrics/calibrate.json")
+DETAILS_PATH = details_path("calibrate")
+METRICS_PATH = metrics_path("calibrate")
 
 
 class SyntheticCamera(BaseModel):
@@ -87,25 +89,35 @@ def run(p: CalibrateParams, root: Path) -> dict:
                 [(0, 0), (1, 1), (0, 2), (1, 2)], ["fx", "fy", "cx", "cy"], strict=True
             )  # fmt: skip
         }
-    write_json(root / METRICS_PATH, metrics)
+    write_json(root / DETAILS_PATH, metrics)
+    write_metrics(root / METRICS_PATH, headline(metrics))
     return metrics
 
 
+def headline(details: dict) -> dict:
+    """What ``dvc exp show`` compares: the RMS reprojection error."""
+    return {"calibration_rms_px": details["rms_px"]}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="stages.calibrate", description=__doc__.splitlines()[0])
-    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--root", type=Path, default=Path("."))
-    args = ap.parse_args(argv)
-    try:
-        metrics = run(load_params(args.params), args.root)
-    except (ValueError, CalibrationError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    """Command line: ``python -m stages.calibrate [--params FILE] [--root DIR]``."""
+    from stages._cli import stage_main
+
+    return stage_main(
+        "calibrate",
+        __doc__,
+        argv,
+        lambda a: run(load_params(a.params), a.root),
+        _print,
+        user_errors=(CalibrationError,),
+    )
+
+
+def _print(metrics: dict) -> None:
     err = metrics.get("intrinsics_error", {})
     print(f"calibrate: {metrics['views_used']}/{metrics['views']} views, RMS "
           f"{metrics['rms_px']:.3f} px" + (f", intrinsics within {max(map(abs, err.values())):.2%}"
                                            if err else ""))  # fmt: skip
-    return 0
 
 
 if __name__ == "__main__":

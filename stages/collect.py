@@ -15,7 +15,9 @@ unchanged.
 
 Writes ``datasets/shots/shots.parquet`` (SHOTS; z_F and the labels are NaN and flags
 ``unlabelled``: the ``label`` stage fills them), ``datasets/shots/tracks.parquet`` (TRACKS)
-and ``reports/metrics/collect.json``. Same params, same tables, whatever the worker count.
+``reports/details/collect.json`` (counts, end reasons, latencies, wall time) and
+``reports/metrics/collect.json`` (the shot count, git-tracked). Same params, same tables,
+whatever the worker count.
 """
 
 from __future__ import annotations
@@ -40,11 +42,13 @@ from pipeline.shots.schema import NO_FLIP, SHOTS, SPLITS, STARTS, TRACKS, table
 from pipeline.sim.parallel import run_parallel
 from rig.loop import LATENCY_FIELDS, latency_percentiles
 from rig.session import CollectPlan, SimSetup, collect_tasks, collect_worker
+from stages._outputs import details_path, metrics_path, write_metrics
 
 SHOTS_PATH = Path("datasets/shots/shots.parquet")
 TRACKS_PATH = Path("datasets/shots/tracks.parquet")
 RECORDINGS_PATH = Path("datasets/shots/recordings")  # one recording folder per shot_id
-METRICS_PATH = Path("reports/metrics/collect.json")
+DETAILS_PATH = details_path("collect")
+METRICS_PATH = metrics_path("collect")
 MODEL_PATH = Path("datasets/background/model.npz")  # the background stage's (tracker)
 
 
@@ -75,11 +79,16 @@ class CollectParams(BaseModel):
             raise ValueError(f"starts must be distinct names from {list(STARTS)}, got {starts}")
         return starts
 
-    @model_validator(mode="after")
-    def _sweep(self) -> CollectParams:
-        lo, hi = self.sweep_m
+    @field_validator("sweep_m")
+    @classmethod
+    def _sweep(cls, sweep: tuple[float, float]) -> tuple[float, float]:
+        lo, hi = sweep
         if not hi > lo:
-            raise ValueError(f"sweep_m = {list(self.sweep_m)} must be [low, high] with high > low")
+            raise ValueError(f"{list(sweep)} must be [LO, HI] (m along the bat) with LO < HI")
+        return sweep
+
+    @model_validator(mode="after")
+    def _sessions(self) -> CollectParams:
         if self.source == "sessions" and not self.sessions:
             raise ValueError("source 'sessions' needs the session folders in collect.sessions")
         check_session_paths(self.sessions, "collect.sessions")
@@ -104,6 +113,19 @@ def check_session_paths(paths, key: str) -> None:
             f"{key}: {bad} must be folders under {SESSIONS_DIR}/ (e.g. {SESSIONS_DIR}/day1), "
             "the folder dvc.yaml declares as the stage's dependency"
         )
+
+
+def check_sim_plan(p: CollectParams, profile: LoopProfile) -> None:
+    """Refuse a plan the simulated table cannot play, before any shot: a sweep off the bat,
+    a camera rate that is no whole number of physics steps."""
+    from pipeline.control.sweep import check_on_bat
+    from pipeline.playfield import load_playfield
+    from pipeline.profile import check_frame_rate
+
+    pf = load_playfield(profile.playfield)
+    check_frame_rate(profile, pf)
+    for end, value in zip(("LO", "HI"), p.sweep_m, strict=True):
+        check_on_bat(pf, value, f"collect.sweep_m {end}")
 
 
 def sim_setup(params_path: Path, root: Path, profile: LoopProfile, actuator: str = "sim"):
@@ -180,6 +202,7 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
         shutil.rmtree(final, ignore_errors=True)
         final.mkdir(parents=True)  # the recordings stay in their session folders
     else:
+        check_sim_plan(p, profile)
         setup = sim_setup(params_path, root, profile)
         tasks = collect_tasks(p.plan())
         # The stage rewrites all its outputs: a stale recordings folder goes first, the new
@@ -200,8 +223,15 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
         atomic_write(root / path, lambda tmp, tab=tab: pq.write_table(tab, tmp, compression="zstd"))
     report = metrics(results, profile, p.starts, time.perf_counter() - t0)
     report["source"] = p.source
-    write_json(root / METRICS_PATH, report)
+    write_json(root / DETAILS_PATH, report)
+    write_metrics(root / METRICS_PATH, headline(report))
     return report
+
+
+def headline(details: dict) -> dict:
+    """What ``dvc exp show`` compares: how many shots were collected (``rig.rehearsal`` reads
+    it too)."""
+    return {"shots": details["shots"]}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -17,13 +17,16 @@ Recorded ``rig control`` sessions named in ``evaluate.sessions`` are judged alik
 trial ``session``). Every shot's seed derives from ``evaluate.seed``, its trial, target,
 start and index (:func:`rig.session.shot_seed`), so the results (all but the measured
 latencies) do not depend on the worker count. Writes ``datasets/evaluation/shots.parquet``
-(one row per shot, :data:`pipeline.control.evaluation.SHOTS_SCHEMA`) and
-``reports/metrics.json``.
+(one row per shot, :data:`pipeline.control.evaluation.SHOTS_SCHEMA`),
+``reports/details/evaluate.json`` (hit rates per model, start and target, counts, latencies,
+the params), ``reports/metrics/evaluate.json`` (the lowest hit rate over the targets and the
+mean |error| per model and start, SAC vs A-SAC; git-tracked) and
+``reports/plots/evaluate/train_size.csv`` (hit rate and mean |error| versus training-set
+size, for ``dvc plots``).
 """
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import tempfile
@@ -39,7 +42,7 @@ import pyarrow.parquet as pq
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from pipeline.control.evaluation import SHOTS_SCHEMA, judge_shot, summarise
-from pipeline.io import atomic_write, write_json
+from pipeline.io import atomic_write, read_parquet, write_json
 from pipeline.models.bundle import BundleError, load_bundle
 from pipeline.params import load_section
 from pipeline.profile import LoopProfile
@@ -47,11 +50,14 @@ from pipeline.shots.schema import STARTS
 from pipeline.sim.parallel import run_parallel
 from rig.session import ControlTask, control_worker, shot_seed
 from stages._cli import stage_main
+from stages._outputs import details_path, lowest, metrics_path, plots_dir, write_csv, write_metrics
 from stages.collect import check_session_paths, sim_setup
-from stages.train import TrainParams, bundle_path, make_bundle
+from stages.train import TrainParams, bundle_path, load_best, make_bundle
 
 SHOTS_OUT = Path("datasets/evaluation/shots.parquet")
-METRICS = Path("reports/metrics.json")
+DETAILS = details_path("evaluate")
+METRICS = metrics_path("evaluate")
+PLOTS = plots_dir("evaluate")
 LABELS_IN = Path("datasets/labels/shots.parquet")
 BEST_IN = Path("datasets/tune/best.json")
 MODEL_NAMES = ("polynomial", "svr", "mlp")
@@ -148,24 +154,37 @@ def make_tasks(p: EvaluateParams, models: dict[str, Path], sized: dict[int, Path
     return tasks
 
 
-def _fit_sizes(p: EvaluateParams, tp: TrainParams, root: Path, tmp: Path,
-               profile: LoopProfile) -> dict[int, Path]:  # fmt: skip
-    """The MLP fitted on each of ``train_sizes`` training shots per start (train_all, as
-    the train stage fits it), saved as bundles under ``tmp`` for the workers."""
+def size_inputs(p: EvaluateParams, tp: TrainParams, root: Path):
+    """(labelled shots, tuned params) the train_size trial refits the MLP on, every one of
+    ``train_sizes`` checked against the data first (before any trial runs); None when the
+    trial is off."""
     if not p.shots.train_size or not p.train_sizes:
-        return {}
-    from pipeline.models.training import train_all
+        return None
+    from pipeline.models.training import check_per_start
 
     for f, stage in ((root / LABELS_IN, "label"), (root / BEST_IN, "tune")):
         if not f.is_file():
             raise FileNotFoundError(f"{f}: missing; run the {stage} stage first")
-    shots = pd.read_parquet(root / LABELS_IN)
-    best = json.loads((root / BEST_IN).read_text())
-    if tp.mlp_epochs is not None:
-        best["mlp"] = {**best.get("mlp", {}), "epochs": tp.mlp_epochs}
+    shots = read_parquet(root / LABELS_IN, "labelled shot table (stage label)")
+    for n in sorted(set(p.train_sizes)):
+        check_per_start(shots, n, "evaluate.train_sizes")
+    return shots, load_best(root / BEST_IN, tp)
+
+
+def _fit_sizes(p: EvaluateParams, tp: TrainParams, inputs, tmp: Path,
+               profile: LoopProfile) -> dict[int, Path]:  # fmt: skip
+    """The MLP fitted on each of ``train_sizes`` training shots per start (train_all, as
+    the train stage fits it) on ``inputs`` (:func:`size_inputs`), saved as bundles under
+    ``tmp`` for the workers."""
+    if inputs is None:
+        return {}
+    from pipeline.models.training import train_all
+
+    shots, best = inputs
     out = {}
     for n in sorted(set(p.train_sizes)):
-        model = train_all(shots, best, n_train=n, seed=tp.seed, names=("mlp",))["mlp"]
+        model = train_all(shots, best, n_train=n, seed=tp.seed, names=("mlp",),
+                          key="evaluate.train_sizes")["mlp"]  # fmt: skip
         out[n] = tmp / f"mlp_{n}.npz"
         make_bundle("mlp", model, profile, {"train_shots_per_start": n}).save(out[n])
     return out
@@ -229,10 +248,11 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
     if not needed:
         needed = {"mlp"}  # the loop profile of the machine the oracle and sessions run on
     profile = bundles_profile(models, needed)
+    sizes = size_inputs(p, tp, root)
     setup = sim_setup(params_path, root, profile)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="evaluate-") as tmp:
-        sized = _fit_sizes(p, tp, root, Path(tmp), profile)
+        sized = _fit_sizes(p, tp, sizes, Path(tmp), profile)
         n_full = full_train_size(load_bundle(models["mlp"])) if models["mlp"].is_file() else -1
         tasks = make_tasks(p, models, sized, n_full)
         if not tasks and not p.sessions:
@@ -257,8 +277,45 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
     found = sum(min(r["found"], r["visible"]) for r in results)
     metrics["detection"] = found / visible if visible else None
     metrics["wall_s"] = time.perf_counter() - t0
-    write_json(root / METRICS, metrics)
+    write_json(root / DETAILS, metrics)
+    write_metrics(root / METRICS, headline(metrics))
+    write_csv(root / PLOTS / "train_size.csv", train_size_table(rows))
     return metrics
+
+
+def headline(details: dict) -> dict:
+    """What ``dvc exp show`` compares: per model (the oracle too) and start the lowest hit
+    rate over the targets and the mean |error| (in); SAC and A-SAC alike over all cells."""
+    sac = details["sac_vs_asac"]
+    return {
+        "lowest_hit_rate": {
+            m: {s: lowest(t.values()) for s, t in starts.items()}
+            for m, starts in details["hit_rate"].items()
+        },
+        "mean_abs_error_in": details["mean_abs_error_in"],
+        "sac_vs_asac": {
+            "lowest_hit_rate": {
+                c: lowest(v for t in starts.values() for v in t.values())
+                for c, starts in sac["hit_rate"].items()
+            },
+            "mean_abs_error_in": sac["mean_abs_error_in"],
+        },
+    }
+
+
+def train_size_table(rows: list[dict]) -> pd.DataFrame:
+    """Hit rate and mean |error| (in) of the ``train_size`` trial per training-set size
+    (shots per start condition), over all its targets and starts."""
+    df = pd.DataFrame([r for r in rows if r["trial"] == "train_size"],
+                      columns=["train_size", "hit", "error_in"])  # fmt: skip
+    err = df["error_in"].where(np.isfinite(df["error_in"].astype(float)))
+    g = df.assign(abs_error=err.abs()).groupby("train_size", sort=True)
+    return pd.DataFrame({
+        "train_shots": g.size().index.astype(int),
+        "shots": g.size().to_numpy(),
+        "hit_rate": g["hit"].mean().astype(float).to_numpy(),
+        "mean_abs_error_in": g["abs_error"].mean().to_numpy(),
+    })  # fmt: skip
 
 
 def main(argv: Sequence[str] | None = None) -> int:

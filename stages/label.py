@@ -5,8 +5,8 @@ with the loop profile (params ``loop``: the Kalman filter, decision lead and lau
 the shots were made under); writes ``datasets/labels/shots.parquet`` (SHOTS schema, labels
 filled, unusable shots flagged with the reason and kept; the profile in its metadata, for
 the train stage to put into each controller bundle), ``datasets/labels/tracks.parquet``
-(TRACKS schema, launch frames marked "launch") and ``reports/metrics/label.json`` (counts
-per flag reason).
+(TRACKS schema, launch frames marked "launch"), ``reports/details/label.json`` (counts per
+flag reason) and ``reports/metrics/label.json`` (labelled and flagged shots, git-tracked).
 """
 
 from __future__ import annotations
@@ -19,18 +19,20 @@ from pathlib import Path
 import pandas as pd
 import pyarrow.parquet as pq
 
-from pipeline.io import atomic_write, write_json
+from pipeline.io import atomic_write, reading, write_json
 from pipeline.playfield import load_playfield
 from pipeline.profile import LoopProfile, load_profile
 from pipeline.shots.labels import label_shots
 from pipeline.shots.schema import SHOTS, TRACKS, table
 from stages._cli import stage_main
+from stages._outputs import details_path, metrics_path, write_metrics
 
 SHOTS_IN = Path("datasets/shots/shots.parquet")
 TRACKS_IN = Path("datasets/shots/tracks.parquet")
 SHOTS_OUT = Path("datasets/labels/shots.parquet")
 TRACKS_OUT = Path("datasets/labels/tracks.parquet")
-METRICS = Path("reports/metrics/label.json")
+DETAILS = details_path("label")
+METRICS = metrics_path("label")
 PROFILE_KEY = b"loop_profile"  # the labels' schema metadata: the profile they were made with
 
 
@@ -45,7 +47,8 @@ def write_parquet(path: Path, df: pd.DataFrame, schema, metadata: dict | None = 
 def read_parquet(path: Path, what: str) -> pd.DataFrame:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no {what}; run the stage that makes it first")
-    return pq.read_table(path).to_pandas()
+    with reading(path, what):
+        return pq.read_table(path).to_pandas()
 
 
 def labels_profile(path: Path) -> LoopProfile:
@@ -65,8 +68,15 @@ def run(profile: LoopProfile, root: Path) -> dict:
     write_parquet(root / SHOTS_OUT, out, SHOTS, meta)
     write_parquet(root / TRACKS_OUT, tracks, TRACKS)
     metrics = {**summary, "profile_digest": profile.digest()}
-    write_json(root / METRICS, metrics)
+    write_json(root / DETAILS, metrics)
+    write_metrics(root / METRICS, headline(metrics))
     return metrics
+
+
+def headline(details: dict) -> dict:
+    """What ``dvc exp show`` compares: shots labelled and flagged (``rig.rehearsal`` reads
+    ``labelled``)."""
+    return {"labelled": details["labelled"], "flagged": details["flagged"]}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

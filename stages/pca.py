@@ -2,10 +2,11 @@
 
 The thesis found two components of z holding more than 90% of its variance and drew data
 and models in that plane (PC1, PC2). z is standardised first (positions in m and speeds in
-m/s would otherwise weigh by their units). Writes ``reports/metrics/pca.json`` (explained
+m/s would otherwise weigh by their units). Writes ``reports/details/pca.json`` (explained
 variance, components, the standardisation: enough to project any z or map a PC grid back
-to z) and ``datasets/pca/points.parquet`` (each usable shot in PC1/PC2 with its labels),
-from which the report draws the scatter coloured by beta1.
+to z), ``reports/metrics/pca.json`` (the variance the components explain, git-tracked) and
+``datasets/pca/points.parquet`` (each usable shot in PC1/PC2 with its labels), from which
+the report draws the scatter coloured by beta1.
 """
 
 from __future__ import annotations
@@ -15,18 +16,19 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field
 
-from pipeline.io import atomic_write, write_json
+from pipeline.io import atomic_write, read_parquet, write_json
 from pipeline.models.pca import fit_pca, project
 from pipeline.params import load_section
 from pipeline.shots.labels import Z_COLUMNS, arrays, labelled
 from stages._cli import stage_main
+from stages._outputs import details_path, metrics_path, write_metrics
 
 SHOTS_IN = Path("datasets/labels/shots.parquet")
 POINTS = Path("datasets/pca/points.parquet")
-METRICS = Path("reports/metrics/pca.json")
+DETAILS = details_path("pca")
+METRICS = metrics_path("pca")
 
 
 class PCAParams(BaseModel):
@@ -42,7 +44,7 @@ def run(p: PCAParams, root: Path) -> dict:
     path = root / SHOTS_IN
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no labelled shots; run the label stage first")
-    shots = labelled(pd.read_parquet(path))
+    shots = labelled(read_parquet(path, "labelled shot table (stage label)"))
     Z, Y = arrays(shots)
     pca = fit_pca(Z, p.components, p.standardise)
     P = project(pca, Z)
@@ -60,8 +62,14 @@ def run(p: PCAParams, root: Path) -> dict:
         "threshold": p.threshold,
         "standardise": p.standardise,
     }
-    write_json(root / METRICS, metrics)
+    write_json(root / DETAILS, metrics)
+    write_metrics(root / METRICS, headline(metrics))
     return metrics
+
+
+def headline(details: dict) -> dict:
+    """What ``dvc exp show`` compares: the share of z's variance the components explain."""
+    return {"pca_explained_variance": details["explained_variance_total"]}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -3,7 +3,13 @@
 import sys
 
 from pipeline.rl.experiments import image_dqn
-from stages._rl_stage import main
+from stages import _rl_stage
+
+
+def main(argv=None) -> int:
+    """Command line: ``python -m stages.rl_image [--params FILE] [--root DIR]``."""
+    return _rl_stage.main("image", image_dqn, argv)
+
 
 if __name__ == "__main__":
-    sys.exit(main("image", image_dqn))
+    sys.exit(main())

@@ -3,7 +3,13 @@
 import sys
 
 from pipeline.rl.experiments import modular_vs_direct
-from stages._rl_stage import main
+from stages import _rl_stage
+
+
+def main(argv=None) -> int:
+    """Command line: ``python -m stages.rl_modular [--params FILE] [--root DIR]``."""
+    return _rl_stage.main("modular", modular_vs_direct, argv)
+
 
 if __name__ == "__main__":
-    sys.exit(main("modular", modular_vs_direct))
+    sys.exit(main())

@@ -3,7 +3,13 @@
 import sys
 
 from pipeline.rl.experiments import peer_comparison
-from stages._rl_stage import main
+from stages import _rl_stage
+
+
+def main(argv=None) -> int:
+    """Command line: ``python -m stages.rl_peer [--params FILE] [--root DIR]``."""
+    return _rl_stage.main("peer", peer_comparison, argv)
+
 
 if __name__ == "__main__":
-    sys.exit(main("peer", peer_comparison))
+    sys.exit(main())

@@ -1,14 +1,14 @@
 """dvc stage ``simulate``: scripted games on every playfield -> event table and game metrics.
 
 Reads ``params.yaml`` sections ``simulate`` and ``sim``; writes
-``datasets/simulate/events.parquet`` and ``reports/metrics/simulate.json``.
+``datasets/simulate/events.parquet`` and ``reports/details/simulate.json`` (a plain output: the
+scripted games are a baseline of the table, not a result experiments compare).
 Same params, same parquet bytes: every game's seed is derived from ``simulate.seed``, the
 playfield's name and the game's index, whatever the number of worker processes.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import zlib
@@ -28,9 +28,10 @@ from pipeline.playfield import available_playfields, load_playfield
 from pipeline.sim import events as ev
 from pipeline.sim.parallel import run_parallel
 from pipeline.sim.scripted import GameResult, GameTask, play_scripted_game
+from stages._outputs import details_path
 
 EVENTS_PATH = Path("datasets/simulate/events.parquet")
-METRICS_PATH = Path("reports/metrics/simulate.json")
+DETAILS_PATH = details_path("simulate")
 
 #: The one declaration of the event table: one row per game event.
 EVENTS_SCHEMA = pa.schema(
@@ -70,7 +71,6 @@ class SimulateParams(_Strict):
 
 
 class SimParams(_Strict):
-    model_config = ConfigDict(extra="ignore", frozen=True)  # other stages add their keys
     dt: Annotated[float, Field(gt=0, le=0.001)] = 0.001
 
 
@@ -157,35 +157,31 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
     atomic_write(root / EVENTS_PATH, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
     report = metrics(results)
     text = json.dumps(report, indent=2, sort_keys=True) + "\n"
-    atomic_write(root / METRICS_PATH, lambda tmp: Path(tmp).write_text(text))
+    atomic_write(root / DETAILS_PATH, lambda tmp: Path(tmp).write_text(text))
     return report
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m stages.simulate [--params FILE] [--root DIR] [-j N]``."""
-    ap = argparse.ArgumentParser(prog="stages.simulate", description=__doc__.splitlines()[0])
-    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
-    ap.add_argument("--root", type=Path, default=Path("."), help="where the outputs go")
-    ap.add_argument(
-        "-j",
-        "--processes",
-        type=int,
-        default=None,
-        help="worker processes (default: one per core); results do not depend on it",
+    """Command line: ``python -m stages.simulate [--params FILE] [--root DIR] [-j N]``
+    (-j: worker processes, default one per core; results do not depend on it)."""
+    from stages._cli import stage_main
+
+    return stage_main(
+        "simulate",
+        __doc__,
+        argv,
+        lambda a: run(a.params, a.root, a.processes, progress=not a.no_progress),
+        _print,
+        processes=True,
     )
-    ap.add_argument("--no-progress", action="store_true")
-    args = ap.parse_args(argv)
-    try:
-        report = run(args.params, args.root, args.processes, progress=not args.no_progress)
-    except ValueError as e:
-        print(f"simulate: {e}", file=sys.stderr)
-        return 2
+
+
+def _print(report: dict) -> None:
     for name, m in report.items():
         print(
             f"simulate: {name}: {m['games']} games, mean score {m['mean_score']:.0f}, "
             f"mean length {m['mean_game_s']:.1f} s, {m['drains']} drains"
         )
-    return 0
 
 
 if __name__ == "__main__":

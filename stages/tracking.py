@@ -8,7 +8,11 @@ MOG2; a Kalman filter per method filters the positions. Our tracker is the loop 
 (``loop.perception``: its settings, the GI compensation, the rim-bias correction), built
 as every other consumer builds it (:mod:`pipeline.vision.build`). Reads params
 ``tracking``, ``loop``, ``background`` (the table and camera seed) and ``camera``; writes
-``datasets/tracking/frames.parquet`` (a row per frame and method) and ``reports/tracking.json``.
+``datasets/tracking/frames.parquet`` (a row per frame and method), ``reports/details/tracking.json``
+(every method's figures against the goals, timings, the rim bias), ``reports/metrics/tracking.json``
+(our tracker's detection rate, centroid RMS and false detections, git-tracked) and
+``reports/plots/tracking/<method>.csv`` (detection rate and centroid RMS per ball-speed bin,
+for ``dvc plots``).
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ from pathlib import Path
 from typing import Literal
 
 import cv2
+import numpy as np
+import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 from pydantic import BaseModel, ConfigDict, Field
@@ -43,11 +49,16 @@ from pipeline.vision.evaluate import (
 )
 from pipeline.vision.peers import MOG2Background
 from stages._cli import stage_main
+from stages._outputs import details_path, metrics_path, plots_dir, write_csv, write_metrics
 from stages.background import AVERAGING_PATH, MODEL_PATH, BackgroundParams
 
 FRAMES_PATH = Path("datasets/tracking/frames.parquet")
 RIM_BIAS_PATH = Path("datasets/tracking/rim_bias.json")
-SUMMARY_PATH = Path("reports/tracking.json")
+DETAILS_PATH = details_path("tracking")
+METRICS_PATH = metrics_path("tracking")
+PLOTS = plots_dir("tracking")
+#: Ball-speed bins (m/s, playfield frame) of the error-versus-speed plot files.
+SPEED_EDGES = (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 7.0)
 Method = Literal["gmm", "averaging", "mog2"]
 
 
@@ -165,8 +176,52 @@ def run(
     # Written even when not measured (no offset), so the output always exists for dvc.
     rim = rim or rim_bias.for_mapping(runs[0].tracker.mapping, (0.0, 0.0))
     rim.save(root / RIM_BIAS_PATH)
-    write_json(root / SUMMARY_PATH, summary)
+    write_json(root / DETAILS_PATH, summary)
+    write_metrics(root / METRICS_PATH, headline(summary))
+    for name, df in error_vs_speed(frames, radius, p.detect_px).items():
+        write_csv(root / PLOTS / f"{name}.csv", df)
     return summary
+
+
+#: Our tracker's figures in ``dvc exp show``: the issue's goals (the peers stay in the details).
+HEADLINE_KEYS = ("detection_rate", "centroid_rms_px", "false_detection_pct")
+
+
+def headline(details: dict) -> dict:
+    """What ``dvc exp show`` compares: our tracker's (``gmm``) detection rate, centroid RMS
+    (px) and false detections (% of frames)."""
+    return {"gmm": {k: details["gmm"][k] for k in HEADLINE_KEYS}} if "gmm" in details else {}
+
+
+def error_vs_speed(frames, radius_px: float, detect_px: float) -> dict:
+    """Per method, the frames with the ball in view binned by its true speed
+    (:data:`SPEED_EDGES`): detection rate and centroid RMS (px) as :func:`summarise` defines
+    them, one row per bin that holds frames."""
+    edges = np.asarray(SPEED_EDGES)
+    out = {}
+    for name, df in frames.groupby("method", sort=False):
+        df = df[df["truth_visible"]]
+        speed = np.hypot(df["truth_vx"], df["truth_vy"]).to_numpy()
+        k = np.digitize(speed, edges) - 1
+        err, found = df["error_px"].to_numpy(), df["found"].to_numpy()
+        rows = []
+        for i in range(len(edges) - 1):
+            sel = k == i
+            if not sel.any():
+                continue
+            on_ball = sel & found & (err <= radius_px)
+            within = sel & found & (err <= detect_px)
+            rows.append({
+                "speed_mps": 0.5 * (edges[i] + edges[i + 1]),
+                "speed_from_mps": edges[i],
+                "speed_to_mps": edges[i + 1],
+                "frames": int(sel.sum()),
+                "detection_rate": float(within.sum() / sel.sum()),
+                "centroid_rms_px": float(np.sqrt(np.mean(err[on_ball] ** 2)))
+                if on_ball.any() else np.nan,
+            })  # fmt: skip
+        out[str(name)] = pd.DataFrame(rows)
+    return out
 
 
 def _time_steps(runs: list[MethodRun], timing: dict[str, float]) -> None:

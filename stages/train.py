@@ -6,8 +6,11 @@ params from ``datasets/tune/best.json`` (the MLP for the tuned epochs unless
 controller bundle per predictor, ``datasets/models/{polynomial,svr,mlp}.npz``
 (:mod:`pipeline.models.bundle`: the predictor, the loop profile the labels were made with,
 the playfield and provenance), the MLP's loss curves ``datasets/models/curves.json``
-(Figure 5.11) and ``reports/metrics/train.json``. ``rig control`` and the evaluate stage
-drive each bundle with its own loop profile.
+(Figure 5.11; also ``reports/plots/train/mlp_curves.csv`` for ``dvc plots``),
+``reports/details/train.json`` (params and scores of each predictor) and
+``reports/metrics/train.json`` (training shots and each predictor's validation relative MSE,
+git-tracked). ``rig control`` and the evaluate stage drive each bundle with its own loop
+profile.
 
 :func:`train_all` (from :mod:`pipeline.models.training`) is the same fit for any
 training-set size; the evaluation calls it for hit rate versus training-set size.
@@ -23,7 +26,8 @@ from pathlib import Path
 import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field
 
-from pipeline.io import write_json
+from pipeline.io import read_json, read_parquet, write_json
+from pipeline.models import PREDICTORS
 from pipeline.models.bundle import ControllerBundle, playfield_digest
 from pipeline.models.training import per_start, scores, subsample, train_all
 from pipeline.params import load_section
@@ -32,12 +36,15 @@ from pipeline.profile import LoopProfile
 from pipeline.provenance import file_digest, git_commit
 from pipeline.shots.labels import labelled
 from stages._cli import stage_main
+from stages._outputs import details_path, metrics_path, plots_dir, write_csv, write_metrics
 from stages.label import labels_profile
 
 SHOTS_IN = Path("datasets/labels/shots.parquet")
 BEST_IN = Path("datasets/tune/best.json")
 MODELS = Path("datasets/models")
-METRICS = Path("reports/metrics/train.json")
+DETAILS = details_path("train")
+METRICS = metrics_path("train")
+PLOTS = plots_dir("train")
 BUNDLE_SUFFIX = ".npz"
 
 __all__ = ["TrainParams", "bundle_path", "main", "make_bundle", "run", "train_all"]
@@ -65,17 +72,29 @@ def make_bundle(name: str, model, profile: LoopProfile, provenance: dict) -> Con
     )
 
 
+def load_best(path: Path, p: TrainParams) -> dict:
+    """The tuned params of ``path`` (the tune stage's best.json: predictor name -> params),
+    the MLP's epochs overridden by ``train.mlp_epochs`` when set."""
+    best = read_json(path, "tuned-params file (stage tune)")
+    if not isinstance(best, dict) or not all(isinstance(v, dict) for v in best.values()):
+        raise ValueError(
+            f"{path}: must map predictor names ({', '.join(PREDICTORS)}) to their params; "
+            "run the tune stage again"
+        )
+    if p.mlp_epochs is not None:
+        best["mlp"] = {**best.get("mlp", {}), "epochs": p.mlp_epochs}
+    return best
+
+
 def run(p: TrainParams, root: Path, params_path: Path = Path("params.yaml")) -> dict:
     path, best_path = root / SHOTS_IN, root / BEST_IN
     for f, stage in ((path, "label"), (best_path, "tune")):
         if not f.is_file():
             raise FileNotFoundError(f"{f}: missing; run the {stage} stage first")
-    shots = pd.read_parquet(path)
+    shots = read_parquet(path, "labelled shot table (stage label)")
     profile = labels_profile(path)
-    best = json.loads(best_path.read_text())
-    if p.mlp_epochs is not None:
-        best["mlp"] = {**best.get("mlp", {}), "epochs": p.mlp_epochs}
-    models = train_all(shots, best, n_train=p.n_train, seed=p.seed)
+    best = load_best(best_path, p)
+    models = train_all(shots, best, n_train=p.n_train, seed=p.seed, key="train.n_train")
     val = labelled(shots, "validation")
     train = subsample(labelled(shots, "train"), p.n_train, p.seed)  # what train_all fits
     metrics = {
@@ -97,8 +116,33 @@ def run(p: TrainParams, root: Path, params_path: Path = Path("params.yaml")) -> 
         if len(val):
             metrics[name]["validation"] = scores(model, val)
     write_json(root / MODELS / "curves.json", models["mlp"].curves_)
-    write_json(root / METRICS, metrics)
+    write_csv(root / PLOTS / "mlp_curves.csv", curves_table(models["mlp"].curves_))
+    write_json(root / DETAILS, metrics)
+    write_metrics(root / METRICS, headline(metrics))
     return metrics
+
+
+def headline(details: dict) -> dict:
+    """What ``dvc exp show`` compares: the training shots and each predictor's validation
+    relative MSE (the tuning's objective; None without validation shots)."""
+    return {
+        "train_shots": details["train_shots"],
+        "validation_relative_mse": {
+            name: details[name].get("validation", {}).get("relative_mse")
+            for name in ("polynomial", "svr", "mlp")
+            if name in details
+        },
+    }
+
+
+def curves_table(curves: dict) -> pd.DataFrame:
+    """The MLP's loss per epoch (MSE in the label's units), one column per label and split:
+    ``beta1_train``, ``beta1_validation``, ``beta0_train``, ..."""
+    cols = {f"{label}_{split}": v for label, c in curves.items() for split, v in c.items()}
+    n = max((len(v) for v in cols.values()), default=0)
+    df = pd.DataFrame({k: pd.Series(v, dtype=float) for k, v in cols.items()})
+    df.insert(0, "epoch", range(1, n + 1))
+    return df
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -6,7 +6,10 @@ seeded TPE sampler with ``n_jobs`` parallel trials, fitting on the train split o
 the journal file ``tune.storage`` (a persistent dvc output): a stopped run resumes, and
 raising a trial count only adds the missing trials. Writes ``datasets/tune/best.json``
 (constructor arguments per predictor), ``datasets/tune/studies.json`` (full summaries,
-trial histories) and ``reports/metrics/tune.json``.
+trial histories), ``reports/details/tune.json`` (trials and best value per predictor) and
+``reports/plots/tune/<predictor>.csv`` (the optimisation history: each trial's objective and
+the best so far, for ``dvc plots``). Its headline number, the tuned predictors' validation
+error, is the train stage's metric.
 
 The defaults are small (the stage takes about a minute on 2 cores). The thesis-sized run
 (preset ``thesis`` in params.yaml's comment) is trials ``{mlp: 200, svr: 200,
@@ -23,16 +26,18 @@ from pathlib import Path
 import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field
 
-from pipeline.io import write_json
+from pipeline.io import read_parquet, write_json
 from pipeline.models.tuning import tune
 from pipeline.params import load_section
 from pipeline.shots.labels import arrays, labelled
 from stages._cli import stage_main
+from stages._outputs import details_path, plots_dir, write_csv
 
 SHOTS_IN = Path("datasets/labels/shots.parquet")
 BEST = Path("datasets/tune/best.json")
 STUDIES = Path("datasets/tune/studies.json")
-METRICS = Path("reports/metrics/tune.json")
+DETAILS = details_path("tune")
+PLOTS = plots_dir("tune")
 
 
 class Trials(BaseModel):
@@ -57,7 +62,7 @@ def run(p: TuneParams, root: Path) -> dict:
     path = root / SHOTS_IN
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no labelled shots; run the label stage first")
-    shots = pd.read_parquet(path)
+    shots = read_parquet(path, "labelled shot table (stage label)")
     train, val = labelled(shots, "train"), labelled(shots, "validation")
     if len(train) < 3 or len(val) < 1:
         raise ValueError(
@@ -87,8 +92,17 @@ def run(p: TuneParams, root: Path) -> dict:
         for name, s in studies.items()
     }
     metrics["train_shots"], metrics["validation_shots"] = len(train), len(val)
-    write_json(root / METRICS, metrics)
+    write_json(root / DETAILS, metrics)
+    for name, s in studies.items():
+        write_csv(root / PLOTS / f"{name}.csv", history_table(s["history"]))
     return metrics
+
+
+def history_table(values: Sequence[float]) -> pd.DataFrame:
+    """A study's optimisation history: each complete trial's objective (validation relative
+    MSE; a diverged trial is orders of magnitude off) and the best so far."""
+    v = pd.Series(values, dtype=float)
+    return pd.DataFrame({"trial": range(len(v)), "value": v, "best_value": v.cummin()})
 
 
 def main(argv: Sequence[str] | None = None) -> int:

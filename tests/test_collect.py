@@ -30,7 +30,8 @@ TINY = {
 
 def _params(tmp_path, loop=None, **over):
     """The project's loop profile (with ``loop`` merged in) and TINY (with ``over``)."""
-    sections = {"collect": {**TINY, **over}, "other": {"x": 1}}
+    # Another stage's section beside it: read by that stage only, ignored here.
+    sections = {"collect": {**TINY, **over}, "pca": {"components": 3}}
     return write_params(tmp_path / "params.yaml", sections, loop)
 
 
@@ -59,7 +60,7 @@ def test_collect_writes_the_declared_tables(tmp_path, profile):
     assert ((s.flip_delay >= 0) & (s.flip_delay < period)).all()
     t = tracks.to_pandas()
     assert set(t.shot_id) == set(s.shot_id) and (t.source == "truth_noise").all()
-    metrics = json.loads((root / collect.METRICS_PATH).read_text())
+    metrics = json.loads((root / collect.DETAILS_PATH).read_text())
     assert metrics["end_reasons"] == {"launch_over": 6}
     for sid, g in t.groupby("shot_id"):
         flip = float(s.loc[s.shot_id == sid, "flip_time"].iloc[0])
@@ -94,7 +95,7 @@ def test_collect_records_each_shot_with_the_rig_recorder(tmp_path):
     rec_dir = root / collect.RECORDINGS_PATH
     assert sorted(int(d.name) for d in rec_dir.iterdir()) == list(range(6))
     assert not rec_dir.with_name(rec_dir.name + ".partial").exists()
-    metrics = json.loads((root / collect.METRICS_PATH).read_text())
+    metrics = json.loads((root / collect.DETAILS_PATH).read_text())
     assert metrics["recordings"] == m["recordings"] == 6
     assert 0 < metrics["recordings_mb"] < 6 * 0.2  # truth-only frames: no images, small
     s, t = shots.to_pandas(), tracks.to_pandas()
@@ -139,8 +140,10 @@ def test_record_false_writes_no_recordings_and_a_stale_folder_goes(tmp_path):
     assert s1.to_pandas().equals(s2.to_pandas()) and t1.to_pandas().equals(t2.to_pandas())
 
 
-def test_only_the_kept_attempt_is_recorded(tmp_path):
+def test_only_the_kept_attempt_is_recorded(tmp_path, monkeypatch):
     # Aimed beyond the bat: the flip never fires, every attempt runs, the last one is kept.
+    # The stage refuses such a plan up front (test_bad_inputs); let it through here.
+    monkeypatch.setattr(collect, "check_sim_plan", lambda p, profile: None)
     over = {"starts": ["cradled"], "max_attempts": 2, "sweep_m": [0.5, 0.6]}
     loop = {"timeout_s": 1.0}
     m, shots, _, root = _run(tmp_path, "a", train_shots=1, validation_shots=1, loop=loop, **over)
@@ -175,7 +178,7 @@ def test_sweep_spreads_the_shots_along_the_flipper():
     "bad, loop, match",
     [
         ({"starts": ["ramp_top"]}, None, "collect.starts"),
-        ({"sweep_m": [0.05, 0.01]}, None, "high > low"),
+        ({"sweep_m": [0.05, 0.01]}, None, "LO < HI"),
         ({}, {"perception": {"kind": "oracle"}}, "loop.perception.kind"),
         ({}, {"camera_hz": 0}, "loop.camera_hz"),
         ({}, {"unknown_key": 1}, "loop.unknown_key"),

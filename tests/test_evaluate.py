@@ -27,7 +27,7 @@ PARAMS = {
         "targets": ["A"],
         "starts": ["ramp_middle", "cradled"],
         "shots": {"sac_vs_asac": 1, "models": 1, "oracle": 1, "train_size": 1},
-        "train_sizes": [6, 12],
+        "train_sizes": [6, 10],  # at most the 10 collected per start
         "processes": 1,
     },
 }
@@ -66,7 +66,7 @@ def test_one_row_per_shot_in_the_declared_schema(result, profile):
         "models": 6,
         "train_size": 4,
     }
-    assert set(df.loc[df.trial == "train_size", "train_size"]) == {6, 12}
+    assert set(df.loc[df.trial == "train_size", "train_size"]) == {6, 10}
     assert set(df.loc[df.trial == "models", "model"]) == {"polynomial", "svr", "mlp"}
     # Hits follow the tolerance; a shot without an error carries the reason.
     judged = df[np.isfinite(df.error_in)]
@@ -85,13 +85,13 @@ def test_metrics_keys(result, profile):
     assert load_bundle(train.bundle_path(root, "mlp")).profile == profile
     assert m["tolerance_in"] == profile.judging.tolerance_in
     assert m["params"]["perception"] == "truth_noise" and m["detection"] is not None
-    assert json.loads((root / evaluate.METRICS).read_text())["counts"] == m["counts"]
+    assert json.loads((root / evaluate.DETAILS).read_text())["counts"] == m["counts"]
     assert set(m["hit_rate"]) == {"polynomial", "svr", "mlp", "oracle"}
     assert set(m["hit_rate"]["mlp"]) == {"ramp_middle", "cradled"}
     assert set(m["hit_rate"]["mlp"]["cradled"]) == {"A"}
     assert set(m["counts"]) == {"oracle", "sac_vs_asac", "models", "train_size"}
     assert {"shots", "fired", "hits", "sim_hits", "outliers", "flags"} <= set(m["counts"]["models"])
-    assert set(m["train_size"]) == {"6", "12"}
+    assert set(m["train_size"]) == {"6", "10"}
     assert set(m["sac_vs_asac"]["hit_rate"]) == {"sac", "asac"}
     df = pq.read_table(root / evaluate.SHOTS_OUT).to_pandas()
     mlp = df[(df.trial == "models") & (df.model == "mlp") & (df.start == "cradled")]

@@ -123,7 +123,11 @@ def test_foxglove_schemas_and_image_every(tmp_path):
     assert len(images) == 3  # frames 0, 3, 6
     first = images[0]
     assert set(first) == {"timestamp", "frame_id", "data", "format"}
-    assert first["format"] == "jpeg" and first["timestamp"] == {"sec": 0, "nsec": 0}
+    # Frame 0 (camera time 0) is logged at the recorder's start on the wall clock.
+    start = rec.start_ns
+    assert abs(start - time.time_ns()) < 60e9
+    assert first["format"] == "jpeg"
+    assert first["timestamp"] == {"sec": start // 10**9, "nsec": start % 10**9}
     assert base64.b64decode(first["data"])[:2] == b"\xff\xd8"  # a JPEG
     # Every frame's facts are kept even where its image is not.
     assert read_recording(tmp_path / "rec").tracks().num_rows == 9

@@ -140,9 +140,10 @@ def test_4kb_garbled_a_third_of_the_way_in_loses_only_the_chunks_it_touches(orig
     (stretch,) = report.stretches
     assert stretch.offset <= at and stretch.offset + stretch.length >= at + n
     assert stretch.frames == len(hit)
-    # No frame read between the neighbours of the lost ones.
-    assert stretch.start_ns == (min(hit) - 1) * PERIOD_NS
-    assert stretch.end_ns == (max(hit) + 1) * PERIOD_NS
+    # No frame read between the neighbours of the lost ones (log times run from frame 0's).
+    origin = report.start_ns
+    assert stretch.start_ns - origin == (min(hit) - 1) * PERIOD_NS
+    assert stretch.end_ns - origin == (max(hit) + 1) * PERIOD_NS
     assert f"{FRAMES - len(hit)} of {FRAMES} frames read, {len(hit)} lost" in report.message
     assert report.message.endswith("file closed")
     facts = json.loads(json.dumps(report.as_dict()))
@@ -178,7 +179,8 @@ def test_a_damaged_first_chunk_loses_the_channel_table_but_not_the_later_frames(
     assert all(f.image.shape == (24, 32, 3) and f.truth is not None for f in frames)
     report = rec.damage()
     assert report.channels_assumed and report.frames_lost == len(first)
-    assert report.stretches[0].start_ns == 0  # the MCAP statistics give the start
+    # The MCAP statistics give the start: the recorder's (the metadata record survives).
+    assert report.stretches[0].start_ns == int(rec.info["start_time_ns"])
 
 
 def test_a_bare_mcap_file_counts_its_losses_from_the_frame_counter(original, tmp_path):

@@ -33,7 +33,7 @@ def test_the_reduced_rehearsal_trains_on_recorded_sessions_and_hits(tmp_path, fi
     # The tracker saw the ball: every session's detection share is recorded, and high.
     assert all(v is not None and v >= 0.95 for v in f["detection"].values()), f["detection"]
     # The workspace ran the stages on the sessions, not the simulator's own collection.
-    collect = json.loads((tmp_path / "ws/reports/metrics/collect.json").read_text())
+    collect = json.loads((tmp_path / "ws/reports/details/collect.json").read_text())
     assert collect["source"] == "sessions" and collect["perception"] == "tracker"
     assert {"calibrate", "background", "map", "collect", "train", "control", "evaluate"} <= set(
         f["wall_s"]

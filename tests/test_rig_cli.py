@@ -308,7 +308,9 @@ def test_ctrl_c_during_collect_flushes_the_recording(tmp_path):
     assert first.startswith("  shot   0"), proc.stderr.read()
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode != 0 and "KeyboardInterrupt" in err
+    # One line, no traceback (the signal cases of tests/test_bad_inputs.py say more).
+    assert proc.returncode == 130 and "Traceback" not in err
+    assert err.strip().startswith("rig collect: stopped by SIGINT (Ctrl-C); recorded ")
     recording = read_recording(rec)
     summary = recording.summary
     assert summary is not None and summary["frames"] > 0  # closed: flushed, not cut off

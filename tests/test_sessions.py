@@ -79,7 +79,7 @@ def test_the_collect_stage_reads_recorded_sessions_into_the_same_tables(recorded
     a = pd.read_parquet(stage_root / "datasets/shots/shots.parquet")
     b = pd.read_parquet(cli_root / "datasets/shots/shots.parquet")
     pd.testing.assert_frame_equal(a, b)
-    m = json.loads((cli_root / "reports/metrics/collect.json").read_text())
+    m = json.loads((cli_root / "reports/details/collect.json").read_text())
     assert m["source"] == "sessions" and m["shots"] == 6
     # ... and the label stage labels them as it labels simulated shots.
     _stage("label", p2, cli_root)

@@ -17,7 +17,7 @@ def test_synthetic_calibration_recovers_the_camera_and_reports_it(tmp_path):
     assert calibrate.main(["--params", str(params), "--root", str(tmp_path)]) == 0
     model = CameraModel.load(tmp_path / calibrate.CAMERA_PATH)
     assert (model.image_width, model.image_height) == (2048, 1140)
-    m = json.loads((tmp_path / calibrate.METRICS_PATH).read_text())
+    m = json.loads((tmp_path / calibrate.DETAILS_PATH).read_text())
     assert m["rms_px"] < 0.3
     assert max(abs(v) for v in m["intrinsics_error"].values()) < 0.01
     section = report.calibration_section(tmp_path)

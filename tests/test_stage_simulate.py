@@ -44,7 +44,7 @@ def test_stage_writes_events_and_metrics(tmp_path):
     assert (df.groupby("game")["t"].apply(lambda t: t.is_monotonic_increasing)).all()
     assert (df["t"] <= 4.0 + 1e-9).all()
 
-    report = json.loads((tmp_path / "a" / simulate.METRICS_PATH).read_text())
+    report = json.loads((tmp_path / "a" / simulate.DETAILS_PATH).read_text())
     m = report["default"]
     assert m["games"] == 2
     assert set(m["target_hits"]) == {"A", "B", "C", "D"}
@@ -56,8 +56,8 @@ def test_stage_writes_events_and_metrics(tmp_path):
     # Same params, same bytes, whatever the number of processes.
     assert _main(params, tmp_path / "b", processes=1) == 0
     assert (tmp_path / "b" / simulate.EVENTS_PATH).read_bytes() == events.read_bytes()
-    metrics_a = (tmp_path / "a" / simulate.METRICS_PATH).read_bytes()
-    assert (tmp_path / "b" / simulate.METRICS_PATH).read_bytes() == metrics_a
+    metrics_a = (tmp_path / "a" / simulate.DETAILS_PATH).read_bytes()
+    assert (tmp_path / "b" / simulate.DETAILS_PATH).read_bytes() == metrics_a
 
 
 def test_more_games_leave_the_first_ones_unchanged(tmp_path):

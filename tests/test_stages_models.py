@@ -53,26 +53,26 @@ def test_label_outputs_follow_the_schemas_and_count_flags(root):
     assert shots.schema.equals(SHOTS) and tracks.schema.equals(TRACKS)
     df = shots.to_pandas()
     assert len(df) == 24  # nothing dropped
-    m = _json(root / label.METRICS)
+    m = _json(root / label.DETAILS)
     assert m["shots"] == 24 and m["labelled"] + m["flagged"] == 24
     assert m["labelled"] == (df["flags"] == "").sum() >= 18
     assert "launch" in set(tracks.column("phase").to_pylist())
 
 
 def test_pca_explains_most_of_the_variance(root):
-    m = _json(root / pca.METRICS)
+    m = _json(root / pca.DETAILS)
     assert len(m["explained_variance_ratio"]) == 2
     assert 0 < m["explained_variance_total"] <= 1 + 1e-12
     assert m["explained_variance_total"] > 0.8  # thesis: > 90% with its 200 shots
     points = pd.read_parquet(root / pca.POINTS)
     assert {"pc1", "pc2", "beta1", "beta0"} <= set(points.columns)
-    assert len(points) == _json(root / label.METRICS)["labelled"]
+    assert len(points) == _json(root / label.DETAILS)["labelled"]
 
 
 def test_tune_writes_best_params_and_resumes(root):
     best = _json(root / tune.BEST)
     assert set(best) == {"polynomial", "svr", "mlp"}
-    m = _json(root / tune.METRICS)
+    m = _json(root / tune.DETAILS)
     assert m["svr"]["trials"] == 6 and m["mlp"]["trials"] == 2
     assert (root / "datasets/tune/journal.log").is_file()
     # a second run finds the finished studies in the journal and adds nothing
@@ -86,7 +86,7 @@ def test_train_saves_loadable_predictors_and_curves(root, profile):
     shots = pd.read_parquet(root / label.SHOTS_OUT)
     usable = shots[shots["flags"] == ""]
     Z = usable[["x_F", "y_F", "xdot_F", "ydot_F"]].to_numpy()
-    m = _json(root / train.METRICS)
+    m = _json(root / train.DETAILS)
     # The labels carry the loop profile they were made with; every bundle carries it on.
     made = label.labels_profile(root / label.SHOTS_OUT)
     assert made.judging.min_points == 3 and made.digest() == profile.digest()
@@ -155,7 +155,9 @@ def test_report_section_has_the_pca_views_surfaces_and_curves(root, tmp_path):
 
     s = pca_section(root)
     figures = [i for i in s.items if i.startswith("<figure>")]
-    assert len(figures) == 4  # PCA scatter, beta1 and beta0 surfaces, training curves
+    # PCA scatter, beta1 and beta0 surfaces, the tuning history, training curves
+    assert len(figures) == 5
+    assert any("Tuning history per predictor" in i for i in figures)
     assert any("SVR kernel" in i for i in s.items)
     write_report(tmp_path / "r.html", "shots", [s])
     assert "data:image/png;base64," in (tmp_path / "r.html").read_text()

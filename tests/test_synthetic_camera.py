@@ -322,14 +322,18 @@ def test_bench_reports_figures():
 def test_params_yaml_section(tmp_path):
     from pathlib import Path
 
-    from pipeline.camera.synthetic import load_camera_params
+    from pipeline.camera.synthetic import camera_params
 
     repo = Path(__file__).resolve().parent.parent
-    assert load_camera_params(repo / "params.yaml").fps > 0
+    assert camera_params(repo / "params.yaml", 50.0).fps == 50.0  # the loop's rate
+    assert camera_params(repo / "params.yaml", 50.0, (512, 285)).width == 512
     bad = tmp_path / "params.yaml"
-    bad.write_text("camera:\n  fps: 50\n  exposure: 0.001\n")
-    with pytest.raises(ValueError, match=r"camera\.exposure.*Extra inputs"):
-        load_camera_params(bad)
+    bad.write_text("camera:\n  exposure: 0.001\n")
+    with pytest.raises(ValueError, match=r"camera\.exposure.*did you mean 'exposure_s'"):
+        camera_params(bad, 50.0)
+    bad.write_text("camera:\n  fps: 50\n")
+    with pytest.raises(ValueError, match=r"camera\.fps.*loop\.camera_hz"):
+        camera_params(bad, 50.0)
 
 
 def test_reseed_repeats_a_sequence(pf):

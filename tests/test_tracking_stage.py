@@ -56,7 +56,7 @@ def test_background_stage_writes_both_models_and_metrics(workdir):
     avg = load_background(workdir / background_stage.AVERAGING_PATH)
     assert isinstance(gmm, GMMBackground)
     assert gmm.shape == avg.shape == (285, 512, 3)
-    metrics = json.loads((workdir / background_stage.METRICS_PATH).read_text())
+    metrics = json.loads((workdir / background_stage.DETAILS_PATH).read_text())
     assert metrics["frames"] == 20 and metrics["width"] == 512
     # With the GI divided out, an empty table is mostly background (noise: a few %).
     assert metrics["empty_frame_foreground_fraction"]["gmm"] < 0.15
@@ -69,7 +69,7 @@ def test_tracking_stage_writes_frames_in_the_schema_and_a_summary(workdir):
     counts = df["method"].value_counts().to_dict()
     assert counts == {"gmm": 50, "averaging": 50, "mog2": 25}
     assert (np.diff(df.loc[df["method"] == "gmm", "t_ns"].to_numpy()) == 20_000_000).all()
-    summary = json.loads((workdir / tracking_stage.SUMMARY_PATH).read_text())
+    summary = json.loads((workdir / tracking_stage.DETAILS_PATH).read_text())
     assert summary["sequence"]["frames"] == 50
     for name in ("gmm", "averaging", "mog2"):
         m = summary[name]
@@ -82,7 +82,7 @@ def test_tracking_stage_writes_frames_in_the_schema_and_a_summary(workdir):
 
 
 def test_tracking_stage_measures_the_rim_bias_and_saves_it(workdir):
-    summary = json.loads((workdir / tracking_stage.SUMMARY_PATH).read_text())
+    summary = json.loads((workdir / tracking_stage.DETAILS_PATH).read_text())
     rim = summary["rim_bias"]
     assert rim["correct"] and rim["samples"] == 100 and rim["used"] >= 20
     saved = RimBias.load(workdir / tracking_stage.RIM_BIAS_PATH)
@@ -110,7 +110,7 @@ def test_report_section_shows_every_method_beside_the_goals(workdir):
     from pipeline.report.html import render
     from pipeline.report.tracking import tracking_section
 
-    summary = json.loads((workdir / tracking_stage.SUMMARY_PATH).read_text())
+    summary = json.loads((workdir / tracking_stage.DETAILS_PATH).read_text())
     frames = pd.read_parquet(workdir / tracking_stage.FRAMES_PATH)
     section = tracking_section(summary, frames)
     page = render("t", [section])

@@ -111,6 +111,15 @@ class PlayfieldMapping:
         centre = -np.column_stack([r1, r2, r3]).T @ t  # the camera in playfield coordinates
         return float(centre[0]), float(centre[1])
 
+    def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(R, t) of the playfield plane in the camera frame, from the homography: a
+        playfield point p (z towards the camera) is at R p + t in camera coordinates
+        (OpenCV's rvec/tvec, R as a matrix), R the nearest rotation (a fitted homography
+        leaves r1 and r2 slightly off orthogonal)."""
+        r1, r2, r3, t = self._pose()
+        u, _, vt = np.linalg.svd(np.column_stack([r1, r2, r3]))
+        return u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt, t
+
     def _pose(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(r1, r2, r3, t) of the plane's pose, from the homography and the camera matrix:
         inv(H) = s K [r1 r2 t] (r3 = r1 x r2, towards the camera)."""

@@ -142,7 +142,7 @@ class CameraModel:
             fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
         # A parse error surfaces as cv2.error, or as SystemError wrapping it from the constructor.
         except (cv2.error, SystemError) as exc:
-            reason = exc.__cause__ or exc
+            reason = " ".join(str(exc.__cause__ or exc).split())  # OpenCV's spans lines
             raise CameraModelError(f"{path}: not an OpenCV YAML/XML/JSON file ({reason})") from None
         if not fs.isOpened():
             raise CameraModelError(f"{path}: cannot be opened by cv2.FileStorage")

@@ -21,7 +21,6 @@ import os
 import time
 from collections import OrderedDict
 from contextlib import contextmanager
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -33,7 +32,6 @@ from pipeline.camera.fiducials import fiducials_of
 from pipeline.camera.frame import Frame, FrameTruth
 from pipeline.camera.model import CameraModel
 from pipeline.camera.overhead import OverheadCameraParams, lower_playfield_box, overhead_camera
-from pipeline.params import load_section
 from pipeline.playfield import Playfield, load_playfield
 from pipeline.sim import events as ev
 from pipeline.sim.flipper import bat_polygon
@@ -117,11 +115,6 @@ def camera_params(path, camera_hz: float, size: tuple[int, int] | None = None):
     if size is not None:
         raw["width"], raw["height"] = size
     return validate(raw, "camera", SyntheticCameraParams, path)
-
-
-def load_camera_params(path: str | Path = "params.yaml") -> SyntheticCameraParams:
-    """The ``camera`` section of ``params.yaml`` (missing keys: defaults)."""
-    return load_section(path, "camera", SyntheticCameraParams)
 
 
 def default_lights(pf: Playfield) -> list[Light]:

@@ -33,6 +33,25 @@ def along_bat(pf: Playfield, xy, side: str = "left") -> float:
     return (xy[0] - px) * ux + (xy[1] - py) * uy
 
 
+def bat_reach(pf: Playfield, side: str = "left") -> float:
+    """How far along the bat (m, from the pivot) the ball's centre can be and still touch
+    it: the bat's length, its rounded tip and the ball's radius."""
+    bat = pf.flippers[side]
+    return bat.length + bat.tip_radius + pf.ball.radius
+
+
+def check_on_bat(pf: Playfield, position: float, what: str) -> float:
+    """``position`` (m along the left bat), or a ValueError naming ``what`` and the range
+    the ball can be flipped from."""
+    reach = bat_reach(pf)
+    if not (math.isfinite(position) and 0.0 <= position <= reach):
+        raise ValueError(
+            f"{what} {position:g} m is off the bat: the left flipper of {pf.name} reaches "
+            f"{reach:g} m from its pivot (allowed: 0 to {reach:g})"
+        )
+    return position
+
+
 def sweep_positions(n: int, lo: float, hi: float, rng: np.random.Generator) -> np.ndarray:
     """``n`` shot positions spread evenly over [lo, hi): one in each of n equal strata, at a
     random place inside it, in random order (a systematic sweep without a visible order)."""

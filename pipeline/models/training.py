@@ -20,8 +20,10 @@ from pipeline.shots.labels import arrays, labelled
 
 def subsample(shots: pd.DataFrame, n: int | None, seed: int) -> pd.DataFrame:
     """Up to ``n`` shots of each start condition, drawn without replacement (seeded); all of
-    them when ``n`` is None. Training-set sizes count shots per start condition, as the
-    collection does ("120 training + 80 validation shots for each start", thesis 5.1.2)."""
+    them when ``n`` is None (:func:`train_all` first refuses an ``n`` beyond what collect
+    took per start: fewer here only where some of those shots are unusable). Training-set
+    sizes count shots per start condition, as the collection does ("120 training + 80
+    validation shots for each start", thesis 5.1.2)."""
     if n is None:
         return shots
     if n < 1:
@@ -32,6 +34,22 @@ def subsample(shots: pd.DataFrame, n: int | None, seed: int) -> pd.DataFrame:
         for _, idx in sorted(shots.groupby("start").indices.items())
     ]
     return shots.iloc[np.sort(np.concatenate(picked))] if picked else shots
+
+
+def check_per_start(shots: pd.DataFrame, n: int | None, key: str = "n_train") -> None:
+    """Refuse ``n`` shots per start condition when the train split of ``shots`` (every shot
+    collect took, usable or not) has fewer for some start: a request the data cannot meet is
+    an error that says what there is, never a silent cap."""
+    if n is None:
+        return
+    counts = shots.loc[shots["split"] == "train", "start"].value_counts().sort_index()
+    have = int(counts.min()) if len(counts) else 0
+    if n > have:
+        per = ", ".join(f"{s} {c}" for s, c in counts.items()) or "none"
+        raise ValueError(
+            f"{key} = {n} shots per start condition, but the train split has {have} for its "
+            f"smallest start ({per}): ask for at most {have}, or collect more"
+        )
 
 
 def per_start(shots: pd.DataFrame) -> int:
@@ -46,12 +64,15 @@ def train_all(
     n_train: int | None = None,
     seed: int = 0,
     names: Sequence[str] = tuple(PREDICTORS),
+    key: str = "n_train",
 ) -> dict[str, Predictor]:
     """Fit each predictor in ``names`` with its ``best_params`` (missing: defaults) on the
-    train split (``n_train`` shots per start condition when given), seeded by ``seed``.
+    train split (``n_train`` shots per start condition when given, at most what collect took
+    per start: more is refused, naming ``key``), seeded by ``seed``.
 
     The MLP also gets the validation split, for its validation loss curve.
     """
+    check_per_start(shots, n_train, key)
     train = subsample(labelled(shots, "train"), n_train, seed)
     val = labelled(shots, "validation")
     if len(train) < 3:

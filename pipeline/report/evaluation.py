@@ -1,6 +1,6 @@
 """Report section of the closed-loop evaluation (thesis 5.5, Figures 5.16-5.19).
 
-Reads ``datasets/evaluation/shots.parquet`` and ``reports/metrics.json`` (stage
+Reads ``datasets/evaluation/shots.parquet`` and ``reports/details/evaluate.json`` (stage
 ``evaluate``): the hit-rate table beside the thesis' numbers, SAC vs A-SAC errors (5.16),
 the error distributions per model x target x start (5.17; 5.18 cradled, 5.19 ramp), hit
 rate versus training-set size, the decision-latency histogram and the shot counts.
@@ -8,7 +8,6 @@ rate versus training-set size, the decision-latency histogram and the shot count
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -17,10 +16,11 @@ import numpy as np
 import pandas as pd
 
 from pipeline.control.evaluation import OUTLIER_IN
+from pipeline.io import read_json, read_parquet
 from pipeline.report.html import Section
 
 SHOTS = Path("datasets/evaluation/shots.parquet")
-METRICS = Path("reports/metrics.json")
+DETAILS = Path("reports/details/evaluate.json")  # the stage's details (stages.evaluate)
 # Thesis 5.5.3: the lowest hit rate over the targets of each model, cradled / ramp middle.
 THESIS_HIT_RATE = {
     "polynomial": {"cradled": 0.92, "ramp_middle": 0.85},
@@ -102,11 +102,11 @@ def _grid_figure(df: pd.DataFrame, key: str, order: list[str], title: str, toler
 
 def evaluation_section(root: Path) -> Section | None:
     """The evaluation section, or None before the evaluate stage has run."""
-    shots_path, metrics_path = root / SHOTS, root / METRICS
+    shots_path, metrics_path = root / SHOTS, root / DETAILS
     if not shots_path.is_file() or not metrics_path.is_file():
         return None
-    m = json.loads(metrics_path.read_text())
-    df = pd.read_parquet(shots_path)
+    m = read_json(metrics_path, "evaluate stage's details")
+    df = read_parquet(shots_path, "evaluated shot table")
     tol = m["tolerance_in"]  # the judging's, from the loop profile
     s = Section("Closed-loop shot aiming (thesis 5.5)")
     s.text(
@@ -151,23 +151,24 @@ def evaluation_section(root: Path) -> Section | None:
         ax.plot(overall.index, 100 * overall.values, "k--", marker="s", label="all")
         ax.set(xlabel="training shots per start condition", ylabel="hit rate (%)", ylim=(0, 102))
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="lower right")
         s.figure(
             fig,
             "Hit rate of the MLP with A-SAC versus the number of training shots per start "
             "condition (collect takes 120 of each start by default).",
         )
-    lat = df.loc[df.controller != "oracle", "decision_latency_us"].dropna()
+    lat = df.loc[df.controller != "oracle", "decision_latency_us"].dropna().to_numpy(float)
+    lat = lat[lat > 0]
     if len(lat):
-        fig, ax = plt.subplots(figsize=(5.5, 3.2))
-        ax.hist(lat, bins=40, color="tab:blue")
-        ax.set(xlabel="decision latency (us)", ylabel="firing decisions")
+        fig, q = latency_figure(lat)
         p = m["decision_latency_us"]
         s.figure(
             fig,
-            f"Latency of the firing decisions (controller only). Over every computed "
-            f"decision: p50 {_fmt(p['p50'])} us, p99 {_fmt(p['p99'])} us; the thesis' MLP "
-            "with the sampling solver needed ~14 ms.",
+            f"Latency of the {len(lat)} firing decisions (controller only), on a log axis: "
+            f"p50 {_fmt(q['p50'])} us, p99 {_fmt(q['p99'])} us, max {_fmt(q['max'])} us "
+            f"(dashed). Over every computed decision, fired or not: p50 {_fmt(p['p50'])} us, "
+            f"p99 {_fmt(p['p99'])} us, max {_fmt(p.get('max'))} us. The thesis' MLP with the "
+            "sampling solver needed ~14 ms.",
         )
     rows = [
         [t, c["shots"], c["fired"], c["judged"], c["hits"], c["sim_hits"], c["outliers"],
@@ -182,6 +183,24 @@ def evaluation_section(root: Path) -> Section | None:
         "beyond 7 in are kept and counted (the thesis retook 9 of 720).",
     )  # fmt: skip
     return s
+
+
+def latency_figure(lat_us: np.ndarray):
+    """Histogram of decision latencies (us, > 0) on log-spaced bins and a log axis, p50 and
+    p99 marked; returns the figure and the percentiles drawn."""
+    q = {"p50": float(np.percentile(lat_us, 50)), "p99": float(np.percentile(lat_us, 99)),
+         "max": float(lat_us.max())}  # fmt: skip
+    lo, hi = float(lat_us.min()), float(lat_us.max())
+    bins = np.geomspace(lo / 1.05, hi * 1.05, 40) if hi > lo else np.array([lo * 0.9, lo * 1.1])
+    fig, ax = plt.subplots(figsize=(6.5, 3.2), layout="constrained")
+    ax.hist(lat_us, bins=bins, color="tab:blue")
+    ax.set_xscale("log")
+    for key, colour in (("p50", "k"), ("p99", "tab:red")):
+        ax.axvline(q[key], color=colour, ls="--", lw=1, label=f"{key} {q[key]:.0f} us")
+    ax.set(xlabel="decision latency (us, log scale)", ylabel="firing decisions")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    return fig, q
 
 
 def _fmt(v) -> str:

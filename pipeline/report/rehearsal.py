@@ -5,9 +5,9 @@ git: a full run takes tens of minutes) and shows them beside the thesis' real ma
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
+from pipeline.io import read_json
 from pipeline.report.html import Section
 
 FIGURES = Path("reports/rehearsal.json")
@@ -21,7 +21,7 @@ def rehearsal_section(root: Path) -> Section | None:
     path = root / FIGURES
     if not path.is_file():
         return None
-    f = json.loads(path.read_text())
+    f = read_json(path, "rehearsal report")
     s = Section("Dress rehearsal: the real-machine workflow through the rig CLI")
     s.text(
         "Everything a person with a real machine runs, and nothing else: `rig calibrate "

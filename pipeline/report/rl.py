@@ -1,13 +1,22 @@
-"""Report section of the model-free experiments (thesis chapter 3, Figures 3.3 to 3.8)."""
+"""Report section of the model-free experiments (thesis chapter 3, Figures 3.3 to 3.8).
+
+Each experiment's curves are three panels: the return of the training episodes (the
+epsilon-greedy agent as it learns; at the small budget this is what moves), and the greedy
+agent's return and target hits at each save point. Runs that differ only by seed (a
+``_seed<N>`` name suffix, or the same name more than once) are drawn as their mean with the
+range over the seeds shaded.
+"""
 
 from __future__ import annotations
 
-import json
 import math
+import re
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 
+from pipeline.io import read_json
 from pipeline.report.html import Section
 
 RESULTS = Path("datasets/rl")
@@ -15,25 +24,142 @@ RESULTS = Path("datasets/rl")
 
 def _load(root: Path, name: str) -> dict | None:
     path = root / RESULTS / name / "results.json"
-    return json.loads(path.read_text()) if path.is_file() else None
+    return read_json(path) if path.is_file() else None
 
 
-def _curves(ax, runs, key: str, label: str) -> None:
+SEED_SUFFIX = re.compile(r"[_-]seed[_-]?\d+$")
+
+
+def run_groups(runs) -> dict[str, list[dict]]:
+    """The runs by what they are, seeds pooled: name without its ``_seed<N>`` suffix."""
+    groups: dict[str, list[dict]] = {}
     for run in runs:
-        h = [r for r in run["history"] if r.get(key) is not None]
-        ax.plot([r["samples"] for r in h], [r[key] for r in h], marker="o", ms=3,
-                label=run["name"])  # fmt: skip
+        groups.setdefault(SEED_SUFFIX.sub("", run["name"]), []).append(run)
+    return groups
+
+
+def _mean_range(rows: list[list[float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Column mean, min and max of ``rows`` ignoring NaN (NaN where a column has none)."""
+    y = np.ma.masked_invalid(np.asarray(rows, float))
+    return tuple(a.filled(np.nan) for a in (y.mean(axis=0), y.min(axis=0), y.max(axis=0)))
+
+
+def _label(name: str, seeds: int) -> str:
+    return name if seeds == 1 else f"{name} (mean, range of {seeds} seeds)"
+
+
+def _curves(ax, runs, key: str, label: str, floor: float | None = None) -> list[float]:
+    """Save-point curves of ``key``, one per run group; returns every value drawn."""
+    drawn: list[float] = []
+    for i, (name, group) in enumerate(run_groups(runs).items()):
+        series = [{r["samples"]: r[key] for r in run["history"] if r.get(key) is not None}
+                  for run in group]  # fmt: skip
+        xs = sorted(set().union(*series))
+        if not xs:
+            continue
+        mean, lo, hi = _mean_range([[s.get(x, np.nan) for x in xs] for s in series])
+        ax.plot(xs, mean, marker="o", ms=3, color=f"C{i}", label=_label(name, len(group)))
+        if len(group) > 1:
+            ax.fill_between(xs, lo, hi, color=f"C{i}", alpha=0.2, lw=0)
+        drawn += [v for s in series for v in s.values()]
+    _axes(ax, label, drawn, floor)
+    return drawn
+
+
+def _episode_curves(ax, runs) -> list[float]:
+    """Return of every training episode against the samples at its end (dots, one seed),
+    and its mean per bin of samples (line; mean and range over seeds where several)."""
+    drawn: list[float] = []
+    for i, (name, group) in enumerate(run_groups(runs).items()):
+        eps = [run.get("episodes") or [] for run in group]
+        if not any(eps):
+            continue
+        n = max(len(e) for e in eps)
+        top = max(e["samples"] for ep in eps for e in ep)
+        edges = np.linspace(0, top, min(20, max(3, n // 3)) + 1)
+        rows = []
+        for ep in eps:
+            x = np.array([e["samples"] for e in ep], float)
+            y = np.array([e["return"] for e in ep], float)
+            k = np.clip(np.digitize(x, edges) - 1, 0, len(edges) - 2)
+            rows.append([y[k == b].mean() if (k == b).any() else np.nan
+                         for b in range(len(edges) - 1)])  # fmt: skip
+            if len(group) == 1:
+                ax.scatter(x, y, s=5, color=f"C{i}", alpha=0.3, lw=0)
+            drawn += list(y)
+        mean, lo, hi = _mean_range(rows)
+        mid = (edges[:-1] + edges[1:]) / 2
+        ok = np.isfinite(mean)
+        ax.plot(mid[ok], mean[ok], color=f"C{i}", lw=1.6, label=_label(name, len(group)))
+        if len(group) > 1:
+            ax.fill_between(mid[ok], lo[ok], hi[ok], color=f"C{i}", alpha=0.2, lw=0)
+    _axes(ax, "training-episode return", drawn, None)
+    return drawn
+
+
+def _axes(ax, label: str, values: list[float], floor: float | None) -> None:
+    """Labels, grid and a y range that does not invent negative hits or hide a flat line."""
     ax.set(xlabel="training samples", ylabel=label)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
+    if not v.size:
+        ax.text(0.5, 0.5, "no data", transform=ax.transAxes, ha="center", color="0.4")
+        return
+    lo, hi = float(v.min()), float(v.max())
+    if hi == lo:
+        ax.text(0.5, 0.55, f"{lo:g} at every save point", transform=ax.transAxes,
+                ha="center", color="0.35", fontsize=9)  # fmt: skip
+        half = max(1.0, abs(lo) * 0.5) if floor is None else 1.0
+        lo, hi = (lo - half, hi + half) if floor is None else (floor, max(hi, floor) + half)
+        ax.set_ylim(lo, hi)
+    elif floor is not None:
+        ax.set_ylim(bottom=floor)
 
 
 def _curve_figure(runs, title: str):
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.4))
-    _curves(a, runs, "eval_mean_return", "greedy return per game")
-    _curves(b, runs, "eval_hit_rate", "target hits per game")
+    """Training-episode return, greedy return and greedy target hits vs training samples."""
+    fig, (a, b, c) = plt.subplots(1, 3, figsize=(10.8, 3.4), layout="constrained")
+    _episode_curves(a, runs)
+    a.set_title("training episodes (epsilon-greedy)", fontsize=9)
+    _curves(b, runs, "eval_mean_return", "greedy return per game")
+    b.set_title("greedy agent at the save points", fontsize=9)
+    _curves(c, runs, "eval_hit_rate", "target hits per game", floor=0.0)
+    c.set_title("greedy agent at the save points", fontsize=9)
+    handles = {}
+    for ax in (a, b, c):
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+    a.legend(handles.values(), handles.keys(), fontsize=7)
     fig.suptitle(title)
     return fig
+
+
+def _num(v: float) -> str:
+    return f"{v:.0f}" if abs(v) >= 10 else f"{v:.1f}"
+
+
+def _moves(runs) -> str:
+    """What the curves show at this budget, for the caption: the training return's first
+    and last bin and whether the greedy agents' scores moved at all."""
+    parts = []
+    for name, group in run_groups(runs).items():
+        ends = []  # per seed: the mean return of its first and of its last fifth
+        for run in group:
+            eps = [e["return"] for e in (run.get("episodes") or [])]
+            if len(eps) >= 6:
+                k = max(1, len(eps) // 5)
+                ends.append((np.mean(eps[:k]), np.mean(eps[-k:])))
+        if ends:
+            first, last = np.mean(ends, axis=0)
+            parts.append(f"{name} {_num(first)} -> {_num(last)}")
+    text = ""
+    if parts:
+        text = (" Mean training-episode return, first to last fifth of the episodes: "
+                + ", ".join(parts) + ".")  # fmt: skip
+    flat = [r.get("eval_hit_rate") for run in runs for r in run["history"]]
+    if flat and all(v in (0, None) for v in flat):
+        text += " The greedy agents hit the target in none of their evaluation games."
+    return text
 
 
 def samples_to_reach(history: list[dict], level: float, key: str = "eval_hit_rate") -> int | None:
@@ -69,13 +195,16 @@ def rl_section(root: Path) -> Section | None:
     if image:
         s.figure(
             _curve_figure(image["runs"], "Image-based DQN (cf. Figure 3.3)"),
-            "Image DQN: return and target hits per evaluation game vs samples.",
+            "Image DQN: the return of each training episode (dots; line: mean per bin of "
+            "samples), and the greedy agent's return and target hits per evaluation game at "
+            "each save point." + _moves(image["runs"]),
         )
     if feats:
         s.figure(_curve_figure(feats["runs"], "Motion-feature DQN, three incentives "
                                "(cf. Figure 3.4)"),
                  "Feature DQN with the original, field-based (eq 3.7) and horizontal-line "
-                 "(eq 3.8) incentives.")  # fmt: skip
+                 "(eq 3.8) incentives; panels as above (the incentives add to the training "
+                 "return)." + _moves(feats["runs"]))  # fmt: skip
     if image and feats:
         img = image["runs"][0]
         level = img["history"][-1]["eval_hit_rate"]
@@ -105,13 +234,15 @@ def rl_section(root: Path) -> Section | None:
             _curve_figure(
                 modular["runs"], "Cradle, shoot-from-cradle and direct agents (cf. Figures 3.5-3.7)"
             ),
-            "The modular scheme's two agents and the direct agent, each on its own task.",
+            "The modular scheme's two agents and the direct agent, each on its own task "
+            "(its own rewards, so the returns differ in scale); panels as above."
+            + _moves(modular["runs"]),
         )
         every = modular["long_games"]
         lg = [g for g in every if not g["epsilon"]]  # greedy
         explored = [g for g in every if g["epsilon"]]
         if lg:
-            fig, ax = plt.subplots(figsize=(6, 3.4))
+            fig, ax = plt.subplots(figsize=(6.5, 3.4), layout="constrained")
             for games, style, tag in ((lg, "-", ""), (explored, "--", " (epsilon)")):
                 if games:
                     xs = [g["samples"] for g in games]
@@ -174,7 +305,9 @@ def rl_section(root: Path) -> Section | None:
             )
     if peer:
         fig = _curve_figure(peer["runs"], "Ours vs Stable-Baselines3 DQN")
-        s.figure(fig, "Same env, budget, seeds and evaluation games.")
+        s.figure(fig, "Same env, budget, seeds and evaluation games; SB3 keeps no per-episode "
+                 "log here, so the training-episode panel is ours only."
+                 + _moves(peer["runs"]))  # fmt: skip
         sm = peer["summary"]
         s.table(
             ["agent", "samples/s", "final return", "mean return over save points"],

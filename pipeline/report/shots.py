@@ -15,20 +15,25 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from pipeline.io import read_json, read_parquet
 from pipeline.models import PREDICTORS, load_predictor
 from pipeline.models.pca import unproject
 from pipeline.report.html import Section
+from pipeline.report.pictures import tuning_figure
 
-PCA_METRICS = Path("reports/metrics/pca.json")
+PCA_DETAILS = Path("reports/details/pca.json")
 PCA_POINTS = Path("datasets/pca/points.parquet")
 MODELS = Path("datasets/models")
-TRAIN_METRICS = Path("reports/metrics/train.json")
-TUNE_METRICS = Path("reports/metrics/tune.json")
-LABEL_METRICS = Path("reports/metrics/label.json")
+TRAIN_DETAILS = Path("reports/details/train.json")
+TUNE_DETAILS = Path("reports/details/tune.json")
+LABEL_DETAILS = Path("reports/details/label.json")
+STUDIES = Path("datasets/tune/studies.json")  # stage tune: every study's history
+#: The launch parameters' colour-bar labels, with their units (eq 5.5: x = beta1 y + beta0).
+UNITS = {"beta1": "beta1 (slope dx/dy, m/m)", "beta0": "beta0 (intercept, m)"}
 
 
 def _json(path: Path) -> dict | None:
-    return json.loads(path.read_text()) if path.is_file() else None
+    return read_json(path) if path.is_file() else None
 
 
 def _scatter(ax, points: pd.DataFrame, column: str):
@@ -48,10 +53,10 @@ def _scatter(ax, points: pd.DataFrame, column: str):
 
 def pca_figure(points: pd.DataFrame, pca: dict):
     """Shots in PC1/PC2 coloured by beta1 and by beta0."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = plt.subplots(1, 2, figsize=(10.8, 4), layout="constrained")
     ratio = pca["explained_variance_ratio"]
     for ax, col in zip(axes, ("beta1", "beta0"), strict=True):
-        fig.colorbar(_scatter(ax, points, col), ax=ax, label=col)
+        fig.colorbar(_scatter(ax, points, col), ax=ax, label=UNITS.get(col, col))
         ax.set_title(f"{col} over PC1 ({ratio[0]:.0%}) / PC2 ({ratio[1]:.0%})")
     return fig
 
@@ -64,8 +69,9 @@ def surface_figure(points: pd.DataFrame, pca: dict, models: dict, column: str = 
     P1, P2 = np.meshgrid(g1, g2)
     Z = unproject(pca, np.column_stack([P1.ravel(), P2.ravel()]))
     fig, axes = plt.subplots(
-        1, len(models), figsize=(4.4 * len(models), 3.8), squeeze=False, layout="constrained"
-    )
+        1, len(models), figsize=(min(4.4 * len(models), 10.8), 3.6), squeeze=False,
+        layout="constrained",
+    )  # fmt: skip
     lo, hi = points[column].min(), points[column].max()
     for ax, (name, model) in zip(axes[0], models.items(), strict=True):
         surf = model.predict(Z)[:, j].reshape(P1.shape)
@@ -84,18 +90,19 @@ def surface_figure(points: pd.DataFrame, pca: dict, models: dict, column: str = 
             linewidths=0.4,
         )
         ax.set(title=f"{name}: {column}", xlabel="PC1", ylabel="PC2")
-    fig.colorbar(cs, ax=axes[0].tolist(), label=column)
+    fig.colorbar(cs, ax=axes[0].tolist(), label=UNITS.get(column, column))
     return fig
 
 
 def curves_figure(curves: dict):
     """MLP training and validation loss per epoch, one panel per output (Figure 5.11)."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.4))
+    fig, axes = plt.subplots(1, 2, figsize=(10.8, 3.4), layout="constrained")
     for ax, name in zip(axes, ("beta0", "beta1"), strict=True):
         for part, style in (("train", "-"), ("validation", "--")):
             if part in curves.get(name, {}):
                 ax.semilogy(curves[name][part], style, label=part)
-        ax.set(title=f"f_{name} training", xlabel="epoch", ylabel="MSE")
+        unit = "m^2" if name == "beta0" else "dimensionless"
+        ax.set(title=f"f_{name} training", xlabel="epoch", ylabel=f"MSE ({unit})")
         ax.grid(alpha=0.3)
         ax.legend()
     return fig
@@ -104,12 +111,12 @@ def curves_figure(curves: dict):
 def pca_section(root: Path) -> Section | None:
     """PCA views, model surfaces, tuning and training results of the shot predictors."""
     root = Path(root)
-    pca = _json(root / PCA_METRICS)
+    pca = _json(root / PCA_DETAILS)
     if pca is None or not (root / PCA_POINTS).is_file():
         return None
-    points = pd.read_parquet(root / PCA_POINTS)
+    points = read_parquet(root / PCA_POINTS, "PCA points table")
     s = Section("Shot data, PCA and trajectory predictors (thesis 5.1.2-5.4)")
-    label = _json(root / LABEL_METRICS)
+    label = _json(root / LABEL_DETAILS)
     if label:
         s.text(
             f"{label['shots']} shots collected, {label['labelled']} labelled, "
@@ -142,7 +149,7 @@ def pca_section(root: Path) -> Section | None:
                 f"Predicted {col} over the PC plane (cf. Figures 5.12, 5.13); points "
                 "are the shots.",
             )
-    tune = _json(root / TUNE_METRICS)
+    tune = _json(root / TUNE_DETAILS)
     if tune:
         rows = [
             [n, tune[n]["trials"], tune[n]["best_value"], json.dumps(tune[n]["best_params"])]
@@ -155,6 +162,16 @@ def pca_section(root: Path) -> Section | None:
             caption="Tuning (TPE over a finite space; error = MSE / variance, mean of "
             "beta1 and beta0)",
         )
+        studies = _json(root / STUDIES)
+        if studies and any(v.get("history") for v in studies.values()):
+            s.figure(
+                tuning_figure({k: v for k, v in studies.items() if v.get("history")}),
+                "Tuning history per predictor (datasets/tune/studies.json): each trial's "
+                "validation error in the order TPE proposed it, the best so far (red) and "
+                "the best trial (star). Trials more than 10x the median are drawn at the "
+                "top edge (grey triangles); a finite space makes TPE repeat points, so "
+                "distinct values are counted too.",
+            )
         if "best_value_per_kernel" in tune.get("svr", {}):
             kern = tune["svr"]["best_value_per_kernel"]
             s.table(
@@ -162,7 +179,7 @@ def pca_section(root: Path) -> Section | None:
                 [[k, v] for k, v in kern.items()],
                 caption="SVR kernels compared (the thesis found polynomial best)",
             )
-    train = _json(root / TRAIN_METRICS)
+    train = _json(root / TRAIN_DETAILS)
     if train:
         rows = []
         for n in PREDICTORS:

@@ -36,7 +36,7 @@ def tracking_section(summary: dict, frames: pd.DataFrame) -> Section:
     """The tracking evaluation: every method's figures beside the goals, the centroid error
     histogram of each method, and what the figures mean.
 
-    ``summary`` is ``reports/tracking.json`` (method -> figures, see
+    ``summary`` is ``reports/details/tracking.json`` (method -> figures, see
     :func:`pipeline.vision.evaluate.summarise`), ``frames`` the per-frame table.
     """
     methods = [m for m in summary if isinstance(summary[m], dict) and "goals" in summary[m]]
@@ -83,17 +83,24 @@ def tracking_section(summary: dict, frames: pd.DataFrame) -> Section:
         err = frames["error_px"].to_numpy()
         top = float(np.nanpercentile(err, 99.5)) if np.isfinite(err).any() else 3.0
         bins = np.linspace(0.0, max(3.0, min(top, 10.0)), 50)
+        clipped = []
         for m in methods:
             e = frames.loc[frames["method"] == m, "error_px"].dropna().to_numpy()
             if e.size:
                 # Errors past the last bin are counted in it: the tail stays visible.
+                over = int((e >= bins[-1]).sum())
+                clipped.append(f"{m} {over} of {e.size} ({over / e.size:.0%})")
                 e = np.clip(e, 0.0, bins[-1])
                 ax.hist(e, bins=bins, histtype="step", linewidth=1.5, label=m, density=True)
         ax.axvline(3.0, color="k", linestyle="--", linewidth=1, label="3 px")
-        ax.set_xlabel("centroid error, px")
-        ax.set_ylabel("density")
+        ax.set_xlabel(f"centroid error, px (>= {bins[-1]:g} px counted in the last bin)")
+        ax.set_ylabel("density (1/px)")
         ax.legend()
-        sec.figure(fig, "Centroid error against the truth, per method (detections only)")
+        sec.figure(fig, (
+            "Centroid error against the truth, per method (detections only). The axis stops "
+            f"at {bins[-1]:g} px: errors of {bins[-1]:g} px or more are counted in its last "
+            f"bin, so a bar there is the tail, not a peak ({', '.join(clipped)})."
+        ))  # fmt: skip
     return sec
 
 

@@ -13,7 +13,7 @@ import copy
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from pipeline.rl.config import DQNConfig
 from pipeline.rl.dqn import load_q_network, train
@@ -58,6 +58,25 @@ class RLParams(BaseModel):
     # Each long game is played greedily and, when > 0, again with this epsilon (the Nature
     # DQN's evaluation): a greedy agent can hold a still ball for ever (modular.long_game).
     long_game_epsilon: float = Field(0.05, ge=0.0, le=1.0)
+
+    @field_validator("playfield")
+    @classmethod
+    def _playfield_loads(cls, name: str) -> str:
+        from pipeline.playfield import load_playfield
+
+        load_playfield(name)  # refused here, not minutes into the first run
+        return name
+
+    @model_validator(mode="after")
+    def _target_on_the_table(self) -> RLParams:
+        from pipeline.playfield import load_playfield
+
+        targets = sorted(load_playfield(self.playfield).targets)
+        if self.target not in targets:
+            raise ValueError(
+                f"rl.target '{self.target}': playfield {self.playfield} has targets {targets}"
+            )
+        return self
 
 
 def config(p: RLParams, size: RunSize, obs: str, task: str, **env: Any) -> DQNConfig:

@@ -7,7 +7,13 @@ from __future__ import annotations
 
 import math
 
-from rig.commands.common import CommandError, check_position, loop_profile, starts_of
+from rig.commands.common import (
+    CommandError,
+    check_position,
+    loop_profile,
+    playfield_of,
+    starts_of,
+)
 from rig.commands.shots import run_live_session, run_sim_session, shot_line
 
 
@@ -32,16 +38,11 @@ def plan_of(args):
 
 def run(args) -> int:
     """Collect the plan's shots; prints one line per shot and where they were recorded."""
-    from pipeline.playfield import load_playfield
     from rig.session import collect_tasks
 
-    if args.controller != "sweep":
-        raise CommandError("collect flips by the sweep controller; --controller is control's")
+    refuse_controller_flags(args)
     profile = loop_profile(args)
-    try:
-        pf = load_playfield(profile.playfield)
-    except (FileNotFoundError, ValueError) as e:
-        raise CommandError(f"--playfield {profile.playfield}: {e}") from None
+    pf = playfield_of(args, profile.playfield)
     plan = plan_of(args)
     lo, hi = plan.sweep_m
     if not lo < hi:
@@ -70,6 +71,21 @@ def run(args) -> int:
     fired = sum(math.isfinite(r["row"]["flip_time"]) for r in facts["results"])
     print(f"rig collect: {len(tasks)} shots, {fired} flipped")
     return 0
+
+
+CONTROLLER_FLAGS = ("controller", "target", "predictor", "mode", "position")
+
+
+def refuse_controller_flags(args) -> None:
+    """Collect flips every shot by the sweep controller at the plan's positions; a controller
+    flag (control's and infer's) would be ignored, so it is refused."""
+    given = [f"--{name}" for name in CONTROLLER_FLAGS if getattr(args, name, None) is not None]
+    if given:
+        raise CommandError(
+            f"{' '.join(given)}: collect flips each shot by the sweep controller at the plan's "
+            "positions (--sweep LO HI, --train-shots, --validation-shots); aim with `rig "
+            "control`, dry-run with `rig infer`"
+        )
 
 
 class _Unclosed:

@@ -16,6 +16,7 @@ that names the module it needs, never a traceback or a silent stand-in.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import math
 from dataclasses import dataclass
@@ -38,10 +39,41 @@ def positive_float(text: str) -> float:
 
 
 def positive_int(text: str) -> int:
-    value = int(text)
+    value = _int(text)
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be an integer > 0, got {text!r}")
     return value
+
+
+def non_negative_int(text: str) -> int:
+    """An argparse type: a count that may be 0 (frames to skip, shots of a split)."""
+    value = _int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+
+
+def output_file(text: str) -> str:
+    """An argparse type: a file to write, checked before any work is done (the folder it
+    goes in may not exist yet; it is made)."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder: name the file to write in it")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise argparse.ArgumentTypeError(
+                    f"{text}: {parent} is a file, so no file can be written under it"
+                )
+            break
+    return text
 
 
 def add_camera(p: argparse.ArgumentParser, default: str = "sim") -> None:
@@ -100,6 +132,8 @@ def load_controller(args):
     from pipeline.playfield import load_playfield
 
     path = Path(args.predictor) if args.predictor else DEFAULT_BUNDLE
+    if path.is_dir():
+        raise CommandError(f"--predictor {path}: is a folder, not a controller bundle (.npz)")
     try:
         bundle = load_bundle(path)
     except FileNotFoundError:
@@ -182,7 +216,7 @@ def add_record(p: argparse.ArgumentParser, required: bool = False) -> None:
     )
     p.add_argument(
         "--image-every",
-        type=int,
+        type=non_negative_int,
         default=1,
         help="store every k-th frame's image in the recording, 0: none (default: 1)",
     )
@@ -327,14 +361,14 @@ def open_source(
     return Source(camera, 1.0 / rate), actuator
 
 
-def perception_kind(args, profile) -> str:
+def perception_kind(args, profile, note: bool = True) -> str:
     """The perception this command runs: the profile's unless ``--perception`` overrides
-    it (said on stderr: it is the one setting of the loop that may differ from the
-    profile's, since both measure the same ball)."""
+    it (said on stderr when ``note``: it is the one setting of the loop that may differ from
+    the profile's, since both measure the same ball)."""
     import sys
 
     kind = getattr(args, "perception", None) or profile.perception.kind
-    if kind != profile.perception.kind:
+    if note and kind != profile.perception.kind:
         print(
             f"note: --perception {kind} overrides the loop profile's "
             f"{profile.perception.kind}; every other loop setting is the profile's",
@@ -358,21 +392,24 @@ def make_perception(args, frame, profile, playfield, renderer=None):
     mapping, else ``--mapping``."""
     from rig.perception import TrackerPerception, TruthNoisePerception
 
-    kind = perception_kind(args, profile)
+    kind = perception_kind(args, profile, note=False)
     if kind == "truth_noise":
         if frame.truth is None:
             raise CommandError(
                 "perception truth_noise needs simulator truth; these frames have none (a real "
                 "camera or a recording without truth): use --perception tracker"
             )
-        return TruthNoisePerception(profile.perception.sigma_m, args.seed)
-    if frame.image.size == 0:
+        perception = TruthNoisePerception(profile.perception.sigma_m, args.seed)
+    elif frame.image.size == 0:
         raise CommandError(
             "the tracker needs pixels; these frames are truth-only: render them (--render "
             "WxH) or use --perception truth_noise"
         )
-    tracker = make_tracker(args, frame.image.shape[:2], profile, playfield, renderer)
-    return TrackerPerception(tracker, tracker.mapping)
+    else:
+        tracker = make_tracker(args, frame.image.shape[:2], profile, playfield, renderer)
+        perception = TrackerPerception(tracker, tracker.mapping)
+    perception_kind(args, profile)  # the note, once the perception stands
+    return perception
 
 
 def make_tracker(args, shape, profile, playfield, renderer=None):
@@ -414,17 +451,22 @@ def make_tracker(args, shape, profile, playfield, renderer=None):
 def sim_rig(args, profile, playfield, actuator: str):
     """The simulator standing in for the machine, as ``--render``, ``--background`` and
     ``--perception`` say, under ``profile`` (a :class:`rig.session.SimRig`)."""
-    from rig.session import SimRig
+    from pipeline.profile import check_frame_rate
 
     if actuator not in ("sim", "simavr"):
         raise CommandError(
             f"--camera sim presses a simulated table: use --actuator sim or simavr (the "
             f"firmware in the loop), not {actuator}"
         )
-    kind = perception_kind(args, profile)
+    try:
+        check_frame_rate(profile, playfield)
+    except ValueError as e:
+        raise CommandError(str(e)) from None
+    kind = perception_kind(args, profile, note=False)
+    noted = functools.partial(perception_kind, args, profile)  # the note, once it stands
     profile = with_perception(profile, kind)
     if kind != "tracker":
-        return SimRig(playfield, profile, actuator)
+        return _sim_rig(noted, profile, playfield, actuator)
     if getattr(args, "render", None) is None:
         raise CommandError(
             "perception tracker on the simulator needs pixels: add --render WxH (and the "
@@ -445,21 +487,51 @@ def sim_rig(args, profile, playfield, actuator: str):
         mapping = PlayfieldMapping.load(args.mapping) if args.mapping else None
         renderer, tracker = sim_tracker_path(spec, profile, mapping)
     except (ValueError, FileNotFoundError, MappingError) as e:
-        raise CommandError(f"tracker: {e}") from e
-    return SimRig(playfield, profile, actuator, renderer, tracker)
+        raise CommandError(f"tracker: {one_line(e)}") from None
+    return _sim_rig(noted, profile, playfield, actuator, renderer, tracker)
+
+
+def _sim_rig(noted, profile, playfield, actuator, *camera):
+    """The SimRig (a refusal of it is a CommandError); ``noted()`` prints the --perception
+    note once it stands: a refused command prints only its refusal."""
+    from rig.session import SimRig
+
+    try:
+        rig = SimRig(playfield, profile, actuator, *camera)
+    except ValueError as e:
+        raise CommandError(str(e)) from None
+    noted()
+    return rig
+
+
+def one_line(e: BaseException) -> str:
+    """An error's message on one line (OpenCV's, for one, span several)."""
+    return " ".join(str(e).split())
 
 
 def check_position(playfield, position: float, what: str = "--position") -> float:
     """A distance of the ball's centre along the left bat (m, from its pivot) at which the
     ball can still touch the bat: up to its rounded tip plus the ball's radius."""
-    bat = playfield.flippers["left"]
-    reach = bat.length + bat.tip_radius + playfield.ball.radius
-    if not (math.isfinite(position) and 0.0 <= position <= reach):
-        raise CommandError(
-            f"{what} {position:g} m is off the bat: the left flipper of {playfield.name} "
-            f"reaches {reach:g} m from its pivot (allowed: 0 to {reach:g})"
-        )
-    return position
+    from pipeline.control.sweep import check_on_bat
+
+    try:
+        return check_on_bat(playfield, position, what)
+    except ValueError as e:
+        raise CommandError(str(e)) from None
+
+
+def playfield_of(args, name):
+    """The playfield ``name`` (a shipped name or a YAML path) of the loop profile; a bad one
+    is a CommandError naming where it came from (``--playfield``, or loop.playfield of
+    ``--params``), the file, the key and what is allowed."""
+    from pipeline.playfield import load_playfield
+
+    given = getattr(args, "playfield", None) is not None
+    where = "--playfield" if given else f"loop.playfield of --params {args.params}:"
+    try:
+        return load_playfield(name)
+    except (FileNotFoundError, ValueError) as e:
+        raise CommandError(f"{where} {name}: {e}") from None
 
 
 def make_controller(args, playfield, profile, bundle=None):
@@ -513,8 +585,6 @@ def make_recorder(args, info: dict, lockstep: bool = False):
         return None
     from rig.recorder import Recorder, RecorderError, RecorderParams
 
-    if args.image_every < 0:
-        raise CommandError(f"--image-every must be >= 0, got {args.image_every}")
     try:
         return Recorder(
             args.record,

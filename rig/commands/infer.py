@@ -10,6 +10,7 @@ from rig.commands.common import (
     make_controller,
     make_recorder,
     open_source,
+    playfield_of,
     starts_of,
     target_of,
 )
@@ -22,10 +23,8 @@ def run(args) -> int:
 
     if args.controller == "sweep" and args.predictor is None:
         # The sweep controller needs no predictor: the loop of --params.
-        from pipeline.playfield import load_playfield
-
         bundle, profile = None, loop_profile(args)
-        playfield = load_playfield(profile.playfield)
+        playfield = playfield_of(args, profile.playfield)
     else:
         bundle, playfield = load_controller(args)
         target_of(args, playfield)

@@ -10,7 +10,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from pipeline.io import atomic_write
-from rig.commands.common import loop_profile, open_source
+from rig.commands.common import loop_profile, open_source, playfield_of
 from rig.commands.stream import dry_loop, track_table
 from rig.session import MAPPING_NAME
 
@@ -21,17 +21,14 @@ def run(args) -> int:
     beside = Path(args.recording) / MAPPING_NAME
     if args.mapping is None and beside.is_file():
         args.mapping = str(beside)  # a rendered simulator recording carries its mapping
-    from pipeline.playfield import load_playfield
-
     if args.perception is None:
         args.perception = "tracker"  # what a replay is for: the tracker on recorded pixels
     profile = loop_profile(args)
+    playfield = playfield_of(args, profile.playfield)
     report = _check(args)
     source, _ = open_source(args, None, profile)
     try:
-        loop, _, shots = dry_loop(
-            args, source, None, profile, load_playfield(profile.playfield), max_frames=args.frames
-        )
+        loop, _, shots = dry_loop(args, source, None, profile, playfield, max_frames=args.frames)
     finally:
         source.camera.close()
     table = track_table(loop.records, shots)

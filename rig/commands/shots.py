@@ -18,18 +18,30 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Callable
+from contextlib import contextmanager
 
 from pipeline.shots.sessions import CONTROL_SHOTS, CONTROL_TRACKS, session_info
 from rig.commands.common import CommandError, make_recorder
 from rig.commands.stream import Prepended
 from rig.recorder import RecordingTap, shutdown_guard
 from rig.session import MAPPING_NAME, DetectionWatch, SessionTables
+from rig.stop import note_saved
 
 INCH = 0.0254
 
 
 def _warn(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
+
+
+def _say(tap: RecordingTap | None, text: str, level: str = "INFO") -> None:
+    """Print a session line (a warning to stderr), and log it into the recording."""
+    if level == "INFO":
+        print(text, flush=True)
+    else:
+        _warn(text)
+    if tap is not None:
+        tap.log(text.strip(), level)
 
 
 def open_session(args, mode: str, profile, pf, camera: dict, lockstep: bool, **extra):
@@ -46,7 +58,9 @@ def open_session(args, mode: str, profile, pf, camera: dict, lockstep: bool, **e
     from pipeline.shots.schema import SHOTS, TRACKS
 
     schemas = (SHOTS, TRACKS) if mode == "collect" else (CONTROL_SHOTS, CONTROL_TRACKS)
-    return recorder, RecordingTap(recorder), SessionTables(recorder.path, info, *schemas)
+    recorder.describe(playfield=pf)  # Foxglove's scene: the table, the ball, the bats
+    tap = RecordingTap(recorder, name=f"rig {args.command}")
+    return recorder, tap, SessionTables(recorder.path, info, *schemas)
 
 
 def control_track(shot: int, records) -> dict:
@@ -68,13 +82,18 @@ def run_sim_session(args, rig, mode: str, tasks, shoot: Callable, line: Callable
               "actuator": rig.actuator}  # fmt: skip
     recorder, tap, tables = open_session(args, mode, rig.profile, rig.pf, camera, lockstep=True)
     if recorder is not None and rig.renderer is not None:
-        # The rendering camera's exact mapping, for `rig replay` of this recording.
+        # The rendering camera's exact mapping, for `rig replay` of this recording, and its
+        # calibration and pose in the recording (Foxglove).
         from pipeline.camera.mapping import PlayfieldMapping
 
-        PlayfieldMapping.from_pose(rig.renderer.model).save(recorder.path / MAPPING_NAME)
-    watch = DetectionWatch(rig.profile.perception.min_detection, _warn)
+        mapping = PlayfieldMapping.from_pose(rig.renderer.model)
+        mapping.save(recorder.path / MAPPING_NAME)
+        recorder.describe(camera=mapping)
+    watch = DetectionWatch(
+        rig.profile.perception.min_detection, lambda text: _say(tap, text, "WARNING")
+    )
     results = []
-    with shutdown_guard(None, recorder) as interrupt:
+    with noting_tables(tables, len(tasks)), shutdown_guard(None, recorder) as interrupt:
         for i, task in enumerate(tasks):
             interrupt.check()
             if tap is not None:
@@ -85,21 +104,32 @@ def run_sim_session(args, rig, mode: str, tasks, shoot: Callable, line: Callable
                 watch.add(out["visible"], out["found"])
             if tables is not None:
                 tables.add(*_session_rows(mode, i, task, out))
-            print(line(task, out), flush=True)
+            _say(tap, line(task, out))
     facts = {"shots": len(results)}
     if rig.tracker is not None and watch.visible:
         facts["detection"] = watch.share
-        print(
-            f"tracker: ball found in {100 * watch.share:.1f}% of {watch.visible} frames with "
-            "a ball in view", flush=True,
-        )  # fmt: skip
+        _say(tap, f"tracker: ball found in {100 * watch.share:.1f}% of {watch.visible} frames "
+                  "with a ball in view")  # fmt: skip
         if watch.low:
-            _warn(watch.message("in this session"))
+            _say(tap, watch.message("in this session"), "WARNING")
     if recorder is not None:
         facts["recording"] = recorder.close()
         tables.close(facts)
         print(f"recorded {len(results)} shots into {args.record}")
     return {"results": results, **facts}
+
+
+@contextmanager
+def noting_tables(tables: SessionTables | None, planned: int):
+    """A stop signal passing through notes what the session's tables keep: every finished
+    shot, the session marked incomplete."""
+    try:
+        yield
+    except KeyboardInterrupt as stop:
+        if tables is not None:
+            note_saved(stop, f"{len(tables.rows)} of {planned} shots in {tables.folder}'s "
+                             "tables (session.json says complete: false)")  # fmt: skip
+        raise
 
 
 def _session_rows(mode: str, i: int, task, out) -> tuple[dict, dict]:
@@ -157,7 +187,7 @@ def run_live_session(args, mode: str, profile, pf, shots: list, controller_for: 
     source, actuator = open_source(args, args.actuator, profile, pace=True)
     camera = {"kind": args.camera, "actuator": args.actuator, "rate_hz": profile.camera_hz}
     recorder, tap, tables = open_session(args, mode, profile, pf, camera, lockstep=False)
-    with shutdown_guard(actuator, recorder) as interrupt:
+    with noting_tables(tables, len(shots)), shutdown_guard(actuator, recorder) as interrupt:
         first = source.camera.grab()
         if first is None:
             raise CommandError(f"camera {args.camera} delivered no frame")
@@ -165,6 +195,10 @@ def run_live_session(args, mode: str, profile, pf, shots: list, controller_for: 
         if tables is not None:
             tables.info["camera"] = camera
         perception = make_perception(args, first, profile, pf, source.renderer)
+        if recorder is not None:
+            # The tracker's mapping (--mapping, or the synthetic camera's): the camera's
+            # calibration and pose in the recording.
+            recorder.describe(camera=getattr(perception, "mapping", None))
         cam = Continuous(Prepended(source.camera, first))
         if tap is not None:
             cam = tap.camera(cam)
@@ -173,7 +207,7 @@ def run_live_session(args, mode: str, profile, pf, shots: list, controller_for: 
         loop = RigLoop(perception, controller_for(0), commanded, profile, sink=tap)
         if tap is not None:
             tap.shot = 0
-        print(f"shot 0: feed a ball from {_start_of(shots[0])}", flush=True)
+        _say(tap, f"shot 0: feed a ball from {_start_of(shots[0])}")
 
         def stop(rec) -> str | None:
             interrupt.check()
@@ -185,7 +219,7 @@ def run_live_session(args, mode: str, profile, pf, shots: list, controller_for: 
             records = loop.records[state["since"] :]
             if tables is not None:
                 tables.add(*row_for(i, shots[i], records, fire_t, rec.delay_s))
-            print(f"  shot {i:3d} {_start_of(shots[i]):<12} flip at {fire_t:.4f} s", flush=True)
+            _say(tap, f"  shot {i:3d} {_start_of(shots[i]):<12} flip at {fire_t:.4f} s")
             state["i"], state["since"] = i + 1, len(loop.records)
             if state["i"] >= len(shots):
                 return "shots"
@@ -193,7 +227,7 @@ def run_live_session(args, mode: str, profile, pf, shots: list, controller_for: 
             loop.controller.reset()
             if tap is not None:
                 tap.shot = state["i"]
-            print(f"shot {state['i']}: feed a ball from {_start_of(shots[state['i']])}", flush=True)
+            _say(tap, f"shot {state['i']}: feed a ball from {_start_of(shots[state['i']])}")
             return None
 
         out = ThreadedRunner(loop, cam).run(stop=stop, duration_s=args.seconds)

@@ -47,7 +47,9 @@ def dry_loop(args, source, controller, profile, playfield, recorder=None, max_fr
     camera = Prepended(source.camera, first)
     tap = None
     if recorder is not None:
-        tap = RecordingTap(recorder)
+        # Foxglove's scene: the table, ball and bats; the tracker's camera where it has one.
+        recorder.describe(playfield, getattr(perception, "mapping", None))
+        tap = RecordingTap(recorder, name=f"rig {getattr(args, 'command', 'infer')}")
         camera = tap.camera(camera)
     loop = RigLoop(
         perception,

@@ -156,10 +156,12 @@ def rehearse(args) -> dict:
         t: {s: _cell(shots[(shots.target == t) & (shots.start == s)]) for s in starts}
         for t in targets
     }
-    detection = {}
+    detection, in_view, found = {}, 0, 0
     for folder in ["sessions/collect", *controls]:
         info = json.loads((ws / folder / "session.json").read_text())
         detection[folder] = info.get("detection")
+        in_view += info.get("ball_in_view", 0)
+        found += info.get("ball_found", 0)
     collect = json.loads((ws / "reports/metrics/collect.json").read_text())
     label = json.loads((ws / "reports/metrics/label.json").read_text())
     rates = [c["hit_rate"] for row in cells.values() for c in row.values()]
@@ -175,6 +177,9 @@ def rehearse(args) -> dict:
         "lowest_hit_rate": min(rates),
         "detection": detection,
         "lowest_detection": min(v for v in detection.values() if v is not None),
+        # Over every frame of every session with a ball in view (the goal: >= 99%).
+        "detection_overall": found / in_view if in_view else None,
+        "frames_with_ball_in_view": in_view,
         "wall_s": {**run.times, "total": wall},
         "commit": git_commit(ROOT),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
@@ -225,8 +230,10 @@ def main(argv=None) -> int:
         for s, c in row.items():
             print(f"rehearsal: target {t} from {s}: {c['hits']}/{c['shots']} hits")
     print(
-        f"rehearsal: lowest hit rate {figures['lowest_hit_rate']:.1%}, lowest detection "
-        f"{figures['lowest_detection']:.2%}, {figures['wall_s']['total']:.0f} s -> {args.out}"
+        f"rehearsal: lowest hit rate {figures['lowest_hit_rate']:.1%}, ball found in "
+        f"{figures['detection_overall']:.2%} of {figures['frames_with_ball_in_view']} frames with "
+        f"a ball in view (lowest session {figures['lowest_detection']:.2%}), "
+        f"{figures['wall_s']['total']:.0f} s -> {args.out}"
     )
     if args.min_hit_rate is not None and figures["lowest_hit_rate"] < args.min_hit_rate:
         print(f"rehearsal: a cell hit less than {args.min_hit_rate:.0%}", file=sys.stderr)

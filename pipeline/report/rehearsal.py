@@ -43,9 +43,13 @@ def rehearsal_section(root: Path) -> Section | None:
     )
     s.table(["target", *starts], rows, caption=f"Hits per target and start (goal >= {GOAL:.0%})")
     det = f["detection"]
+    rows = [[k, "n/a" if v is None else f"{v:.2%}"] for k, v in det.items()]
+    if f.get("detection_overall") is not None:
+        n = f["frames_with_ball_in_view"]
+        rows.append([f"all sessions ({n} frames)", f"{f['detection_overall']:.2%}"])
     s.table(
         ["session", "ball found (frames with a ball in view)"],
-        [[k, "n/a" if v is None else f"{v:.2%}"] for k, v in det.items()],
+        rows,
         caption="The tracker's detection share per recorded session (goal >= 99%)",
     )
     s.table(

@@ -107,7 +107,7 @@ def run_sim_session(args, rig, mode: str, tasks, shoot: Callable, line: Callable
             _say(tap, line(task, out))
     facts = {"shots": len(results)}
     if rig.tracker is not None and watch.visible:
-        facts["detection"] = watch.share
+        facts.update(detection=watch.share, ball_in_view=watch.visible, ball_found=watch.found)
         _say(tap, f"tracker: ball found in {100 * watch.share:.1f}% of {watch.visible} frames "
                   "with a ball in view")  # fmt: skip
         if watch.low:

@@ -219,7 +219,14 @@ class BallKalman:
         """The state predicted to ``t_ns`` by eqs 4.4-4.7 (the filter is left unchanged)."""
         if self.t_ns is None:
             raise RuntimeError("no track: update() the filter with a measurement first")
-        return transition((t_ns - self.t_ns) * NS) @ self.kf.x
+        dt = (t_ns - self.t_ns) * NS
+        # F m of eq 4.10 per axis in plain floats: a BLAS matrix product's summation order
+        # depends on the CPU's kernel, and z_F must be the same on every machine.
+        out = []
+        for p, v, a in (self.kf.x[0:3], self.kf.x[3:6]):
+            p, v, a = float(p), float(v), float(a)
+            out += [p + v * dt + 0.5 * a * dt * dt, v + a * dt, a]
+        return np.array(out)
 
     @staticmethod
     def z(state: np.ndarray) -> tuple[float, float, float, float]:

@@ -32,9 +32,11 @@ def deming(q, r, delta: float = 1.0) -> tuple[float, float]:
         raise ValueError(f"deming: need at least 2 points, got {q.size}")
     if not (np.isfinite(q).all() and np.isfinite(r).all()):
         raise ValueError("deming: points must be finite (drop NaN frames before fitting)")
-    qm, rm = q.mean(), r.mean()
+    # Exactly rounded sums (math.fsum), not BLAS dot products: a dot product's summation
+    # order depends on the CPU's kernel, and the labels must be the same on every machine.
+    qm, rm = math.fsum(q) / q.size, math.fsum(r) / r.size
     dq, dr = q - qm, r - rm
-    sqq, srr, sqr = float(dq @ dq), float(dr @ dr), float(dq @ dr)
+    sqq, srr, sqr = math.fsum(dq * dq), math.fsum(dr * dr), math.fsum(dq * dr)
     if sqq == 0.0 and srr == 0.0:
         raise ValueError("deming: all points coincide; a line needs two distinct points")
     # The slope is the root of  sqr b^2 + (delta sqq - srr) b - delta sqr = 0  that

@@ -126,19 +126,21 @@ def _fits(t, x, y, start: int, stop: int, k: int, params: LaunchParams) -> bool:
     if not (math.isfinite(x[k]) and math.isfinite(y[k])):
         return False
     idx = np.r_[start:stop, k]
-    pts = np.column_stack([x[idx], y[idx]])
-    centre = pts.mean(axis=0)
-    # principal direction of the frames (orthogonal fit): no slope, so no singular case
-    _, vecs = np.linalg.eigh(np.cov((pts - centre).T))
-    u = vecs[:, -1]
-    u = u if u @ (pts[-1] - pts[0]) >= 0 else -u
-    p = pts[-1]
-    rel = pts - centre
-    offset = np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0]).max()
-    prev = np.array([x[k - 1], y[k - 1]])
-    if not np.isfinite(prev).all():
+    px, py = x[idx], y[idx]
+    # The principal direction of the frames (orthogonal fit: no slope, so no singular case),
+    # the 2 x 2 scatter's major axis in closed form from exactly rounded sums: LAPACK and
+    # BLAS sum in a CPU-dependent order, and the segment must be the same on every machine.
+    cx, cy = math.fsum(px) / px.size, math.fsum(py) / py.size
+    rx, ry = px - cx, py - cy
+    sxx, syy, sxy = math.fsum(rx * rx), math.fsum(ry * ry), math.fsum(rx * ry)
+    angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+    ux, uy = math.cos(angle), math.sin(angle)
+    if ux * (px[-1] - px[0]) + uy * (py[-1] - py[0]) < 0:
+        ux, uy = -ux, -uy
+    offset = float(np.abs(rx * uy - ry * ux).max())
+    if not (math.isfinite(x[k - 1]) and math.isfinite(y[k - 1])):
         return False
-    speed = (p - prev) @ u / (t[k] - t[k - 1])
+    speed = ((px[-1] - x[k - 1]) * ux + (py[-1] - y[k - 1]) * uy) / (t[k] - t[k - 1])
     return offset <= params.max_offset and speed >= params.min_speed
 
 

@@ -122,6 +122,7 @@ def rehearse(args) -> dict:
     """Run every step (see the module doc); returns the figures."""
     import pandas as pd
 
+    commit = git_commit(ROOT)  # the code the workspace is copied from
     ws = workspace(Path(args.workspace).resolve())
     size = args.size
     targets, starts = args.targets.split(","), args.starts.split(",")
@@ -181,7 +182,7 @@ def rehearse(args) -> dict:
         "detection_overall": found / in_view if in_view else None,
         "frames_with_ball_in_view": in_view,
         "wall_s": {**run.times, "total": wall},
-        "commit": git_commit(ROOT),
+        "commit": commit,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
         "date": time.strftime("%Y-%m-%d"),
     }

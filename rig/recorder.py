@@ -59,7 +59,7 @@ from pipeline.io import atomic_write, write_json
 from rig import foxglove, schemas
 from rig.mcap_recover import MAGIC, Gap, RecoveringReader, is_closed
 from rig.protocol import FIRE as _FIRE_CMD
-from rig.stop import make_stop, note_saved
+from rig.stop import make_stop, note_saved, raise_stop
 
 MCAP_NAME = "recording.mcap"
 TRACKS_DIR = "tracks"
@@ -941,7 +941,7 @@ def shutdown_guard(actuator=None, recorder: Recorder | None = None):
 
     def _interrupt(signum, _frame):
         state.signal = signum
-        raise make_stop(signum)
+        raise_stop(signum)
 
     previous: dict[int, object] = {}
     if main:

@@ -47,6 +47,7 @@ from pipeline.shots.sessions import SESSION_NAME, SHOTS_NAME, TRACKS_NAME
 from pipeline.sim.game import PinballGame
 from rig.loop import LATENCY_FIELDS, FrameRecord, RigLoop, run_lockstep
 from rig.perception import TruthNoisePerception, reseed_renderer
+from rig.stop import held_stops
 
 MAPPING_NAME = "mapping.yaml"  # beside a rendered recording: its camera's exact mapping
 
@@ -485,13 +486,16 @@ class SessionTables:
 
         from pipeline.io import atomic_write
 
-        self.rows.append(row)
-        for name, values in tracks.items():
-            self.tracks[name].extend(values)
-        shots = pa.Table.from_pylist(self.rows, schema=self.shots_schema)
-        tracks_t = pa.Table.from_pydict(self.tracks, schema=self.tracks_schema)
-        for name, table in ((SHOTS_NAME, shots), (TRACKS_NAME, tracks_t)):
-            atomic_write(self.folder / name, lambda tmp, t=table: pq.write_table(t, tmp))
+        # A stop signal waits until both tables hold the shot: the stop line then reports
+        # exactly what the folder holds, never a shot half in.
+        with held_stops():
+            self.rows.append(row)
+            for name, values in tracks.items():
+                self.tracks[name].extend(values)
+            shots = pa.Table.from_pylist(self.rows, schema=self.shots_schema)
+            tracks_t = pa.Table.from_pydict(self.tracks, schema=self.tracks_schema)
+            for name, table in ((SHOTS_NAME, shots), (TRACKS_NAME, tracks_t)):
+                atomic_write(self.folder / name, lambda tmp, t=table: pq.write_table(t, tmp))
 
     def close(self, facts: dict) -> None:
         write_json(self.folder / SESSION_NAME, {**self.info, **facts, "complete": True})

@@ -10,6 +10,7 @@ with ONE line saying what was saved and where, and exit 128 + the signal's numbe
 from __future__ import annotations
 
 import signal
+from contextlib import contextmanager
 
 NAMES = {signal.SIGINT: "SIGINT (Ctrl-C)", signal.SIGTERM: "SIGTERM"}
 
@@ -21,9 +22,37 @@ def make_stop(signum: int) -> KeyboardInterrupt:
     return stop
 
 
-def stop_signal(signum: int, _frame=None):
-    """A signal handler: stop the command (raises)."""
+_held = {"depth": 0, "pending": None}  # stops held back by held_stops(), main thread only
+
+
+def raise_stop(signum: int) -> None:
+    """Stop the command now (raise), or once the writes in progress are done when a
+    :func:`held_stops` block is running."""
+    if _held["depth"]:
+        _held["pending"] = signum
+        return
     raise make_stop(signum)
+
+
+def stop_signal(signum: int, _frame=None):
+    """A signal handler: stop the command (raises, or at the end of a held block)."""
+    raise_stop(signum)
+
+
+@contextmanager
+def held_stops():
+    """A few writes that a stop must not cut in two (a shot into both session tables): a
+    stop signal during them is raised when they are done. (Blocking the signal would not do:
+    the kernel hands it to another thread, and Python runs the handler here all the same.)"""
+    _held["depth"] += 1
+    try:
+        yield
+    finally:
+        _held["depth"] -= 1
+        pending = _held["pending"]
+        if not _held["depth"] and pending is not None:
+            _held["pending"] = None
+            raise make_stop(pending)
 
 
 def note_saved(stop: BaseException, what: str) -> None:

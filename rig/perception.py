@@ -12,7 +12,6 @@ Two paths, chosen by the loop profile (``loop.perception.kind``):
 
 from __future__ import annotations
 
-import functools
 import json
 import math
 from dataclasses import dataclass, field
@@ -21,8 +20,6 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.camera.frame import Frame
-
-PERCEPTIONS = ("truth_noise", "tracker")
 
 
 @dataclass(frozen=True)
@@ -129,7 +126,8 @@ def sim_tracker_path(spec: SimCameraSpec, profile, mapping=None):
     this camera when the profile asks for it; ``mapping`` (a PlayfieldMapping, e.g. what `rig
     map` found from the fiducials) replaces the camera's exact one, as on a real machine.
     Returns ``(renderer, perception)``. Building
-    takes seconds to tens of seconds (the art's lens warp, the rim bias): share it."""
+    takes seconds to tens of seconds (the art's lens warp, the rim bias): share it
+    (:meth:`rig.session.SimSetup.rig` builds one per worker process)."""
     from pipeline.camera.mapping import PlayfieldMapping
     from pipeline.vision.background import load_background
     from pipeline.vision.build import build_tracker, compensated
@@ -162,19 +160,6 @@ def sim_tracker_path(spec: SimCameraSpec, profile, mapping=None):
     shape = (renderer.model.image_height, renderer.model.image_width)
     tracker = build_tracker(renderer.pf, mapping, shape, model, settings, rim_bias=bias)
     return renderer, TrackerPerception(tracker, tracker.mapping)
-
-
-@functools.lru_cache(maxsize=2)
-def _shared(spec: SimCameraSpec, profile_json: str):
-    from pipeline.profile import LoopProfile
-
-    return sim_tracker_path(spec, LoopProfile.model_validate_json(profile_json))
-
-
-def shared_tracker_path(spec: SimCameraSpec, profile):
-    """:func:`sim_tracker_path`, built once per process and shared by its shots (each shot
-    reseeds the renderer: :func:`reseed_renderer`)."""
-    return _shared(spec, profile.model_dump_json())
 
 
 def reseed_renderer(renderer, seed: int) -> None:

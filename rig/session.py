@@ -530,12 +530,12 @@ class SimSetup:
 @functools.lru_cache(maxsize=4)
 def _rig(setup: SimSetup) -> SimRig:
     from pipeline.playfield import load_playfield
-    from rig.perception import shared_tracker_path
+    from rig.perception import sim_tracker_path
 
     profile = setup.profile
     renderer = tracker = None
     if profile.perception.kind == "tracker":
-        renderer, tracker = shared_tracker_path(setup.camera, profile)
+        renderer, tracker = sim_tracker_path(setup.camera, profile)
     return SimRig(load_playfield(profile.playfield), profile, setup.actuator, renderer, tracker)
 
 

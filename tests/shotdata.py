@@ -160,3 +160,15 @@ def shot_tables(
                 )
             sid += 1
     return (pd.DataFrame(shots, columns=SHOTS.names), pd.DataFrame(tracks, columns=TRACKS.names))
+
+
+def synthetic_states(n: int = 120, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(Z, Y): ``n`` states z = (x, y, xdot, ydot) around the bat's and a smooth, slightly
+    curved map to (beta1, beta0): data a predictor fits without a simulator."""
+    rng = np.random.default_rng(seed)
+    Z = np.column_stack(
+        [rng.uniform(0.0, 0.06, n), rng.uniform(0.0, 0.04, n), rng.normal(0.4, 0.15, n),
+         rng.normal(-0.3, 0.1, n)]
+    )  # fmt: skip
+    Y = np.column_stack([0.5 * Z[:, 2] + 3 * Z[:, 0] ** 2, 0.02 + 0.3 * Z[:, 1] - 0.1 * Z[:, 3]])
+    return Z, Y

@@ -7,6 +7,7 @@ import pickle
 
 import numpy as np
 import pytest
+from shotdata import synthetic_states
 
 from pipeline.models import PREDICTORS, load_predictor
 from pipeline.models.bundle import BundleError, ControllerBundle, load_bundle, playfield_digest
@@ -15,19 +16,9 @@ from pipeline.playfield import load_playfield
 PF = load_playfield("default")
 
 
-def _data(n=60, seed=0):
-    rng = np.random.default_rng(seed)
-    Z = np.column_stack(
-        [rng.uniform(0.02, 0.06, n), rng.uniform(0.0, 0.03, n), rng.normal(0.3, 0.1, n),
-         rng.normal(-0.2, 0.1, n)]
-    )  # fmt: skip
-    Y = np.column_stack([0.5 * Z[:, 2] + 0.1 * Z[:, 0], 0.02 + 0.3 * Z[:, 1]])
-    return Z, Y
-
-
 def _fitted(name: str):
     kw = {"epochs": 30} if name == "mlp" else {}
-    return PREDICTORS[name](**kw).fit(*_data())
+    return PREDICTORS[name](**kw).fit(*synthetic_states())
 
 
 def _bundle(name: str, profile) -> ControllerBundle:
@@ -42,7 +33,7 @@ def test_a_bundle_reads_back_with_the_same_predictions_profile_and_provenance(
     b = _bundle(name, profile)
     b.save(tmp_path / "c.npz")
     back = load_bundle(tmp_path / "c.npz")
-    Z, _ = _data(7, seed=1)
+    Z, _ = synthetic_states(7, seed=1)
     np.testing.assert_array_equal(back.predictor.predict(Z), b.predictor.predict(Z))
     assert back.profile == profile and back.profile.digest() == profile.digest()
     assert back.provenance == b.provenance and back.name == name

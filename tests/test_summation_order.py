@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from shotdata import synthetic_states
 
 from pipeline.models import PREDICTORS
 from pipeline.models.pca import fit_pca, project
@@ -17,16 +18,6 @@ from pipeline.shots.deming import launch_line
 from pipeline.shots.launch import LaunchParams, launch_segment
 
 RTOL = 1e-9  # README: the BLAS stages agree to about 1e-13; the test allows far more
-
-
-def _states(n=120, seed=0):
-    rng = np.random.default_rng(seed)
-    Z = np.column_stack(
-        [rng.uniform(0.0, 0.06, n), rng.uniform(0.0, 0.04, n), rng.normal(0.4, 0.15, n),
-         rng.normal(-0.3, 0.1, n)]
-    )  # fmt: skip
-    Y = np.column_stack([0.5 * Z[:, 2] + 3 * Z[:, 0] ** 2, 0.02 + 0.3 * Z[:, 1] - 0.1 * Z[:, 3]])
-    return Z, Y
 
 
 def test_the_deming_fit_does_not_depend_on_the_order_of_its_points():
@@ -49,14 +40,14 @@ def test_the_launch_segment_is_found_alike_on_reversed_accumulation():
 
 
 def test_pca_agrees_within_the_tolerance_on_a_differently_laid_out_copy():
-    Z, _ = _states()
+    Z, _ = synthetic_states()
     a, b = fit_pca(Z, 2, True), fit_pca(np.asfortranarray(Z[::-1])[::-1], 2, True)
     np.testing.assert_allclose(project(a, Z), project(b, Z), rtol=RTOL, atol=1e-12)
 
 
 @pytest.mark.parametrize("name", sorted(PREDICTORS))
 def test_each_predictor_agrees_within_the_tolerance_on_a_differently_laid_out_copy(name):
-    Z, Y = _states()
+    Z, Y = synthetic_states()
     kw = {"epochs": 60} if name == "mlp" else {}
     a = PREDICTORS[name](**kw).fit(Z, Y)
     b = PREDICTORS[name](**kw).fit(np.asfortranarray(Z), np.asfortranarray(Y))

@@ -368,17 +368,22 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 class _stop_signals:
     """SIGTERM stops a command as Ctrl-C does (a KeyboardInterrupt that says which signal),
-    so that it too releases the outputs and says what was saved; restored on exit."""
+    so that it too releases the outputs and says what was saved; restored on exit. Ctrl-C
+    gets the same handler (unless the process was started with it ignored), which waits out
+    a physics callback instead of raising inside it, where the stop would be lost."""
 
     def __enter__(self):
         from rig.stop import stop_signal
 
-        self._old = signal.getsignal(signal.SIGTERM)
-        signal.signal(signal.SIGTERM, stop_signal)
+        self._old = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(sig) != signal.SIG_IGN:
+                self._old[sig] = signal.signal(sig, stop_signal)
         return self
 
     def __exit__(self, *exc) -> None:
-        signal.signal(signal.SIGTERM, self._old)
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
 
 
 def _stopped(command: str, stop: KeyboardInterrupt) -> int:

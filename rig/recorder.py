@@ -59,7 +59,7 @@ from pipeline.io import atomic_write, write_json
 from rig import foxglove, schemas
 from rig.mcap_recover import MAGIC, Gap, RecoveringReader, is_closed
 from rig.protocol import FIRE as _FIRE_CMD
-from rig.stop import make_stop, note_saved, raise_stop
+from rig.stop import in_c_callback, make_stop, note_saved, raise_stop
 
 MCAP_NAME = "recording.mcap"
 TRACKS_DIR = "tracks"
@@ -939,8 +939,10 @@ def shutdown_guard(actuator=None, recorder: Recorder | None = None):
     state = Interrupt()
     stopped: list[BaseException] = []
 
-    def _interrupt(signum, _frame):
+    def _interrupt(signum, frame):
         state.signal = signum
+        if in_c_callback(frame):
+            return  # raising there would be swallowed (and printed): Interrupt.check raises
         raise_stop(signum)
 
     previous: dict[int, object] = {}

@@ -9,7 +9,9 @@ with ONE line saying what was saved and where, and exit 128 + the signal's numbe
 
 from __future__ import annotations
 
+import os
 import signal
+import threading
 from contextlib import contextmanager
 
 NAMES = {signal.SIGINT: "SIGINT (Ctrl-C)", signal.SIGTERM: "SIGTERM"}
@@ -25,6 +27,21 @@ def make_stop(signum: int) -> KeyboardInterrupt:
 _held = {"depth": 0, "pending": None}  # stops held back by held_stops(), main thread only
 
 
+# Python code that C calls back into (the physics engine's collision handlers): an exception
+# raised there cannot unwind through the C frames, so cffi prints "Exception ignored from
+# cffi callback" with a traceback and drops it. A stop arriving there waits for Python.
+_C_CALLBACKS = (os.path.join("pymunk", "_callbacks.py"),)
+
+
+def in_c_callback(frame) -> bool:
+    """Whether the signal handler's ``frame`` runs inside a callback from C code."""
+    while frame is not None:
+        if frame.f_code.co_filename.endswith(_C_CALLBACKS):
+            return True
+        frame = frame.f_back
+    return False
+
+
 def raise_stop(signum: int) -> None:
     """Stop the command now (raise), or once the writes in progress are done when a
     :func:`held_stops` block is running."""
@@ -34,8 +51,17 @@ def raise_stop(signum: int) -> None:
     raise make_stop(signum)
 
 
-def stop_signal(signum: int, _frame=None):
-    """A signal handler: stop the command (raises, or at the end of a held block)."""
+# How soon a stop that came inside a C callback is delivered again: a callback lasts
+# microseconds, so the next delivery lands in Python's own code.
+REDELIVER_S = 0.005
+
+
+def stop_signal(signum: int, frame=None):
+    """A signal handler: stop the command (raises, or at the end of a held block). Inside a
+    C callback it sends itself the signal again a moment later instead of raising there."""
+    if in_c_callback(frame):
+        threading.Timer(REDELIVER_S, os.kill, (os.getpid(), signum)).start()
+        return
     raise_stop(signum)
 
 

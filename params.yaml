@@ -12,7 +12,10 @@ sim:
 # a few minutes of a 2-core CPU; thesis runs the thesis' own budgets (2e6 image samples,
 # 5e5 feature samples, 50 evaluation games per save point, 1000 s long games).
 rl:
-  seed: 7
+  # Every agent is trained once per seed, the runs shared out over `workers` processes; a
+  # finding the report states needs all seeds to agree (issue 22: three or more).
+  seeds: [7, 8, 9]
+  workers: 2
   budget: small
   playfield: default
   decision_hz: 50
@@ -23,12 +26,25 @@ rl:
   modular_target_obs: false
   target: A
   incentive_c: 1.0
+  # The ablation beyond the thesis: -holding_cost per decision while a still ball lies on a
+  # raised bat, for every agent that can hold (features, cradle, shoot, direct), run beside
+  # the thesis' setup (0). Chosen by `make holding-sweep` (reports/thesis-budget/holding_sweep.json):
+  # the smallest cost at which the greedy direct agent keeps the ball still for at most
+  # max_held_share of its long games.
+  holding_cost: 0.1
+  holding_sweep: {costs: [0.0, 0.01, 0.03, 0.1, 0.3], samples: 100000, seeds: [7, 8],
+                  long_game_s: 300, max_held_share: 0.1}
   image: {samples: 4000, save_every: 1000, eval_games: 5}
   features: {samples: 10000, save_every: 2000, eval_games: 10}
   modular: {samples: 6000, save_every: 2000, eval_games: 5}
   long_game_s: 60
   long_game_points: 3
-  long_game_epsilon: 0.05  # the long games again with the Nature DQN's evaluation epsilon (0: off)
+  # Section 3.6.2's long games at the thesis budget (`make thesis-budget`): 1000 s, at five
+  # save points from early to late.
+  thesis_long_games: {seconds: 1000, points: 5}
+  # The headline evaluation, the Nature DQN's protocol: the save points' evaluation games and
+  # the long games are played with this epsilon; the greedy ones stay beside them.
+  eval_epsilon: 0.05
 
 # Camera calibration from ChArUco views (stage calibrate). source: synthetic renders views of
 # the board from synthetic_camera (a wide-angle 2048x1140 overhead camera) at random poses;

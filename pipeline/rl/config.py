@@ -93,6 +93,9 @@ class DQNConfig:
     """Samples between save points (model saved if ``checkpoint_dir``, greedy evaluation)."""
     eval_games: int = 10
     """Greedy evaluation games at each save point (thesis: 50). 0 skips evaluation."""
+    eval_epsilon: float = 0.0
+    """When > 0, each save point plays its evaluation games again with this epsilon (the
+    Nature DQN's 0.05), recorded as ``eval_eps_*`` beside the greedy ``eval_*``."""
     seed: int = 0
     """Seeds torch, the exploration and replay generators and the envs."""
     device: str = "auto"
@@ -130,7 +133,7 @@ class DQNConfig:
             raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError(f"gamma must be in [0, 1], got {self.gamma!r}")
-        for name in ("eps_start", "eps_final"):
+        for name in ("eps_start", "eps_final", "eval_epsilon"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
         if self.eps_final > self.eps_start:

@@ -188,6 +188,15 @@ def _train(cfg, envs, progress, on_save_point) -> TrainResult:
                 eval_mean_flipper_hits=ev["mean_flipper_hits"],
                 eval_mean_length=ev["mean_length"],
             )
+            if cfg.eval_epsilon:
+                eval_seed = cfg.seed + EVAL_SEED_OFFSET  # the greedy evaluation's very games
+                ev = evaluate(q_network, cfg.env_kwargs, cfg.eval_games, eval_seed, device,
+                              epsilon=cfg.eval_epsilon)  # fmt: skip
+                record.update(
+                    eval_eps_mean_return=ev["mean_return"],
+                    eval_eps_hit_rate=ev["hit_rate"],
+                    eval_eps_mean_flips=ev["mean_flips"],
+                )
         if save_points is not None:
             bundle = {
                 "network": network,

@@ -54,9 +54,14 @@ def evaluate(
     games: int,
     seed: int,
     device: str | torch.device | None = None,
+    epsilon: float = 0.0,
 ) -> dict[str, Any]:
     """Play ``games`` games of ``pinball/Pinball-v0(**env_kwargs)`` with a greedy Q-network
     (or any ``obs -> action`` policy) and summarise them.
+
+    ``epsilon`` > 0 replaces each action by a uniformly random one with that probability (the
+    Nature DQN's evaluation, 0.05), drawn from a stream of its own seeded by ``seed``: the
+    games themselves stay those of ``seed``, whatever ``epsilon`` is.
 
     Returns per-game means (and standard deviations) of the ``return`` (sum of rewards),
     the game ``score`` at the end, the ``hit_rate`` (target hits per game), ``flips``
@@ -67,6 +72,9 @@ def evaluate(
     """
     if games < 1:
         raise ValueError(f"games must be >= 1, got {games}")
+    if not 0.0 <= epsilon <= 1.0:
+        raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")
+    explore = np.random.default_rng([seed, 1])
     net = q_network_or_policy if isinstance(q_network_or_policy, nn.Module) else None
     if net is not None:
         was_training = net.training
@@ -83,7 +91,10 @@ def evaluate(
             ret, hits, flips, fhits, length = 0.0, 0, 0, 0, 0
             terminated = truncated = False
             while not (terminated or truncated):
-                obs, reward, terminated, truncated, info = env.step(policy(obs))
+                action = policy(obs)
+                if epsilon and explore.random() < epsilon:
+                    action = int(explore.integers(env.action_space.n))
+                obs, reward, terminated, truncated, info = env.step(action)
                 ret += reward
                 hits += info["target_hits"]
                 flips += count_flips(info["events"])

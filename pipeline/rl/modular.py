@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.sim.env import CRADLE_SPEED, DURATION_S, PinballEnv
+from pipeline.sim.env import DURATION_S, PinballEnv
 
 Policy = Callable[[np.ndarray], int]
 POINTS_PER_HIT = 10  # section 3.6.2: "just 10 points for each successful hit to the target"
@@ -124,8 +124,7 @@ def long_game(
         steps += 1
         # The ball lying still on a raised bat: kept, not played (a policy from 4-5 s games
         # may hold it for ever; its score then stays where it is).
-        _, _, vx, vy = info["ball"]
-        held += bool(math.hypot(vx, vy) < CRADLE_SPEED and (obs[4] or obs[5]))
+        held += info["held"]  # the env's own test, the one its holding cost charges
         if info["target_hits"]:
             hits += info["target_hits"]
             env.target = env.targets[rng.integers(len(env.targets))]

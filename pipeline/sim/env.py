@@ -13,9 +13,13 @@ imported. One decision step holds the flipper buttons of the chosen action (Tabl
   the modular scheme of section 3.6.2 hands control back to the cradling agent;
 - ``direct``: a random target, the ball dropped from a random point, 5 s; Table 3.2.
 
-Every episode ends when the ball drains. Observations are the six motion features of
-section 3.5, ``(x, y, xdot, ydot, left_up, right_up)`` in metres, m/s and 0/1, or the stack of
-the last four 84 x 84 grayscale frames of the virtual camera over the flippers (section 3.4).
+Every episode ends when the ball drains. ``holding_cost`` c (off, 0, in the thesis' setup)
+is the ablation beyond the thesis: -c per decision while a still ball lies on a raised bat, in
+every task, so that no agent is paid to keep the ball rather than play it.
+
+Observations are the six motion features of section 3.5, ``(x, y, xdot, ydot, left_up,
+right_up)`` in metres, m/s and 0/1, or the stack of the last four 84 x 84 grayscale frames of
+the virtual camera over the flippers (section 3.4).
 """
 
 from __future__ import annotations
@@ -139,6 +143,7 @@ class PinballEnv(gym.Env):
         cradle_side: str = "random",
         render_size: tuple[int, int] = (256, 570),
         target_obs: bool = False,
+        holding_cost: float = 0.0,
     ):
         _choose("obs", obs, OBS_KINDS)
         _choose("task", task, TASKS)
@@ -152,6 +157,8 @@ class PinballEnv(gym.Env):
             raise ValueError(f"noise must be >= 0 m, got {noise}")
         if target_obs and obs != "features":
             raise ValueError("target_obs appends the target to the features; obs is 'pixels'")
+        if not (math.isfinite(holding_cost) and holding_cost >= 0):
+            raise ValueError(f"holding_cost must be >= 0 per decision, got {holding_cost!r}")
         pf = playfield if isinstance(playfield, Playfield) else load_playfield(playfield)
         self.game = PinballGame(pf, seed=0)
         if target not in (None, "random") and target not in pf.targets:
@@ -166,6 +173,7 @@ class PinballEnv(gym.Env):
         if self.fixed_target == "random":
             self.fixed_target = None
         self.incentive, self.incentive_c = incentive, float(incentive_c)
+        self.holding_cost = float(holding_cost)
         if max_steps is None:
             max_steps = (
                 TARGET_FRAMES if task == "target" else round(DURATION_S[task] * self.decision_hz)
@@ -267,6 +275,8 @@ class PinballEnv(gym.Env):
                 terminated = True
         if drained:
             reward += rw.drain
+        if self._held:
+            reward -= self.holding_cost
         self._remember_ball()
         truncated = not terminated and self._steps >= self.max_steps
         if self.obs_kind == "pixels":
@@ -303,6 +313,7 @@ class PinballEnv(gym.Env):
         self._paid = {s: False for s in SIDES}  # this swing's hit already rewarded
         self._cradle_s = 0.0
         self._cradled = False
+        self._held = False  # this step ended with the ball still on a raised bat
         self._last_xy = (0.0, 0.0)
         self._prev_xy: tuple[float, float] | None = None
         self._remember_ball()
@@ -369,7 +380,8 @@ class PinballEnv(gym.Env):
 
     def _update_cradle(self) -> bool:
         """Accumulate the time the ball has lain still on a held-up bat; True once cradled."""
-        if self._cradle_side() is None:
+        self._held = self._cradle_side() is not None
+        if not self._held:
             # Off the cradle: no longer cradled (the modular controller reads this flag in
             # the direct task's long games; a stale one handed a flying ball to the shooter).
             self._cradle_s = 0.0
@@ -445,6 +457,7 @@ class PinballEnv(gym.Env):
             "flipper_hits": list(self._hit_sides),
             "target_hits": target_hits,
             "cradled": self._cradled,
+            "held": self._held,  # the ball lies still on a raised bat (what holding_cost charges)
         }
 
 

@@ -2,13 +2,12 @@
 
 import sys
 
-from pipeline.rl.experiments import feature_dqn
 from stages import _rl_stage
 
 
 def main(argv=None) -> int:
     """Command line: ``python -m stages.rl_features [--params FILE] [--root DIR]``."""
-    return _rl_stage.main("features", feature_dqn, argv)
+    return _rl_stage.main("features", argv)
 
 
 if __name__ == "__main__":

@@ -2,13 +2,12 @@
 
 import sys
 
-from pipeline.rl.experiments import image_dqn
 from stages import _rl_stage
 
 
 def main(argv=None) -> int:
     """Command line: ``python -m stages.rl_image [--params FILE] [--root DIR]``."""
-    return _rl_stage.main("image", image_dqn, argv)
+    return _rl_stage.main("image", argv)
 
 
 if __name__ == "__main__":

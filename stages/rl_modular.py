@@ -2,13 +2,12 @@
 
 import sys
 
-from pipeline.rl.experiments import modular_vs_direct
 from stages import _rl_stage
 
 
 def main(argv=None) -> int:
     """Command line: ``python -m stages.rl_modular [--params FILE] [--root DIR]``."""
-    return _rl_stage.main("modular", modular_vs_direct, argv)
+    return _rl_stage.main("modular", argv)
 
 
 if __name__ == "__main__":

@@ -2,13 +2,12 @@
 
 import sys
 
-from pipeline.rl.experiments import peer_comparison
 from stages import _rl_stage
 
 
 def main(argv=None) -> int:
     """Command line: ``python -m stages.rl_peer [--params FILE] [--root DIR]``."""
-    return _rl_stage.main("peer", peer_comparison, argv)
+    return _rl_stage.main("peer", argv)
 
 
 if __name__ == "__main__":

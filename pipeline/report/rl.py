@@ -18,6 +18,7 @@ import numpy as np
 
 from pipeline.io import read_json
 from pipeline.report.html import Section
+from pipeline.rl.findings import MIN_SEEDS, findings, flatten, peer_summary
 
 RESULTS = Path("datasets/rl")
 
@@ -48,7 +49,8 @@ def _label(name: str, seeds: int) -> str:
     return name if seeds == 1 else f"{name} (mean, range of {seeds} seeds)"
 
 
-def _curves(ax, runs, key: str, label: str, floor: float | None = None) -> list[float]:
+def _curves(ax, runs, key: str, label: str, floor: float | None = None, style: str = "-",
+            legend: bool = True) -> list[float]:  # fmt: skip
     """Save-point curves of ``key``, one per run group; returns every value drawn."""
     drawn: list[float] = []
     for i, (name, group) in enumerate(run_groups(runs).items()):
@@ -58,7 +60,8 @@ def _curves(ax, runs, key: str, label: str, floor: float | None = None) -> list[
         if not xs:
             continue
         mean, lo, hi = _mean_range([[s.get(x, np.nan) for x in xs] for s in series])
-        ax.plot(xs, mean, marker="o", ms=3, color=f"C{i}", label=_label(name, len(group)))
+        ax.plot(xs, mean, style, marker="o", ms=3, color=f"C{i}",
+                label=_label(name, len(group)) if legend else None)  # fmt: skip
         if len(group) > 1:
             ax.fill_between(xs, lo, hi, color=f"C{i}", alpha=0.2, lw=0)
         drawn += [v for s in series for v in s.values()]
@@ -117,14 +120,25 @@ def _axes(ax, label: str, values: list[float], floor: float | None) -> None:
 
 
 def _curve_figure(runs, title: str):
-    """Training-episode return, greedy return and greedy target hits vs training samples."""
+    """Training return, the headline (epsilon) evaluation return, and target hits per game
+    (epsilon solid, greedy dashed) vs training samples; seeds as a mean and a band."""
     fig, (a, b, c) = plt.subplots(1, 3, figsize=(10.8, 3.4), layout="constrained")
-    _episode_curves(a, runs)
+    if any(run.get("episodes") for run in runs):
+        _episode_curves(a, runs)
+    else:  # the thesis-budget files keep the save points' mean training return only
+        _curves(a, runs, "train_mean_return", "training-episode return")
     a.set_title("training episodes (epsilon-greedy)", fontsize=9)
-    _curves(b, runs, "eval_mean_return", "greedy return per game")
-    b.set_title("greedy agent at the save points", fontsize=9)
-    _curves(c, runs, "eval_hit_rate", "target hits per game", floor=0.0)
-    c.set_title("greedy agent at the save points", fontsize=9)
+    key = "eval_eps_mean_return" if _has(runs, "eval_eps_mean_return") else "eval_mean_return"
+    _curves(b, runs, key, "return per evaluation game")
+    b.set_title("evaluation, epsilon" if "eps" in key else "evaluation, greedy", fontsize=9)
+    if key != "eval_mean_return":
+        _curves(c, runs, "eval_eps_hit_rate", "target hits per game", floor=0.0)
+        _curves(c, runs, "eval_hit_rate", "target hits per game", floor=0.0, style="--",
+                legend=False)  # fmt: skip
+        c.set_title("evaluation: epsilon (solid), greedy (dashed)", fontsize=9)
+    else:
+        _curves(c, runs, "eval_hit_rate", "target hits per game", floor=0.0)
+        c.set_title("evaluation, greedy", fontsize=9)
     handles = {}
     for ax in (a, b, c):
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
@@ -132,6 +146,10 @@ def _curve_figure(runs, title: str):
     a.legend(handles.values(), handles.keys(), fontsize=7)
     fig.suptitle(title)
     return fig
+
+
+def _has(runs, key: str) -> bool:
+    return any(h.get(key) is not None for run in runs for h in run["history"])
 
 
 def _num(v: float) -> str:
@@ -170,158 +188,198 @@ def samples_to_reach(history: list[dict], level: float, key: str = "eval_hit_rat
     return None
 
 
+def _flat(res: dict | None, setup: str | None = None) -> list[dict]:
+    """The runs of a stage's (or the campaign's) jobs, seeds pooled by name; one setup."""
+    if not res:
+        return []
+    return [r for r in flatten(res["jobs"]) if setup is None or r["setup"] == setup]
+
+
+def _setups(res: dict | None) -> list[str]:
+    return list(dict.fromkeys(j["setup"] for j in (res or {}).get("jobs", [])))
+
+
+SETUP_TITLES = {"thesis": "thesis' setup", "holding": "holding-cost ablation"}
+
+
+def _setup_title(setup: str, p: dict) -> str:
+    if setup == "holding":
+        return f"{SETUP_TITLES[setup]} (c = {p['holding_cost']:g} per decision)"
+    return SETUP_TITLES.get(setup, setup)
+
+
+def _long_game_figure(modular: dict):
+    """Long-game scores of the modular scheme and the direct agent vs samples, one panel per
+    setup: mean over seeds with the range shaded; epsilon solid, greedy dashed."""
+    setups = _setups(modular)
+    fig, axes = plt.subplots(1, len(setups), figsize=(5.4 * len(setups), 3.4),
+                             layout="constrained", squeeze=False)  # fmt: skip
+    for ax, setup in zip(axes[0], setups, strict=True):
+        jobs = [j for j in modular["jobs"] if j["setup"] == setup]
+        drawn = []
+        for greedy, style in ((False, "-"), (True, "--")):
+            for scheme, colour in (("modular", "C0"), ("direct", "C1")):
+                per_seed = [{g["samples"]: g[scheme]["score"] for g in j["long_games"]
+                             if bool(g["epsilon"]) != greedy} for j in jobs]  # fmt: skip
+                xs = sorted(set().union(*per_seed))
+                if not xs:
+                    continue
+                mean, lo, hi = _mean_range([[d.get(x, np.nan) for x in xs] for d in per_seed])
+                tag = "greedy" if greedy else "epsilon"
+                ax.plot(xs, mean, style, marker="o", ms=3, color=colour,
+                        label=f"{scheme}, {tag}")  # fmt: skip
+                if len(jobs) > 1:
+                    ax.fill_between(xs, lo, hi, color=colour, alpha=0.15, lw=0)
+                drawn += [v for d in per_seed for v in d.values()]
+        _axes(ax, f"score in {modular['long_game_s']:.0f} s (10 per hit)", drawn, 0.0)
+        ax.set_title(f"{_setup_title(setup, modular['params'])}, {len(jobs)} seeds", fontsize=9)
+        ax.legend(fontsize=7)
+    fig.suptitle("Modular vs direct (cf. Figure 3.8)")
+    return fig
+
+
+def _pm(b: dict) -> str:
+    if b.get("mean") is None:
+        return "-"
+    return f"{b['mean']:.2f} ± {b['std']:.2f}"
+
+
+def findings_table(s: Section, rows: list[dict], caption: str) -> None:
+    """The findings table: claim, setup, measure, per-seed values, verdicts."""
+    s.table(
+        ["claim", "setup", "measure (d, thesis: > 0)", "epsilon: d per seed",
+         "epsilon: mean ± sd", "verdict", "greedy: mean ± sd", "greedy verdict"],
+        [[r["claim"], r["setup"], r["measure"],
+          ", ".join("-" if not math.isfinite(d) else f"{d:.2f}" for d in r["epsilon"]["per_seed"]),
+          _pm(r["epsilon"]), r["epsilon"]["verdict"], _pm(r["greedy"]), r["greedy"]["verdict"]]
+         for r in rows],
+        caption=caption,
+    )  # fmt: skip
+
+
+def _peer_table(s: Section, summary: dict, caption: str) -> None:
+    rows = []
+    for agent in ("ours", "sb3_dqn"):
+        v = summary[agent]
+        rows.append([agent, _pm(v["samples_per_s"]), _pm(v["mean_eval_return_over_save_points"]),
+                     _pm(v["final_eval_hit_rate"])])  # fmt: skip
+    s.table(["agent", "samples/s", "mean greedy return over save points", "final hits/game"],
+            rows, caption=caption + "; speed ratio ours/SB3 "
+            + _pm(summary["speed_ratio_ours_over_sb3"]))  # fmt: skip
+
+
+def _experiments(s: Section, res: dict[str, dict | None], where: str) -> None:
+    """Curves of every experiment of ``res`` (seed bands), per setup; the long games; the
+    findings; the peer."""
+    image, feats, modular, peer = (res.get(k) for k in ("image", "features", "modular", "peer"))
+    if image:
+        s.figure(_curve_figure(_flat(image), f"Image-based DQN (cf. Figure 3.3), {where}"),
+                 "Image DQN: training return, and its return and target hits per evaluation "
+                 "game at each save point." + _moves(_flat(image)))  # fmt: skip
+    for setup in _setups(feats):
+        runs = _flat(feats, setup)
+        title = _setup_title(setup, feats["params"])
+        s.figure(_curve_figure(runs, f"Motion-feature DQN, three incentives (cf. Figure 3.4): "
+                               f"{title}"),
+                 f"Feature DQN with the original, field-based (eq 3.7) and horizontal-line "
+                 f"(eq 3.8) incentives, {title}, {where}." + _moves(runs))  # fmt: skip
+    for setup in _setups(modular):
+        runs = _flat(modular, setup)
+        title = _setup_title(setup, modular["params"])
+        s.figure(_curve_figure(runs, f"Cradle, shoot and direct agents (cf. Figures 3.5-3.7): "
+                               f"{title}"),
+                 "The modular scheme's two agents and the direct agent, each on its own task "
+                 f"(its own rewards, so the returns differ in scale), {title}, {where}."
+                 + _moves(runs))  # fmt: skip
+    if modular and modular["jobs"][0].get("long_games"):
+        s.figure(_long_game_figure(modular),
+                 f"Long games of {modular['long_game_s']:.0f} s with random targets and drops: "
+                 "the rule-based modular combination against the direct agent, at save points "
+                 "of their training, epsilon (the headline, solid) and greedy (dashed), mean "
+                 f"over the seeds with their range shaded; {where}.")  # fmt: skip
+        held = []
+        for j in modular["jobs"]:
+            last = [g for g in j["long_games"] if not g["epsilon"]][-1]
+            held.append([j["setup"], j["seed"], last["samples"],
+                         f"{last['modular']['held_s']:.0f}", f"{last['direct']['held_s']:.0f}",
+                         last["modular"]["score"], last["direct"]["score"]])  # fmt: skip
+        s.table(["setup", "seed", "samples", "modular held s", "direct held s",
+                 "modular score", "direct score"], held,
+                caption=f"Greedy long games at the last compared save point: seconds of "
+                f"{modular['long_game_s']:.0f} the ball lay still on a raised bat (held, not "
+                "played). A greedy agent that holds once holds for ever: the same state at "
+                "every decision.")  # fmt: skip
+    rows = [r for res_ in (feats, modular) if res_ for r in res_.get("findings", [])]
+    if rows:
+        findings_table(s, rows, f"Chapter 3's claims over seeds, {where}. A verdict needs "
+                       f"every seed to agree and at least {MIN_SEEDS} seeds; epsilon is the "
+                       "headline protocol (rl.eval_epsilon), greedy second.")  # fmt: skip
+    if peer:
+        s.figure(_curve_figure(_flat(peer), f"Ours vs Stable-Baselines3 DQN, {where}"),
+                 "Same env, budget, seeds and evaluation games; SB3 is evaluated greedily and "
+                 "keeps no per-episode log here." + _moves(_flat(peer)))  # fmt: skip
+        _peer_table(s, peer.get("summary") or peer_summary(peer["jobs"]),
+                    f"Ours vs SB3 over {len(peer['jobs'])} seeds, mean ± sd")  # fmt: skip
+
+
 def rl_section(root: Path) -> Section | None:
-    """Learning curves and final scores of every RL experiment that has results."""
-    image, feats, modular, peer = (_load(root, n) for n in ("image", "features", "modular",
-                                                            "peer"))  # fmt: skip
-    if not any((image, feats, modular, peer)):
+    """Learning curves, long games and findings of every RL experiment that has results:
+    the stages' (``rl.budget``) and, when present, the thesis-budget campaign's."""
+    res = {n: _load(root, n) for n in ("image", "features", "modular", "peer")}
+    campaign = load_campaign(root / CAMPAIGN_DIR)
+    if not any(res.values()) and not campaign:
         return None
     s = Section("Model-free learning (thesis chapter 3)")
-    budget = next(r for r in (image, feats, modular, peer) if r)["params"]["budget"]
     s.text(
-        f"DQN agents trained with the '{budget}' budget of params.yaml (rl.budget). Each point "
-        "is a save point: the greedy agent evaluated on the same seeded games every time. "
-        "Rewards of Table 3.2 (swing -0.9, flipper hits the ball +1, target +10) and 3.5."
+        "DQN agents on the rewards of Table 3.2 (swing -0.9, flipper hits the ball +1, target "
+        "+10) and 3.5, each trained once per seed of rl.seeds; curves are the mean over the "
+        "seeds with their range shaded. Save points evaluate the agent on the same seeded "
+        "games every time, with a random action at each decision with probability "
+        "rl.eval_epsilon (the Nature DQN's protocol, the headline) and greedily. Every agent "
+        "that can hold a still ball is also trained with a holding cost (rl.holding_cost per "
+        "decision while the ball lies still on a raised bat), beside the thesis' setup."
     )
-    rows = []
-    for res in (image, feats, modular, peer):
-        for run in (res or {}).get("runs", []):
-            last = run["history"][-1]
-            rows.append([run["name"], run["samples"], last.get("eval_mean_return"),
-                         last.get("eval_hit_rate"), last.get("eval_mean_flips"),
-                         run["samples_per_s"]])  # fmt: skip
-    s.table(["run", "samples", "final return", "hits/game", "flips/game", "samples/s"], rows,
-            caption="Final save point of every run")  # fmt: skip
-    if image:
-        s.figure(
-            _curve_figure(image["runs"], "Image-based DQN (cf. Figure 3.3)"),
-            "Image DQN: the return of each training episode (dots; line: mean per bin of "
-            "samples), and the greedy agent's return and target hits per evaluation game at "
-            "each save point." + _moves(image["runs"]),
-        )
-    if feats:
-        s.figure(_curve_figure(feats["runs"], "Motion-feature DQN, three incentives "
-                               "(cf. Figure 3.4)"),
-                 "Feature DQN with the original, field-based (eq 3.7) and horizontal-line "
-                 "(eq 3.8) incentives; panels as above (the incentives add to the training "
-                 "return)." + _moves(feats["runs"]))  # fmt: skip
-    if image and feats:
-        img = image["runs"][0]
-        level = img["history"][-1]["eval_hit_rate"]
-        base = next(r for r in feats["runs"] if r["name"] == "features_none")
-        reach = samples_to_reach(base["history"], level)
-        if not level:
-            s.text(
-                "Finding of section 3.5 (the feature agent reaches the image agent's final "
-                "target-hit rate with a quarter of its samples): not measurable at this "
-                f"budget, since the image agent hit the target in none of its evaluation games "
-                f"after {img['samples']:,} samples. Run rl.budget: thesis to compare."
-            )
-        else:
-            ratio = reach / img["samples"] if reach else math.nan
-            s.text(
-                f"Finding of section 3.5: the image agent ends at {level:.2f} target hits per "
-                f"game after {img['samples']:,} samples; the feature agent (no incentive) "
-                + (
-                    f"reaches that after {reach:,} samples, {ratio:.2f} of the image agent's "
-                    "(thesis: 1/4)."
-                    if reach
-                    else "reaches it at none of its save points."
-                )
-            )
-    if modular:
-        s.figure(
-            _curve_figure(
-                modular["runs"], "Cradle, shoot-from-cradle and direct agents (cf. Figures 3.5-3.7)"
-            ),
-            "The modular scheme's two agents and the direct agent, each on its own task "
-            "(its own rewards, so the returns differ in scale); panels as above."
-            + _moves(modular["runs"]),
-        )
-        every = modular["long_games"]
-        lg = [g for g in every if not g["epsilon"]]  # greedy
-        explored = [g for g in every if g["epsilon"]]
-        if lg:
-            fig, ax = plt.subplots(figsize=(6.5, 3.4), layout="constrained")
-            for games, style, tag in ((lg, "-", ""), (explored, "--", " (epsilon)")):
-                if games:
-                    xs = [g["samples"] for g in games]
-                    for scheme, marker, colour in (("modular", "o", "C0"), ("direct", "s", "C1")):
-                        ax.plot(xs, [g[scheme]["score"] for g in games], style, marker=marker,
-                                color=colour, label=scheme + tag)  # fmt: skip
-            ax.set(xlabel="training samples of each agent",
-                   ylabel=f"score in {modular['long_game_s']:.0f} s (10 per hit)",
-                   title="Modular vs direct (cf. Figure 3.8)")  # fmt: skip
-            ax.grid(alpha=0.3)
-            ax.legend()
-            s.figure(
-                fig,
-                "Long games with random targets: the rule-based modular combination "
-                "against the direct agent, at save points of their training; greedy (solid) "
-                "and with a random action at each decision with probability epsilon "
-                "(dashed, rl.long_game_epsilon).",
-            )
-            s.table(
-                ["samples", "epsilon", "modular score", "modular drains", "switches",
-                 "modular held s", "shoot agent s", "direct score", "direct drains",
-                 "direct held s"],
-                [[g["samples"], g["epsilon"], g["modular"]["score"],
-                  g["modular"]["drains"], g["modular"]["switches"],
-                  f"{g['modular']['held_s']:.0f}", f"{g['modular']['shoot_s']:.0f}",
-                  g["direct"]["score"], g["direct"]["drains"], f"{g['direct']['held_s']:.0f}"]
-                 for g in every],
-                caption=f"Long games of {modular['long_game_s']:.0f} s: score (10 per hit), "
-                "balls drained (a new one is dropped at once), seconds the ball lay still on a "
-                "raised bat (held, not played) and seconds the shoot agent was in control",
-            )  # fmt: skip
-            first = lg[0]
-            hz = modular["params"].get("modular_decision_hz", modular["params"]["decision_hz"])
-            told = modular["params"]["modular_target_obs"]
-            sees = " and see the wanted target's centre (rl.modular_target_obs)" if told else ""
-            s.text(
-                f"Section 3.6's agents decide {hz:g} times a second (rl.modular_decision_hz)"
-                f"{sees}. "
-                f"At the first compared save point ({first['samples']:,} samples) the modular "
-                f"scheme scored {first['modular']['score']} and drained "
-                f"{first['modular']['drains']} balls, the direct agent "
-                f"{first['direct']['score']} and {first['direct']['drains']} (thesis: modular "
-                "ahead early)."
-                + "".join(
-                    f" With epsilon {g['epsilon']:g}: modular {g['modular']['score']}, direct "
-                    f"{g['direct']['score']}."
-                    for g in explored[:1]
-                )
-            )
-            last = lg[-1]
-            s.text(
-                f"At the last save point ({last['samples']:,} samples) the ball lay still on a "
-                f"raised bat for {last['modular']['held_s']:.0f} of the modular game's "
-                f"{modular['long_game_s']:.0f} s (the shoot agent in control for "
-                f"{last['modular']['shoot_s']:.0f} s) and for {last['direct']['held_s']:.0f} s "
-                "of the direct agent's. A still ball on a raised bat is the same state at "
-                "every decision, so a greedy agent that holds it once holds it for ever: "
-                "holding costs nothing in Table 3.2, and waiting one decision loses only "
-                "1 - gamma of the value, less than the network's error."
-            )
-    if peer:
-        fig = _curve_figure(peer["runs"], "Ours vs Stable-Baselines3 DQN")
-        s.figure(fig, "Same env, budget, seeds and evaluation games; SB3 keeps no per-episode "
-                 "log here, so the training-episode panel is ours only."
-                 + _moves(peer["runs"]))  # fmt: skip
-        sm = peer["summary"]
-        s.table(
-            ["agent", "samples/s", "final return", "mean return over save points"],
-            [
-                [
-                    k,
-                    v["samples_per_s"],
-                    v["final_eval_mean_return"],
-                    v["mean_eval_return_over_save_points"],
-                ]
-                for k, v in sm.items()
-                if isinstance(v, dict)
-            ],  # fmt: skip
-            caption="Peer comparison; speed ratio ours/SB3 = "
-            f"{sm['speed_ratio_ours_over_sb3']:.2f}",
-        )
+    if campaign:
+        made = campaign["made"]
+        s.text(f"Thesis budget (make thesis-budget; reports/thesis-budget/): "
+               f"{campaign['count']} runs, made at commit(s) {', '.join(made['commits'])} "
+               f"with rl params {', '.join(made['digests'])}, finished "
+               f"{made['first']} to {made['last']}.")  # fmt: skip
+        _experiments(s, campaign["results"], "thesis budget")
+    budget = next((r["params"]["budget"] for r in res.values() if r), None)
+    if budget:
+        s.text(f"The stages' budget, '{budget}' (rl.budget, what make repro runs):")
+        _experiments(s, res, f"{budget} budget")
     return s
+
+
+CAMPAIGN_DIR = Path("reports/thesis-budget")
+
+
+def load_campaign(folder: Path) -> dict | None:
+    """The thesis-budget campaign's files as stage-like results (jobs per experiment, the
+    findings over them), and what made them; None when there are none."""
+    files = sorted(Path(folder).glob("rl_*/*.json"))
+    if not files:
+        return None
+    docs = [read_json(f, "thesis-budget result", expect=dict) for f in files]
+    results: dict[str, dict] = {}
+    for exp in ("features", "modular", "peer"):
+        jobs = sorted((d for d in docs if d["experiment"] == exp),
+                      key=lambda d: (SETUP_ORDER.get(d["setup"], 9), d["seed"]))  # fmt: skip
+        if not jobs:
+            continue
+        res = {"params": jobs[0]["rl_params"], "jobs": jobs, "findings": findings(jobs)}
+        if exp == "modular":
+            res["long_game_s"] = jobs[0]["long_game_s"]
+        if exp == "peer":
+            res["summary"] = peer_summary(jobs)
+        results[exp] = res
+    made = {"commits": sorted({d["commit"] for d in docs}),
+            "digests": sorted({d["params_digest"] for d in docs}),
+            "first": min(d["finished_utc"] for d in docs),
+            "last": max(d["finished_utc"] for d in docs)}  # fmt: skip
+    return {"results": results, "count": len(docs), "made": made}
+
+
+SETUP_ORDER = {"thesis": 0, "holding": 1}

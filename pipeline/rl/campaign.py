@@ -43,9 +43,10 @@ CAMPAIGN = ("features", "modular", "peer")
 SWEEP_FILE = "holding_sweep.json"
 
 
-def thesis(p: RLParams) -> RLParams:
-    """The params at the thesis budget."""
-    return p.model_copy(update={"budget": "thesis"})
+def thesis(p: RLParams, budget: str = "thesis") -> RLParams:
+    """The params at the thesis budget (or at ``budget``: ``small`` tries the campaign out
+    in minutes)."""
+    return p.model_copy(update={"budget": budget})
 
 
 def params_digest(p: RLParams) -> str:
@@ -90,9 +91,9 @@ def read_done(out: Path, job: tuple[str, str, int], digest: str) -> dict | None:
 
 
 def run_campaign(p: RLParams, out: Path = OUT, experiments: Sequence[str] = CAMPAIGN,
-                 workers: int | None = None) -> list[dict]:  # fmt: skip
+                 workers: int | None = None, budget: str = "thesis") -> list[dict]:  # fmt: skip
     """Every thesis-budget run of ``experiments`` not yet in ``out``; returns all of them."""
-    p = thesis(p)
+    p = thesis(p, budget)
     digest = params_digest(p)
     todo = [job for e in experiments for job in jobs(p, e)]
     done = {job: read_done(out, job, digest) for job in todo}
@@ -175,10 +176,11 @@ def run_sweep(p: RLParams, out: Path = OUT, workers: int | None = None) -> dict:
     """The sweep of ``rl.holding_sweep`` at the thesis' hyper-parameters; writes
     ``out/holding_sweep.json`` and returns it."""
     p = thesis(p)
+    commit = git_commit()  # what starts the runs (the tree may change while they run)
     s = p.holding_sweep
     args = [(p.model_dump(), c, seed) for c in s.costs for seed in s.seeds]
     points = run_parallel(sweep_worker, args, workers or p.workers, desc="holding sweep")
-    doc = {"commit": git_commit(), "params_digest": params_digest(p),
+    doc = {"commit": commit, "params_digest": params_digest(p),
            "rl_params": p.model_dump(), "finished_utc": datetime.now(UTC).isoformat(
                timespec="seconds"), **choose_cost(points, s.max_held_share),
            "points": points}  # fmt: skip
@@ -198,6 +200,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--only", choices=CAMPAIGN, action="append",
                     help="run only this experiment (repeatable)")  # fmt: skip
     ap.add_argument("--workers", type=int, default=None, help="processes (default rl.workers)")
+    ap.add_argument("--budget", choices=("thesis", "small"), default="thesis",
+                    help="small: the stages' budget, to try it out in minutes")  # fmt: skip
     a = ap.parse_args(argv)
     try:
         p = load_section(a.params, "rl", RLParams)
@@ -210,14 +214,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     experiments = a.only or CAMPAIGN
     if a.what == "status":
-        tp = thesis(p)
+        tp = thesis(p, a.budget)
         digest = params_digest(tp)
         for job in (j for e in experiments for j in jobs(tp, e)):
             state = "done" if read_done(a.out, job, digest) else "to run"
             print(f"{job_path(a.out, job)}: {state}")
         return 0
     try:
-        run_campaign(p, a.out, experiments, a.workers)
+        run_campaign(p, a.out, experiments, a.workers, a.budget)
     except KeyboardInterrupt:
         print(f"campaign: stopped; finished runs are in {a.out}, a rerun resumes",
               file=sys.stderr)  # fmt: skip

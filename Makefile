@@ -13,7 +13,7 @@ RUN_ENV := PATH="$(abspath $(VENV))/bin:$$PATH" DVC_NO_ANALYTICS=1
 # pygame must never try to open a window or a sound card on a headless machine.
 TEST_ENV := $(RUN_ENV) SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy
 
-.PHONY: install repro test debs bench lint clean rehearsal
+.PHONY: install repro test debs bench lint clean rehearsal thesis-budget holding-sweep
 
 install: $(STAMP)
 
@@ -57,6 +57,16 @@ test: $(STAMP) debs
 # reports/rehearsal.json; its workspace is build/rehearsal. Tens of minutes on 2 cores.
 rehearsal: $(STAMP) debs
 	$(TEST_ENV) $(PY) -m rig.rehearsal $(REHEARSAL_ARGS)
+
+# Chapter 3 at the thesis' budgets, every seed, the thesis' setup and the holding-cost
+# ablation: reports/thesis-budget/rl_*/<setup>_seed<N>.json (git-tracked), read by the report.
+# Hours on 2 cores; stopped, it resumes where it was (finished runs are kept).
+thesis-budget: $(STAMP)
+	$(RUN_ENV) $(PY) -m pipeline.rl.campaign run $(CAMPAIGN_ARGS)
+
+# The small sweep that chose rl.holding_cost: reports/thesis-budget/holding_sweep.json.
+holding-sweep: $(STAMP)
+	$(RUN_ENV) $(PY) -m pipeline.rl.campaign sweep $(CAMPAIGN_ARGS)
 
 bench: $(STAMP)
 	$(RUN_ENV) $(PY) -m pipeline.bench

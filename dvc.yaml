@@ -368,49 +368,58 @@ stages:
 # linear and scatter with a log y axis) are beside it in .dvc/plots/.
 plots:
   - rl_features_eval_return:
-      title: "rl_features: evaluation return per save point"
+      title: "rl_features: evaluation return per save point (epsilon 0.05, seed mean; +holding: ablation)"
       template: linear
       x: samples
       y:
-        reports/plots/rl_features/features_none.csv: eval_mean_return
-        reports/plots/rl_features/features_field.csv: eval_mean_return
-        reports/plots/rl_features/features_horizontal.csv: eval_mean_return
+        reports/plots/rl_features/features_none.csv: eval_eps_mean_return
+        reports/plots/rl_features/features_field.csv: eval_eps_mean_return
+        reports/plots/rl_features/features_horizontal.csv: eval_eps_mean_return
+        reports/plots/rl_features/features_none+holding.csv: eval_eps_mean_return
+        reports/plots/rl_features/features_field+holding.csv: eval_eps_mean_return
+        reports/plots/rl_features/features_horizontal+holding.csv: eval_eps_mean_return
       x_label: "samples"
       y_label: "mean evaluation return"
   - rl_features_eval_hits:
-      title: "rl_features: evaluation hit rate per save point"
+      title: "rl_features: evaluation hit rate per save point (epsilon 0.05, seed mean; +holding: ablation)"
       template: linear
       x: samples
       y:
-        reports/plots/rl_features/features_none.csv: eval_hit_rate
-        reports/plots/rl_features/features_field.csv: eval_hit_rate
-        reports/plots/rl_features/features_horizontal.csv: eval_hit_rate
+        reports/plots/rl_features/features_none.csv: eval_eps_hit_rate
+        reports/plots/rl_features/features_field.csv: eval_eps_hit_rate
+        reports/plots/rl_features/features_horizontal.csv: eval_eps_hit_rate
+        reports/plots/rl_features/features_none+holding.csv: eval_eps_hit_rate
+        reports/plots/rl_features/features_field+holding.csv: eval_eps_hit_rate
+        reports/plots/rl_features/features_horizontal+holding.csv: eval_eps_hit_rate
       x_label: "samples"
       y_label: "evaluation hit rate"
   - rl_features_train_return:
-      title: "rl_features: training-episode return"
+      title: "rl_features: training-episode return (mean over seeds per span of samples)"
       template: linear
       x: samples
       y:
         reports/plots/rl_features/features_none_episodes.csv: return
         reports/plots/rl_features/features_field_episodes.csv: return
         reports/plots/rl_features/features_horizontal_episodes.csv: return
+        reports/plots/rl_features/features_none+holding_episodes.csv: return
+        reports/plots/rl_features/features_field+holding_episodes.csv: return
+        reports/plots/rl_features/features_horizontal+holding_episodes.csv: return
       x_label: "samples at the episode's end"
       y_label: "episode return"
   - rl_image_eval_return:
-      title: "rl_image: evaluation return per save point"
+      title: "rl_image: evaluation return per save point (epsilon 0.05, mean over seeds)"
       template: linear
       x: samples
       y:
-        reports/plots/rl_image/image.csv: eval_mean_return
+        reports/plots/rl_image/image.csv: eval_eps_mean_return
       x_label: "samples"
       y_label: "mean evaluation return"
   - rl_image_eval_hits:
-      title: "rl_image: evaluation hit rate per save point"
+      title: "rl_image: evaluation hit rate per save point (epsilon 0.05, mean over seeds)"
       template: linear
       x: samples
       y:
-        reports/plots/rl_image/image.csv: eval_hit_rate
+        reports/plots/rl_image/image.csv: eval_eps_hit_rate
       x_label: "samples"
       y_label: "evaluation hit rate"
   - rl_image_train_return:
@@ -422,37 +431,46 @@ plots:
       x_label: "samples at the episode's end"
       y_label: "episode return"
   - rl_modular_eval_return:
-      title: "rl_modular: evaluation return per save point"
+      title: "rl_modular: evaluation return per save point (epsilon 0.05, seed mean; +holding: ablation)"
       template: linear
       x: samples
       y:
-        reports/plots/rl_modular/cradle.csv: eval_mean_return
-        reports/plots/rl_modular/shoot_from_cradle.csv: eval_mean_return
-        reports/plots/rl_modular/direct.csv: eval_mean_return
+        reports/plots/rl_modular/cradle.csv: eval_eps_mean_return
+        reports/plots/rl_modular/shoot_from_cradle.csv: eval_eps_mean_return
+        reports/plots/rl_modular/direct.csv: eval_eps_mean_return
+        reports/plots/rl_modular/cradle+holding.csv: eval_eps_mean_return
+        reports/plots/rl_modular/shoot_from_cradle+holding.csv: eval_eps_mean_return
+        reports/plots/rl_modular/direct+holding.csv: eval_eps_mean_return
       x_label: "samples"
       y_label: "mean evaluation return"
   - rl_modular_eval_hits:
-      title: "rl_modular: evaluation hit rate per save point"
+      title: "rl_modular: evaluation hit rate per save point (epsilon 0.05, seed mean; +holding: ablation)"
       template: linear
       x: samples
       y:
-        reports/plots/rl_modular/cradle.csv: eval_hit_rate
-        reports/plots/rl_modular/shoot_from_cradle.csv: eval_hit_rate
-        reports/plots/rl_modular/direct.csv: eval_hit_rate
+        reports/plots/rl_modular/cradle.csv: eval_eps_hit_rate
+        reports/plots/rl_modular/shoot_from_cradle.csv: eval_eps_hit_rate
+        reports/plots/rl_modular/direct.csv: eval_eps_hit_rate
+        reports/plots/rl_modular/cradle+holding.csv: eval_eps_hit_rate
+        reports/plots/rl_modular/shoot_from_cradle+holding.csv: eval_eps_hit_rate
+        reports/plots/rl_modular/direct+holding.csv: eval_eps_hit_rate
       x_label: "samples"
       y_label: "evaluation hit rate"
   - rl_modular_train_return:
-      title: "rl_modular: training-episode return"
+      title: "rl_modular: training-episode return (mean over seeds per span of samples)"
       template: linear
       x: samples
       y:
         reports/plots/rl_modular/cradle_episodes.csv: return
         reports/plots/rl_modular/shoot_from_cradle_episodes.csv: return
         reports/plots/rl_modular/direct_episodes.csv: return
+        reports/plots/rl_modular/cradle+holding_episodes.csv: return
+        reports/plots/rl_modular/shoot_from_cradle+holding_episodes.csv: return
+        reports/plots/rl_modular/direct+holding_episodes.csv: return
       x_label: "samples at the episode's end"
       y_label: "episode return"
   - rl_peer_eval_return:
-      title: "rl_peer: evaluation return per save point"
+      title: "rl_peer: evaluation return per save point (greedy, mean over seeds)"
       template: linear
       x: samples
       y:
@@ -461,7 +479,7 @@ plots:
       x_label: "samples"
       y_label: "mean evaluation return"
   - rl_peer_eval_hits:
-      title: "rl_peer: evaluation hit rate per save point"
+      title: "rl_peer: evaluation hit rate per save point (greedy, mean over seeds)"
       template: linear
       x: samples
       y:

@@ -13,6 +13,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
+from pipeline.cli import OneLineParser
 from rig.commands import common
 
 
@@ -24,16 +25,8 @@ def _positive_float(text: str) -> float:
     return value
 
 
-class _Parser(argparse.ArgumentParser):
-    """Refuses a bad flag in one line (``rig play: argument --speed: ...``), not under the
-    usage block: every bad input reads the same."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="rig", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="rig", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     play = commands.add_parser("play", help="play a simulated table by hand")

@@ -13,13 +13,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-
-class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose refusals are one line (``prog: message (see prog --help)``),
-    not the usage block: a bad flag reads like every other bad input."""
-
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+from pipeline.cli import OneLineParser
 
 
 def positive_int(text: str) -> int:

@@ -707,6 +707,9 @@ def stage_cases() -> list[Case]:
     def bad_params(stage, id, text, says):
         add(stage, f"params-{id}", says, {"bad.yaml": text})
 
+    def add_to(program, id, says, files, argv):  # a program that is not a stage
+        c.append(Case(f"{program}-{id}", program, tuple(argv), tuple(says), files or {}))
+
     for stage, (section, typo) in STAGE_SECTIONS.items():
         for kind, (files, says) in PARAMS_FILES.items():
             add(stage, f"params-{kind}", says, files)
@@ -807,6 +810,12 @@ def stage_cases() -> list[Case]:
             ("target-unknown", {"rl.target": "Z"}, ["rl.target"]),
             ("playfield-unknown", {"rl.playfield": "nope"}, ["rl.playfield", "nope"]),
             ("decision-hz-0", {"rl.decision_hz": 0}, ["rl.decision_hz"]),
+            ("seeds-repeated", {"rl.seeds": [7, 7]}, ["rl.seeds", "distinct"]),
+            ("seeds-empty", {"rl.seeds": []}, ["rl.seeds"]),
+            ("seed-old-key", {"rl.seed": 7}, ["rl.seed", "seeds"]),
+            ("holding-cost-negative", {"rl.holding_cost": -0.1}, ["rl.holding_cost"]),
+            ("eval-epsilon-0", {"rl.eval_epsilon": 0}, ["rl.eval_epsilon"]),
+            ("workers-0", {"rl.workers": 0}, ["rl.workers"]),
         ],
     }
     for stage, cases in rows.items():
@@ -873,6 +882,16 @@ def stage_cases() -> list[Case]:
         str(simulate.DETAILS_PATH),
         str(simulate.EVENTS_PATH),
     )
+    # The thesis-budget campaign (python -m pipeline.rl.campaign run|sweep|status).
+    for kind, (files, says) in PARAMS_FILES.items():
+        add_to("campaign", f"params-{kind}", says, files, ("run", "--params", "bad.yaml"))
+    misspelt = {"bad.yaml": params(renames={"rl": "rll"})}
+    add_to("campaign", "section-misspelt", ["rll", "did you mean 'rl'"], misspelt,
+           ("status", "--params", "bad.yaml"))  # fmt: skip
+    add_to("campaign", "workers-0", ["--workers", ">= 1"], {}, ("run", "--workers", "0"))
+    add_to("campaign", "out-a-file", ["--out", "here", "a file"], {"here": "x"},
+           ("run", "--out", "here"))  # fmt: skip
+    add_to("campaign", "what-unknown", ["invalid choice", "'go'"], {}, ("go",))
     add("report", "root-missing", ["--root", "nowhere"], argv=("--root", "nowhere"))
     add("report", "root-a-file", ["--root", "here"], {"here": "x"}, argv=("--root", "here"))
     add("report", "details-garbled", [cal], {cal: "{oops"}, argv=())
@@ -989,12 +1008,16 @@ def snapshot(ws: Path) -> dict:
     return out
 
 
+# Programs other than the stages (``python -m stages.<name>``), by their module.
+MODULES = {"rig": "rig.cli", "campaign": "pipeline.rl.campaign"}
+
+
+def _module_of(program: str) -> str:
+    return MODULES.get(program, f"stages.{program}")
+
+
 def _main_of(program: str):
-    if program == "rig":
-        from rig.cli import main
-    else:
-        main = importlib.import_module(f"stages.{program}").main
-    return main
+    return importlib.import_module(_module_of(program)).main
 
 
 def run_inprocess(program: str, argv, cwd: Path) -> tuple[int, str, str]:
@@ -1023,7 +1046,7 @@ def run_subprocess(
     program: str, argv, cwd: Path, timeout: float = TIMEOUT_S
 ) -> tuple[int, str, str]:
     """``rig ARGV`` or ``python -m stages.PROGRAM ARGV`` as a child process in ``cwd``."""
-    module = "rig.cli" if program == "rig" else f"stages.{program}"
+    module = _module_of(program)
     env = {
         **os.environ,
         "PYTHONPATH": str(ROOT),

@@ -23,6 +23,7 @@ from rig.rehearsal import workspace
 TINY = {
     "simulate": {"playfields": ["default"], "games_per_playfield": 1, "max_game_seconds": 10},
     "rl": {
+        "seeds": [7],
         "image": {"samples": 400, "save_every": 200, "eval_games": 1},
         "features": {"samples": 300, "save_every": 150, "eval_games": 1},
         "modular": {"samples": 300, "save_every": 150, "eval_games": 1},
@@ -187,13 +188,15 @@ def test_headlines_are_rounded_numbers_without_timings(tmp_path):
         "sac_vs_asac.mean_abs_error_in.sac": 0.6,
     }
     assert json.loads((tmp_path / "m.json").read_text()) == got
-    run = {"name": "r", "samples_per_s": 2000.0, "history": [
-        {"samples": 100, "eval_mean_return": 1.0, "eval_hit_rate": 0.5, "wall_s": 3.0}],
-        "episodes": []}  # fmt: skip
-    assert _rl_stage.headline({"runs": [run]}) == {
-        "r": {"final_eval_mean_return": 1.0, "final_eval_hit_rate": 0.5}}  # fmt: skip
+    run = {"name": "r", "samples_per_s": 2000.0, "samples": 100, "history": [
+        {"samples": 100, "eval_mean_return": 1.0, "eval_hit_rate": 0.5, "wall_s": 3.0,
+         "eval_eps_mean_return": 2.0, "eval_eps_hit_rate": 0.7}], "episodes": []}  # fmt: skip
+    result = {"jobs": [{"experiment": "features", "setup": "thesis", "seed": 1,
+                        "runs": [run]}]}  # fmt: skip
+    # One number per agent and setup: the headline (epsilon) hit rate, mean over seeds.
+    assert _rl_stage.headline(result) == {"r": {"final_eval_eps_hit_rate": 0.7}}
     # A run with no finished episode still has its (empty) plot file: dvc plots finds it.
-    written = _rl_stage.write_plots(tmp_path / "plots", {"runs": [run]})
+    written = _rl_stage.write_plots(tmp_path / "plots", result)
     assert [p.name for p in written] == ["r.csv", "r_episodes.csv"]
     assert (tmp_path / "plots/r_episodes.csv").read_text().startswith("samples,return")
     assert "wall_s" not in (tmp_path / "plots/r.csv").read_text()

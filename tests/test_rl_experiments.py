@@ -14,7 +14,7 @@ from pipeline.rl.modular import ModularController, long_game
 from stages import _rl_stage, rl_features, rl_modular
 
 TINY = {
-    "seed": 3,
+    "seeds": [3, 4],
     "image": {"samples": 400, "save_every": 200, "eval_games": 1},
     "features": {"samples": 400, "save_every": 200, "eval_games": 1},
     "modular": {"samples": 400, "save_every": 200, "eval_games": 1},
@@ -32,12 +32,12 @@ def _params(tmp_path, **over):
 
 def test_budgets_map_to_the_thesis_presets():
     p = RLParams.model_validate({**TINY, "budget": "thesis"})
-    img = config(p, p.image, "pixels", "target")
-    feat = config(p, p.features, "features", "target")
+    img = config(p, p.image, "pixels", "target", 3)
+    feat = config(p, p.features, "features", "target", 3)
     assert img.total_steps == 2_000_000 and img.eval_games == 50 and img.learning_rate == 2.5e-4
     assert feat.total_steps == 500_000 and feat.buffer_size == 50_000
     small = RLParams.model_validate(TINY)
-    assert config(small, small.features, "features", "target").total_steps == 400
+    assert config(small, small.features, "features", "target", 3).total_steps == 400
 
 
 def test_bad_params_name_the_key(tmp_path):
@@ -49,25 +49,37 @@ def test_bad_params_name_the_key(tmp_path):
 @pytest.mark.slow
 def test_feature_and_modular_stages_write_results_metrics_and_a_report(tmp_path):
     params = _params(tmp_path)
-    assert _rl_stage.main("features", rl_features.feature_dqn,
-                          ["--params", str(params), "--root", str(tmp_path)]) == 0  # fmt: skip
-    assert _rl_stage.main("modular", rl_modular.modular_vs_direct,
-                          ["--params", str(params), "--root", str(tmp_path)]) == 0  # fmt: skip
+    assert rl_features.main(["--params", str(params), "--root", str(tmp_path)]) == 0
+    assert rl_modular.main(["--params", str(params), "--root", str(tmp_path)]) == 0
     res = json.loads((tmp_path / "datasets/rl/features/results.json").read_text())
-    assert [r["name"] for r in res["runs"]] == [
-        "features_none", "features_field", "features_horizontal"]  # fmt: skip
-    assert all(r["history"][-1]["samples"] >= 400 for r in res["runs"])
+    # Every seed in both setups (the thesis' and the holding-cost ablation), in that order.
+    assert [(j["setup"], j["seed"]) for j in res["jobs"]] == [
+        ("thesis", 3), ("thesis", 4), ("holding", 3), ("holding", 4)]  # fmt: skip
+    for job in res["jobs"]:
+        assert [r["name"] for r in job["runs"]] == [
+            "features_none", "features_field", "features_horizontal"]  # fmt: skip
+        assert all(r["history"][-1]["samples"] >= 400 for r in job["runs"])
+        cost = 0.1 if job["setup"] == "holding" else None
+        assert all(r["config"]["env_kwargs"].get("holding_cost") == cost for r in job["runs"])
     # Every save point left a verified checkpoint behind.
-    assert list((tmp_path / "datasets/rl/features/checkpoints/features_none").glob("*.pt"))
+    where = tmp_path / "datasets/rl/features/checkpoints/thesis_seed3/features_none"
+    assert list(where.glob("*.pt"))
     mod = json.loads((tmp_path / "datasets/rl/modular/results.json").read_text())
-    assert {r["name"] for r in mod["runs"]} == {"cradle", "shoot_from_cradle", "direct"}
-    assert mod["long_games"] and {"modular", "direct"} <= set(mod["long_games"][0])
-    # Each compared save point played greedily and with the evaluation epsilon.
-    assert sorted(g["epsilon"] for g in mod["long_games"]) == [0.0, 0.0, 0.05, 0.05]
+    for job in mod["jobs"]:
+        assert {r["name"] for r in job["runs"]} == {"cradle", "shoot_from_cradle", "direct"}
+        assert job["long_games"] and {"modular", "direct"} <= set(job["long_games"][0])
+        # Each compared save point played greedily and with the evaluation epsilon.
+        assert sorted(g["epsilon"] for g in job["long_games"]) == [0.0, 0.0, 0.05, 0.05]
     metrics = json.loads((tmp_path / "reports/metrics/rl_features.json").read_text())
-    assert set(metrics) == {"features_none", "features_field", "features_horizontal"}
+    assert set(metrics) == {f"features_{i}{s}" for i in ("none", "field", "horizontal")
+                            for s in ("", "+holding")}  # fmt: skip
+    # Two seeds make a band but no claim.
+    assert {r["epsilon"]["verdict"] for r in mod["findings"] + res["findings"]} == {
+        "no claim (2 seeds < 3)"}  # fmt: skip
     section = rl_section(tmp_path)
-    assert section is not None and sum("<img" in i for i in section.items) == 3
+    # Curves per setup of both experiments, the long games' figure.
+    assert section is not None and sum("<img" in i for i in section.items) == 5
+    assert any("modular leads early" in i for i in section.items)
 
 
 def test_modular_controller_hands_over_on_cradle_and_back_on_hit_or_fall():
@@ -129,7 +141,7 @@ def test_section_3_6_runs_decide_at_their_own_rate(monkeypatch):
     from pipeline.rl import experiments
 
     p = RLParams.model_validate({**TINY, "decision_hz": 50, "modular_decision_hz": 10})
-    assert config(p, p.modular, "features", "cradle").env_kwargs["decision_hz"] == 50
+    assert config(p, p.modular, "features", "cradle", 3).env_kwargs["decision_hz"] == 50
     seen = []
 
     def first_run_only(cfg, *args, **kwargs):
@@ -138,7 +150,7 @@ def test_section_3_6_runs_decide_at_their_own_rate(monkeypatch):
 
     monkeypatch.setattr(experiments, "_run", first_run_only)
     with pytest.raises(StopIteration):
-        experiments.modular_vs_direct(p)
+        experiments.modular_vs_direct(p, 3)
     assert seen == [10]
 
 
@@ -149,9 +161,9 @@ def test_the_cradle_agent_learns_at_ten_decisions_a_second():
     the thesis' 5e5 samples left the return at 0."""
     from pipeline.rl.dqn import train
 
-    p = RLParams.model_validate({**TINY, "seed": 7})
+    p = RLParams.model_validate(TINY)
     size = p.modular.model_copy(update={"samples": 6000, "save_every": 3000, "eval_games": 10})
-    cfg = config(p, size, "features", "cradle", decision_hz=p.modular_decision_hz)
+    cfg = config(p, size, "features", "cradle", 7, decision_hz=p.modular_decision_hz)
     history = train(cfg).history
     assert history[0]["eval_mean_return"] < 0.3 < history[-1]["eval_mean_return"], history
 

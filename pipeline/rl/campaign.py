@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 
+from pipeline.cli import OneLineParser
 from pipeline.io import read_json, write_json
 from pipeline.params import load_section
 from pipeline.provenance import git_commit
@@ -152,6 +153,7 @@ def choose_cost(points: list[dict], max_held_share: float) -> dict:
         by_cost.setdefault(pt["cost"], []).append(pt)
     table = []
     for cost, pts in sorted(by_cost.items()):
+
         def mean(key, game, pts=pts):
             return sum(q["long_games"][game][key] for q in pts) / len(pts)
 
@@ -190,7 +192,7 @@ def run_sweep(p: RLParams, out: Path = OUT, workers: int | None = None) -> dict:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pipeline.rl.campaign {run,sweep,status}``."""
-    ap = argparse.ArgumentParser(prog="python -m pipeline.rl.campaign", description=__doc__,
+    ap = OneLineParser(prog="python -m pipeline.rl.campaign", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     ap.add_argument("what", choices=("run", "sweep", "status"),
                     help="run: the thesis-budget runs; sweep: the holding-cost sweep; "
@@ -203,9 +205,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--budget", choices=("thesis", "small"), default="thesis",
                     help="small: the stages' budget, to try it out in minutes")  # fmt: skip
     a = ap.parse_args(argv)
+    if a.workers is not None and a.workers < 1:
+        ap.error(f"--workers {a.workers}: must be >= 1")
+    if a.out.exists() and not a.out.is_dir():
+        ap.error(f"--out {a.out}: is a file, not a folder for the results")
     try:
         p = load_section(a.params, "rl", RLParams)
-    except ValueError as e:
+    except (ValueError, FileNotFoundError) as e:
         print(f"campaign: {e}", file=sys.stderr)
         return 2
     if a.what == "sweep":

@@ -125,6 +125,9 @@ stages:
       - pipeline/report/rehearsal.py
       # the dress rehearsal's figures (make rehearsal; kept in git)
       - reports/rehearsal.json
+      # the thesis-budget RL runs (make thesis-budget; kept in git) and what judges them
+      - reports/thesis-budget
+      - pipeline/rl/findings.py
       # "What the system sees" (pipeline/report/pictures.py): drawn at report time, a camera
       # frame tracked by the loop's tracker, a ChArUco view, a shot per start; the tuning history
       - pipeline/provenance.py

@@ -35,10 +35,10 @@ rl:
   holding_sweep: {costs: [0.0, 0.01, 0.03, 0.1, 0.3], samples: 100000, seeds: [7, 8],
                   long_game_s: 300, max_held_share: 0.1}
   # The small budget (what `make repro` runs): every agent for each seed, and the features and
-  # modular agents in both setups, in the two minutes one seed's runs took before.
-  image: {samples: 2000, save_every: 500, eval_games: 5}
-  features: {samples: 5000, save_every: 1000, eval_games: 10}
-  modular: {samples: 3000, save_every: 1000, eval_games: 5}
+  # modular agents in both setups, in about the time one seed's runs took before.
+  image: {samples: 1500, save_every: 500, eval_games: 5}
+  features: {samples: 3000, save_every: 1000, eval_games: 10}
+  modular: {samples: 2000, save_every: 500, eval_games: 5}
   long_game_s: 30
   long_game_points: 3
   # Section 3.6.2's long games at the thesis budget (`make thesis-budget`): 1000 s, at five

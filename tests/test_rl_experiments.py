@@ -6,28 +6,12 @@ import json
 
 import numpy as np
 import pytest
-import yaml
+from rldata import TINY, rl_params
 
 from pipeline.report.rl import rl_section, samples_to_reach
 from pipeline.rl.experiments import RLParams, config
 from pipeline.rl.modular import ModularController, long_game
 from stages import _rl_stage, rl_features, rl_modular
-
-TINY = {
-    "seeds": [3, 4],
-    "image": {"samples": 400, "save_every": 200, "eval_games": 1},
-    "features": {"samples": 400, "save_every": 200, "eval_games": 1},
-    "modular": {"samples": 400, "save_every": 200, "eval_games": 1},
-    "long_game_s": 2.0,
-    "long_game_points": 2,
-}
-
-
-def _params(tmp_path, **over):
-    rl = {**TINY, **over}
-    path = tmp_path / "params.yaml"
-    path.write_text(yaml.safe_dump({"rl": rl}))
-    return path
 
 
 def test_budgets_map_to_the_thesis_presets():
@@ -41,14 +25,14 @@ def test_budgets_map_to_the_thesis_presets():
 
 
 def test_bad_params_name_the_key(tmp_path):
-    path = _params(tmp_path, budget="huge")
+    path = rl_params(tmp_path, budget="huge")
     with pytest.raises(ValueError, match=r"rl\.budget"):
         _rl_stage.load_params(path)
 
 
 @pytest.mark.slow
 def test_feature_and_modular_stages_write_results_metrics_and_a_report(tmp_path):
-    params = _params(tmp_path)
+    params = rl_params(tmp_path)
     assert rl_features.main(["--params", str(params), "--root", str(tmp_path)]) == 0
     assert rl_modular.main(["--params", str(params), "--root", str(tmp_path)]) == 0
     res = json.loads((tmp_path / "datasets/rl/features/results.json").read_text())

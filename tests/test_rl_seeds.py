@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-import yaml
+from rldata import rl_params
 
 from pipeline.rl.campaign import choose_cost
 from pipeline.rl.evaluate import evaluate
@@ -20,20 +20,6 @@ from pipeline.rl.findings import MIN_SEEDS, band, findings, verdict
 from pipeline.sim.env import PinballEnv
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = {
-    "seeds": [3, 4],
-    "image": {"samples": 400, "save_every": 200, "eval_games": 1},
-    "features": {"samples": 400, "save_every": 200, "eval_games": 2},
-    "modular": {"samples": 400, "save_every": 200, "eval_games": 1},
-    "long_game_s": 2.0,
-    "long_game_points": 2,
-}
-
-
-def _params(tmp_path: Path, **over) -> Path:
-    path = tmp_path / "params.yaml"
-    path.write_text(yaml.safe_dump({"rl": {**TINY, **over}}))
-    return path
 
 
 # -- the holding cost --------------------------------------------------------------------------
@@ -170,7 +156,7 @@ def test_the_sweep_picks_the_smallest_cost_that_stops_the_hold():
 @pytest.mark.slow
 def test_the_stage_over_two_seeds_draws_their_mean_and_one_worker_gives_the_same(tmp_path):
     def stage(workers, root):
-        params = _params(tmp_path, workers=workers)
+        params = rl_params(tmp_path, workers=workers)
         cmd = [sys.executable, "-m", "stages.rl_features", "--params", str(params),
                "--root", str(root)]  # fmt: skip
         proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
@@ -214,7 +200,7 @@ def _campaign(*args, cwd=ROOT):
 def test_the_campaign_keeps_what_is_done_and_reruns_only_what_is_not(tmp_path):
     from pipeline.report.rl import rl_section
 
-    params, out = _params(tmp_path), tmp_path / "reports/thesis-budget"
+    params, out = rl_params(tmp_path), tmp_path / "reports/thesis-budget"
     run = ("run", "--params", params, "--out", out, "--budget", "small")
     proc = _campaign(*run)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -239,7 +225,7 @@ def test_the_campaign_keeps_what_is_done_and_reruns_only_what_is_not(tmp_path):
     assert status.stdout.count(": done") == 10
 
     # Other params: nothing is kept.
-    other = _params(tmp_path, incentive_c=2.0)
+    other = rl_params(tmp_path, incentive_c=2.0)
     proc = _campaign("run", "--params", other, "--out", out, "--budget", "small",
                      "--only", "peer")  # fmt: skip
     assert "0 of 2 runs already in" in proc.stderr and "made under other params" in proc.stderr

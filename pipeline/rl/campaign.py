@@ -50,9 +50,16 @@ def thesis(p: RLParams, budget: str = "thesis") -> RLParams:
     return p.model_copy(update={"budget": budget})
 
 
+# What does not shape a thesis-budget run: the small budget's sizes, the processes, the sweep.
+NOT_SHAPING = {"workers", "image", "features", "modular", "long_game_s", "long_game_points",
+               "holding_sweep"}  # fmt: skip
+
+
 def params_digest(p: RLParams) -> str:
-    """A short sha256 of the ``rl`` params a run was made under."""
-    text = json.dumps(p.model_dump(), sort_keys=True)
+    """A short sha256 of the ``rl`` params that shape a run at ``p``'s budget (at the thesis
+    budget, all but :data:`NOT_SHAPING`): a run made under other ones is not kept."""
+    shaping = p.model_dump(exclude=NOT_SHAPING if p.budget == "thesis" else {"workers"})
+    text = json.dumps(shaping, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

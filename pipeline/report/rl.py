@@ -50,8 +50,9 @@ def _label(name: str, seeds: int) -> str:
 
 
 def _curves(ax, runs, key: str, label: str, floor: float | None = None, style: str = "-",
-            legend: bool = True) -> list[float]:  # fmt: skip
-    """Save-point curves of ``key``, one per run group; returns every value drawn."""
+            legend: bool = True, axes: bool = True) -> list[float]:  # fmt: skip
+    """Save-point curves of ``key``, one per run group; returns every value drawn. ``axes``
+    False leaves the labels and the y range to the caller (two keys on one panel)."""
     drawn: list[float] = []
     for i, (name, group) in enumerate(run_groups(runs).items()):
         series = [{r["samples"]: r[key] for r in run["history"] if r.get(key) is not None}
@@ -65,7 +66,8 @@ def _curves(ax, runs, key: str, label: str, floor: float | None = None, style: s
         if len(group) > 1:
             ax.fill_between(xs, lo, hi, color=f"C{i}", alpha=0.2, lw=0)
         drawn += [v for s in series for v in s.values()]
-    _axes(ax, label, drawn, floor)
+    if axes:
+        _axes(ax, label, drawn, floor)
     return drawn
 
 
@@ -132,9 +134,9 @@ def _curve_figure(runs, title: str):
     _curves(b, runs, key, "return per evaluation game")
     b.set_title("evaluation, epsilon" if "eps" in key else "evaluation, greedy", fontsize=9)
     if key != "eval_mean_return":
-        _curves(c, runs, "eval_eps_hit_rate", "target hits per game", floor=0.0)
-        _curves(c, runs, "eval_hit_rate", "target hits per game", floor=0.0, style="--",
-                legend=False)  # fmt: skip
+        both = _curves(c, runs, "eval_eps_hit_rate", "", axes=False)
+        both += _curves(c, runs, "eval_hit_rate", "", style="--", legend=False, axes=False)
+        _axes(c, "target hits per game", both, 0.0)
         c.set_title("evaluation: epsilon (solid), greedy (dashed)", fontsize=9)
     else:
         _curves(c, runs, "eval_hit_rate", "target hits per game", floor=0.0)

@@ -891,6 +891,9 @@ def stage_cases() -> list[Case]:
     add_to("campaign", "workers-0", ["--workers", ">= 1"], {}, ("run", "--workers", "0"))
     add_to("campaign", "out-a-file", ["--out", "here", "a file"], {"here": "x"},
            ("run", "--out", "here"))  # fmt: skip
+    add_to(
+        "campaign", "findings-none", ["no results in", "empty"], {}, ("findings", "--out", "empty")
+    )
     add_to("campaign", "what-unknown", ["invalid choice", "'go'"], {}, ("go",))
     add("report", "root-missing", ["--root", "nowhere"], argv=("--root", "nowhere"))
     add("report", "root-a-file", ["--root", "here"], {"here": "x"}, argv=("--root", "here"))

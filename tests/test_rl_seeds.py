@@ -230,6 +230,12 @@ def test_the_campaign_keeps_what_is_done_and_reruns_only_what_is_not(tmp_path):
                      "--only", "peer")  # fmt: skip
     assert "0 of 2 runs already in" in proc.stderr and "made under other params" in proc.stderr
 
+    # The findings table as Markdown, for a note or an issue.
+    table = _campaign("findings", "--out", out)
+    assert table.returncode == 0, table.stderr
+    assert "| the feature agent learns the task | thesis |" in table.stdout
+    assert "no claim (2 seeds < 3)" in table.stdout and "speed ratio ours/SB3" in table.stdout
+
     # The report draws the campaign's files, labelled with what made them.
     section = rl_section(tmp_path)
     assert section is not None

@@ -18,7 +18,17 @@ import numpy as np
 
 from pipeline.io import read_json
 from pipeline.report.html import Section
-from pipeline.rl.findings import MIN_SEEDS, findings, flatten, peer_summary
+from pipeline.rl.campaign import OUT, load_results
+from pipeline.rl.findings import (
+    MIN_SEEDS,
+    PEER_HEADER,
+    TABLE_HEADER,
+    flatten,
+    mean_sd,
+    peer_rows,
+    peer_summary,
+    table_rows,
+)
 
 RESULTS = Path("datasets/rl")
 
@@ -240,34 +250,14 @@ def _long_game_figure(modular: dict):
     return fig
 
 
-def _pm(b: dict) -> str:
-    if b.get("mean") is None:
-        return "-"
-    return f"{b['mean']:.2f} ± {b['std']:.2f}"
-
-
 def findings_table(s: Section, rows: list[dict], caption: str) -> None:
     """The findings table: claim, setup, measure, per-seed values, verdicts."""
-    s.table(
-        ["claim", "setup", "measure (d, thesis: > 0)", "epsilon: d per seed",
-         "epsilon: mean ± sd", "verdict", "greedy: mean ± sd", "greedy verdict"],
-        [[r["claim"], r["setup"], r["measure"],
-          ", ".join("-" if not math.isfinite(d) else f"{d:.2f}" for d in r["epsilon"]["per_seed"]),
-          _pm(r["epsilon"]), r["epsilon"]["verdict"], _pm(r["greedy"]), r["greedy"]["verdict"]]
-         for r in rows],
-        caption=caption,
-    )  # fmt: skip
+    s.table(TABLE_HEADER, table_rows(rows), caption=caption)
 
 
 def _peer_table(s: Section, summary: dict, caption: str) -> None:
-    rows = []
-    for agent in ("ours", "sb3_dqn"):
-        v = summary[agent]
-        rows.append([agent, _pm(v["samples_per_s"]), _pm(v["mean_eval_return_over_save_points"]),
-                     _pm(v["final_eval_hit_rate"])])  # fmt: skip
-    s.table(["agent", "samples/s", "mean greedy return over save points", "final hits/game"],
-            rows, caption=caption + "; speed ratio ours/SB3 "
-            + _pm(summary["speed_ratio_ours_over_sb3"]))  # fmt: skip
+    s.table(PEER_HEADER, peer_rows(summary), caption=caption + "; speed ratio ours/SB3 "
+            + mean_sd(summary["speed_ratio_ours_over_sb3"]))  # fmt: skip
 
 
 def _experiments(s: Section, res: dict[str, dict | None], where: str) -> None:
@@ -328,7 +318,7 @@ def rl_section(root: Path) -> Section | None:
     """Learning curves, long games and findings of every RL experiment that has results:
     the stages' (``rl.budget``) and, when present, the thesis-budget campaign's."""
     res = {n: _load(root, n) for n in ("image", "features", "modular", "peer")}
-    campaign = load_campaign(root / CAMPAIGN_DIR)
+    campaign = load_results(root / OUT)
     if not any(res.values()) and not campaign:
         return None
     s = Section("Model-free learning (thesis chapter 3)")
@@ -353,35 +343,3 @@ def rl_section(root: Path) -> Section | None:
         s.text(f"The stages' budget, '{budget}' (rl.budget, what make repro runs):")
         _experiments(s, res, f"{budget} budget")
     return s
-
-
-CAMPAIGN_DIR = Path("reports/thesis-budget")
-
-
-def load_campaign(folder: Path) -> dict | None:
-    """The thesis-budget campaign's files as stage-like results (jobs per experiment, the
-    findings over them), and what made them; None when there are none."""
-    files = sorted(Path(folder).glob("rl_*/*.json"))
-    if not files:
-        return None
-    docs = [read_json(f, "thesis-budget result", expect=dict) for f in files]
-    results: dict[str, dict] = {}
-    for exp in ("features", "modular", "peer"):
-        jobs = sorted((d for d in docs if d["experiment"] == exp),
-                      key=lambda d: (SETUP_ORDER.get(d["setup"], 9), d["seed"]))  # fmt: skip
-        if not jobs:
-            continue
-        res = {"params": jobs[0]["rl_params"], "jobs": jobs, "findings": findings(jobs)}
-        if exp == "modular":
-            res["long_game_s"] = jobs[0]["long_game_s"]
-        if exp == "peer":
-            res["summary"] = peer_summary(jobs)
-        results[exp] = res
-    made = {"commits": sorted({d["commit"] for d in docs}),
-            "digests": sorted({d["params_digest"] for d in docs}),
-            "first": min(d["finished_utc"] for d in docs),
-            "last": max(d["finished_utc"] for d in docs)}  # fmt: skip
-    return {"results": results, "count": len(docs), "made": made}
-
-
-SETUP_ORDER = {"thesis": 0, "holding": 1}

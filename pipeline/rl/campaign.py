@@ -29,11 +29,21 @@ from pipeline.provenance import git_commit
 from pipeline.rl.experiments import (
     ABLATED,
     EXPERIMENTS,
+    SETUPS,
     RLParams,
     config,
     holding_cost,
     job_worker,
     jobs,
+)
+from pipeline.rl.findings import (
+    PEER_HEADER,
+    TABLE_HEADER,
+    findings,
+    mean_sd,
+    peer_rows,
+    peer_summary,
+    table_rows,
 )
 from pipeline.rl.parallel import run_parallel
 
@@ -197,13 +207,62 @@ def run_sweep(p: RLParams, out: Path = OUT, workers: int | None = None) -> dict:
     return doc
 
 
+SETUP_ORDER = {setup: i for i, setup in enumerate(SETUPS)}
+
+
+def load_results(folder: Path = OUT) -> dict | None:
+    """The campaign's files in ``folder`` as stage-like results (per experiment: its jobs in
+    setup and seed order, the findings over them; the peer's summary) and what made them;
+    None when there are none."""
+    files = sorted(Path(folder).glob("rl_*/*.json"))
+    if not files:
+        return None
+    docs = [read_json(f, "thesis-budget result", expect=dict) for f in files]
+    results: dict[str, dict] = {}
+    for exp in CAMPAIGN:
+        mine = sorted((d for d in docs if d["experiment"] == exp),
+                      key=lambda d: (SETUP_ORDER.get(d["setup"], 9), d["seed"]))  # fmt: skip
+        if not mine:
+            continue
+        res = {"params": mine[0]["rl_params"], "jobs": mine, "findings": findings(mine)}
+        if exp == "modular":
+            res["long_game_s"] = mine[0]["long_game_s"]
+        if exp == "peer":
+            res["summary"] = peer_summary(mine)
+        results[exp] = res
+    made = {"commits": sorted({d["commit"] for d in docs}),
+            "digests": sorted({d["params_digest"] for d in docs}),
+            "first": min(d["finished_utc"] for d in docs),
+            "last": max(d["finished_utc"] for d in docs)}  # fmt: skip
+    return {"results": results, "count": len(docs), "made": made}
+
+
+def findings_markdown(loaded: dict) -> str:
+    """The findings table and the peer comparison of :func:`load_results` as Markdown."""
+
+    def md(header, rows):
+        return [f"| {' | '.join(header)} |", "|" + "---|" * len(header),
+                *(f"| {' | '.join(map(str, r))} |" for r in rows)]  # fmt: skip
+
+    rows = [r for e in ("features", "modular")
+            for r in loaded["results"].get(e, {}).get("findings", [])]  # fmt: skip
+    lines = md(TABLE_HEADER, table_rows(rows))
+    peer = loaded["results"].get("peer")
+    if peer:
+        sm = peer["summary"]
+        ratio = mean_sd(sm["speed_ratio_ours_over_sb3"])
+        lines += ["", *md(PEER_HEADER, peer_rows(sm)), "", f"speed ratio ours/SB3: {ratio}"]
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pipeline.rl.campaign {run,sweep,status}``."""
     ap = OneLineParser(prog="python -m pipeline.rl.campaign", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    ap.add_argument("what", choices=("run", "sweep", "status"),
+    ap.add_argument("what", choices=("run", "sweep", "status", "findings"),
                     help="run: the thesis-budget runs; sweep: the holding-cost sweep; "
-                         "status: which runs are done")  # fmt: skip
+                         "status: which runs are done; findings: the findings table of the "
+                         "runs in --out, as Markdown")  # fmt: skip
     ap.add_argument("--params", type=Path, default=Path("params.yaml"))
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--only", choices=CAMPAIGN, action="append",
@@ -226,6 +285,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps({"chosen": doc["chosen"], "table": doc["table"]}, indent=1))
         return 0
     experiments = a.only or CAMPAIGN
+    if a.what == "findings":
+        loaded = load_results(a.out)
+        if loaded is None:
+            print(f"campaign: no results in {a.out} (make thesis-budget makes them)",
+                  file=sys.stderr)  # fmt: skip
+            return 1
+        print(findings_markdown(loaded))
+        return 0
     if a.what == "status":
         tp = thesis(p, a.budget)
         digest = params_digest(tp)

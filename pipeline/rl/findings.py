@@ -166,3 +166,32 @@ def peer_summary(jobs: list[dict]) -> dict:
     speeds = [j["summary"]["speed_ratio_ours_over_sb3"] for j in jobs if j["experiment"] == "peer"]
     out["speed_ratio_ours_over_sb3"] = band(speeds)
     return out
+
+
+TABLE_HEADER = ["claim", "setup", "measure (d, thesis: > 0)", "epsilon: d per seed",
+                "epsilon: mean ± sd", "verdict", "greedy: mean ± sd", "greedy verdict"]  # fmt: skip
+
+
+def mean_sd(b: dict) -> str:
+    """``mean ± sd`` of a :func:`band` (``-`` when it has no value)."""
+    return "-" if b.get("mean") is None else f"{b['mean']:.2f} ± {b['std']:.2f}"
+
+
+def table_rows(rows: list[dict]) -> list[list[str]]:
+    """The findings table's rows (under :data:`TABLE_HEADER`), for the report and the note."""
+    out = []
+    for r in rows:
+        e, g = r["epsilon"], r["greedy"]
+        seeds = ", ".join("-" if not math.isfinite(d) else f"{d:.2f}" for d in e["per_seed"])
+        out.append([r["claim"], r["setup"], r["measure"], seeds, mean_sd(e), e["verdict"],
+                    mean_sd(g), g["verdict"]])  # fmt: skip
+    return out
+
+
+PEER_HEADER = ["agent", "samples/s", "mean greedy return over save points", "final hits/game"]
+
+
+def peer_rows(summary: dict) -> list[list[str]]:
+    """The rows of :func:`peer_summary` under :data:`PEER_HEADER`, each figure mean ± sd."""
+    keys = ("samples_per_s", "mean_eval_return_over_save_points", "final_eval_hit_rate")
+    return [[agent, *(mean_sd(summary[agent][k]) for k in keys)] for agent in ("ours", "sb3_dqn")]

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from rldata import rl_params
+from rldata import TINY, rl_params
 
 from pipeline.rl.campaign import choose_cost
 from pipeline.rl.evaluate import evaluate
@@ -150,6 +150,17 @@ def test_the_sweep_picks_the_smallest_cost_that_stops_the_hold():
     assert doc["chosen"] == 0.1 and "none did" in doc["rule"]
 
 
+def test_the_peer_refuses_an_ours_made_under_another_configuration():
+    from pipeline.rl.experiments import RLParams, config, peer_comparison
+
+    p = RLParams.model_validate(TINY)
+    other = config(p, p.features, "features", "target", 3, target="A", incentive="field")
+    made = {"name": "features_field", "config": other.to_dict(), "samples": 400,
+            "history": [{"episodes": 1}]}  # fmt: skip
+    with pytest.raises(ValueError, match="another configuration"):
+        peer_comparison(p, 3, ours=made)
+
+
 # -- the stage over seeds: the band is the seeds' ----------------------------------------------
 
 
@@ -210,6 +221,11 @@ def test_the_campaign_keeps_what_is_done_and_reruns_only_what_is_not(tmp_path):
     assert {"commit", "params_digest", "rl_params", "job", "finished_utc"} <= set(doc)
     assert all("episodes" not in r for r in doc["runs"])  # small files: no per-episode rows
     stamps = {f: f.stat().st_mtime_ns for f in files}
+    # The peer's "ours" is the features' original-incentive agent of its seed: SB3 alone trains.
+    peer = json.loads((out / "rl_peer/thesis_seed3.json").read_text())
+    feats = json.loads((out / "rl_features/thesis_seed3.json").read_text())
+    assert peer["runs"][0]["made_as"] == "features_none"
+    assert peer["runs"][0]["history"] == feats["runs"][0]["history"]
 
     # A damaged file and a missing one are run again; the others are kept as they are.
     damaged, missing = out / "rl_features/thesis_seed4.json", out / "rl_peer/thesis_seed3.json"

@@ -32,7 +32,6 @@ from pipeline.rl.experiments import (
     SETUPS,
     RLParams,
     config,
-    holding_cost,
     job_worker,
     jobs,
 )
@@ -129,8 +128,20 @@ def run_campaign(p: RLParams, out: Path = OUT, experiments: Sequence[str] = CAMP
         write_json(job_path(out, job), doc)
         done[job] = doc
 
-    run_parallel(job_worker, [(p.model_dump(), job, None) for job in pending],
-                 n, on_done=save, desc="thesis-budget runs")  # fmt: skip
+    # The peer last, on the features' finished runs: its "ours" is the original-incentive
+    # agent of the same seed and setup, so only SB3 trains there.
+    first = [job for job in pending if job[0] != "peer"]
+    run_parallel(job_worker, [(p.model_dump(), job, None) for job in first], n,
+                 on_done=save, desc="thesis-budget runs")  # fmt: skip
+    peers = []
+    for job in (j for j in pending if j[0] == "peer"):
+        made = done.get(("features", job[1], job[2])) or read_done(
+            out, ("features", job[1], job[2]), digest)  # fmt: skip
+        extra = {}
+        if made is not None:
+            extra["ours"] = next(r for r in made["runs"] if r["name"] == "features_none")
+        peers.append((p.model_dump(), job, None, extra))
+    run_parallel(job_worker, peers, n, on_done=save, desc="thesis-budget peer runs")
     return [done[job] for job in todo]
 
 
@@ -310,7 +321,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 assert set(CAMPAIGN) <= set(EXPERIMENTS) and set(ABLATED) <= set(CAMPAIGN)
-_ = holding_cost  # re-exported for the report's labels
 
 if __name__ == "__main__":
     sys.exit(main())

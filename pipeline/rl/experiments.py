@@ -249,14 +249,25 @@ def modular_vs_direct(p: RLParams, seed: int, setup: str = "thesis",
 
 
 def peer_comparison(p: RLParams, seed: int, setup: str = "thesis",
-                    checkpoints: Path | None = None, progress: bool = True) -> dict:  # fmt: skip
-    """Ours against Stable-Baselines3's DQN: same env, budget, seed and evaluation games."""
+                    checkpoints: Path | None = None, progress: bool = True,
+                    ours: dict | None = None) -> dict:  # fmt: skip
+    """Ours against Stable-Baselines3's DQN: same env, budget, seed and evaluation games.
+
+    ``ours``: our run of this very configuration, already made (the features experiment's
+    original-incentive agent of the same seed and setup is one: the same env, seed and
+    schedule), so that only SB3 trains; refused if its configuration is another."""
     from pipeline.rl.peer import area_under_curve, sb3_dqn
 
     cfg = config(p, p.features, "features", "target", seed, target=p.target,
                  holding_cost=holding_cost(p, setup))  # fmt: skip
-    ours, _, result = _run(cfg, "ours", None, progress=progress)
-    theirs = sb3_dqn(cfg, games_per_sample=len(result.episodes) / max(result.samples, 1))
+    if ours is None:
+        ours, _, result = _run(cfg, "ours", None, progress=progress)
+        games = len(result.episodes)
+    else:
+        _same_run(cfg, ours["config"])
+        ours = {**ours, "name": "ours", "made_as": ours["name"]}
+        games = ours["history"][-1]["episodes"]
+    theirs = sb3_dqn(cfg, games_per_sample=games / max(ours["samples"], 1))
     summary = {
         run["name"]: {
             "samples_per_s": run["samples_per_s"],
@@ -270,6 +281,23 @@ def peer_comparison(p: RLParams, seed: int, setup: str = "thesis",
         summary["ours"]["samples_per_s"] / summary["sb3_dqn"]["samples_per_s"]
     )
     return {"runs": [ours, theirs], "summary": summary}
+
+
+def _same_run(cfg: DQNConfig, made: dict) -> None:
+    """Refuse a run made under another configuration than ``cfg`` (the incentive 'none' is
+    the env's default, and its C then changes nothing)."""
+
+    def plain(d: dict) -> dict:
+        env = dict(d["env_kwargs"])
+        if env.get("incentive", "none") == "none":
+            env.pop("incentive", None)
+            env.pop("incentive_c", None)
+        return {**{k: v for k, v in d.items() if k != "checkpoint_dir"}, "env_kwargs": env}
+
+    want, got = plain(cfg.to_dict()), plain(made)
+    if want != got:
+        diff = sorted(k for k in set(want) | set(got) if want.get(k) != got.get(k))
+        raise ValueError(f"the run given as ours was made under another configuration ({diff})")
 
 
 EXPERIMENTS = {
@@ -291,16 +319,19 @@ def jobs(p: RLParams, experiment: str) -> list[tuple[str, str, int]]:
 
 
 def run_job(p: RLParams, job: tuple[str, str, int], checkpoints: Path | None = None,
-            progress: bool = False) -> dict:  # fmt: skip
-    """One (experiment, setup, seed) run: the experiment's result with its setup and seed."""
+            progress: bool = False, **extra: Any) -> dict:  # fmt: skip
+    """One (experiment, setup, seed) run: the experiment's result with its setup and seed.
+    ``extra``: keyword arguments of the experiment (the peer's ``ours``)."""
     experiment, setup, seed = job
     where = checkpoints / f"{setup}_seed{seed}" if checkpoints else None
-    result = EXPERIMENTS[experiment](p, seed, setup, where, progress=progress)
+    result = EXPERIMENTS[experiment](p, seed, setup, where, progress=progress, **extra)
     return {"experiment": experiment, "setup": setup, "seed": seed,
             "holding_cost": holding_cost(p, setup), **result}  # fmt: skip
 
 
-def job_worker(args: tuple[dict, tuple[str, str, int], str | None]) -> dict:
-    """:func:`run_job` in a worker process: ``(rl params as a dict, job, checkpoints)``."""
-    params, job, checkpoints = args
-    return run_job(RLParams.model_validate(params), job, Path(checkpoints) if checkpoints else None)
+def job_worker(args: tuple) -> dict:
+    """:func:`run_job` in a worker process: ``(rl params as a dict, job, checkpoints)``, and
+    optionally a dict of the experiment's keyword arguments."""
+    params, job, checkpoints, *extra = args
+    where = Path(checkpoints) if checkpoints else None
+    return run_job(RLParams.model_validate(params), job, where, **(extra[0] if extra else {}))

@@ -53,18 +53,26 @@ def labelled_tables(starts=("cradled", "ramp_middle"), per_start: int = 5, seed:
 
 def rl_results(seeds=(1, 2)) -> dict:
     """A results.json of the features experiment: ``features_none`` under each of ``seeds``
-    (names ``features_none_seed<N>``), greedy scores flat at 0, training returns rising."""
-    runs = []
+    in the thesis' setup, greedy scores flat at 0, epsilon ones and training returns rising;
+    its findings table (no claim: two seeds)."""
+    from pipeline.rl.findings import findings
+
+    jobs = []
     for s in seeds:
         rng = np.random.default_rng(s)
         history = [{"samples": n, "eval_mean_return": 0.0, "eval_hit_rate": 0.0,
+                    "eval_eps_mean_return": n / 2000, "eval_eps_hit_rate": n / 20000,
                     "eval_mean_flips": 0.0, "train_mean_return": -100 + n / 100}
                    for n in (2000, 4000, 6000)]  # fmt: skip
         episodes = [{"samples": 300 * (k + 1), "return": -120 + 5 * k + rng.normal(0, 5)}
                     for k in range(20)]  # fmt: skip
-        runs.append({"name": f"features_none_seed{s}", "history": history,
-                     "episodes": episodes, "samples": 6000, "samples_per_s": 2000.0})  # fmt: skip
-    return {"runs": runs, "params": {"budget": "small"}}
+        runs = [{"name": name, "history": history, "episodes": episodes, "samples": 6000,
+                 "samples_per_s": 2000.0}
+                for name in ("features_none", "features_field")]  # fmt: skip
+        jobs.append({"experiment": "features", "setup": "thesis", "seed": s, "runs": runs,
+                     "random": {"hit_rate": 0.1, "mean_return": -110.0}})  # fmt: skip
+    params = {"budget": "small", "holding_cost": 0.1}
+    return {"jobs": jobs, "params": params, "findings": findings(jobs)}
 
 
 def fresh_root(root: Path) -> Path:

@@ -98,14 +98,16 @@ def test_rl_curves_draw_the_training_return_and_the_spread_over_seeds():
     from reportdata import rl_results
 
     from pipeline.report.rl import _curve_figure, _moves, run_groups
+    from pipeline.rl.findings import flatten
 
-    runs = rl_results(seeds=(1, 2, 3))["runs"]
+    jobs = rl_results(seeds=(1, 2, 3))["jobs"]
+    runs = [r for r in flatten(jobs) if r["agent"] == "features_none"]
     assert list(run_groups(runs)) == ["features_none"]
     fig = _curve_figure(runs, "t")
-    train, greedy, hits = fig.axes[:3]
+    train, evaluation, hits = fig.axes[:3]
     assert "training-episode return" in train.get_ylabel()
     assert any(isinstance(c, PolyCollection) for c in train.collections)  # the seed band
-    assert any(isinstance(c, PolyCollection) for c in greedy.collections)
+    assert any(isinstance(c, PolyCollection) for c in evaluation.collections)
     assert hits.get_ylim()[0] == 0.0  # no negative hits on a flat-zero curve
     assert "3 seeds" in train.get_legend().get_texts()[0].get_text()
     plt.close(fig)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import EngFormatter
 
 from pipeline.io import read_json
 from pipeline.report.html import Section
@@ -115,6 +116,7 @@ def _episode_curves(ax, runs) -> list[float]:
 def _axes(ax, label: str, values: list[float], floor: float | None) -> None:
     """Labels, grid and a y range that does not invent negative hits or hide a flat line."""
     ax.set(xlabel="training samples", ylabel=label)
+    ax.xaxis.set_major_formatter(EngFormatter(sep=""))  # 100k, 200k: readable at 5e5
     ax.grid(alpha=0.3)
     v = np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
     if not v.size:

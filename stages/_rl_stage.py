@@ -25,7 +25,7 @@ import pandas as pd
 from pipeline.io import write_json
 from pipeline.params import load_section
 from pipeline.rl.experiments import RLParams, job_worker, jobs
-from pipeline.rl.findings import band, findings, flatten, peer_summary
+from pipeline.rl.findings import band, curve_band, findings, flatten, peer_summary
 from pipeline.rl.parallel import run_parallel
 from stages._cli import stage_main
 from stages._outputs import details_path, metrics_path, plots_dir, write_csv, write_metrics
@@ -113,15 +113,9 @@ def write_plots(folder: Path, result: dict) -> list[Path]:
     written = []
     for key, runs in agents(result).items():
         cols = [c for c in CURVE_COLUMNS[1:] if any(c in h for r in runs for h in r["history"])]
+        means = {c: {b["samples"]: b["mean"] for b in curve_band(runs, c)} for c in cols}
         samples = sorted({h["samples"] for r in runs for h in r["history"]})
-        rows = []
-        for x in samples:
-            row = {"samples": x}
-            for c in cols:
-                v = [h[c] for r in runs for h in r["history"] if h["samples"] == x and
-                     h.get(c) is not None]  # fmt: skip
-                row[c] = float(sum(v) / len(v)) if v else None
-            rows.append(row)
+        rows = [{"samples": x, **{c: means[c].get(x) for c in cols}} for x in samples]
         df = pd.DataFrame(rows, columns=["samples", *cols])
         written.append(write_csv(folder / f"{key}.csv", df))
         if any("episodes" in r for r in runs):  # (SB3's runs keep none)

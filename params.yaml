@@ -129,6 +129,16 @@ loop:
       min_roundness: 0.55  # a new track's blob: 4 pi A / P^2 at least this (a lit arrow insert ~0.45)
       static_frames: 3  # a "ball" the whole-frame search found that stays put this long: masked
       static_shadow: 0.1  # ...unless this much of the ring around it is shadow (a ball at rest)
+      # Step 9b's second look where no blob passed step 10 (pipeline/vision/disc.py): a real
+      # chrome ball is part of its disc (its rim mirrors the table), glued to JPEG speckle, or a
+      # streak at a phone's exposure; found by a disc of radius r at least disc_fill foreground
+      # with the ring 1.25-2 r at most disc_ring, or a capsule as wide up to streak_diameters.
+      disc_search: true
+      disc_fill: 0.35
+      disc_ring: 0.3
+      disc_candidates: 6
+      streak_diameters: 6.0
+      disc_hull_roundness: 0.7  # a ball-sized blob that failed roundness: its hull this round
   # The launch phase starts swing_s after the flip once the ball is clearance (m) clear of the
   # raised bat, and ends at the first frame more than max_offset (m) off the launch line or
   # slower than min_speed (m/s); its Deming fit (delta = var(x errors) / var(y errors)) gives

@@ -167,13 +167,53 @@ def build_parser() -> argparse.ArgumentParser:
     background.set_defaults(handler=_command("background"))
 
     mapping = commands.add_parser(
-        "map", help="pixel -> playfield mapping from the playfield's ArUco fiducials"
+        "map",
+        help="pixel -> playfield mapping from the playfield's ArUco fiducials, or from "
+        "points you picked (--points, --corners)",
     )
     common.add_camera(mapping)
     common.add_render(mapping)
     common.add_world(mapping)
     mapping.add_argument(
         "--camera-model", default=None, help="calibrated camera YAML (`rig calibrate`)"
+    )
+    picked = mapping.add_mutually_exclusive_group()
+    picked.add_argument(
+        "--points",
+        default=None,
+        help="no fiducials: YAML/JSON list of >= 4 `{px: [u, v], xy: [x, y]}` (x, y in m, "
+        "origin at the left flipper pivot, x right, y up the playfield; `xy_in` in inches) "
+        "or CSV u,v,x,y, or `{corners: [4 x [u, v]], size: [W, H]}` as --corners; without "
+        "--camera-model lens distortion is ignored",
+    )
+    picked.add_argument(
+        "--corners",
+        default=None,
+        metavar="U0,V0,U1,V1,U2,V2,U3,V3",
+        help="no fiducials: the playfield's corners in pixels, seen by the player: "
+        "bottom-left (left end of the edge nearest the player, below the left outlane), "
+        "bottom-right, top-right, top-left (the backbox end); the origin is then the "
+        "bottom-left corner, x right, y up the playfield",
+    )
+    mapping.add_argument(
+        "--size",
+        default=None,
+        metavar="WxH",
+        help="with --corners: the playfield's width x height in m (e.g. 0.51x1.07, or 20.25x42in)",
+    )
+    mapping.add_argument(
+        "--image-size",
+        type=common.render_size,
+        default=None,
+        metavar="WxH",
+        help="with --points/--corners and no --camera-model: the size of the frames the "
+        "points were picked in (default: a frame's from --camera)",
+    )
+    mapping.add_argument(
+        "--mask-polygon",
+        default=None,
+        help="YAML/JSON list of [u, v] pixels around where the ball may be, saved in the "
+        "mapping for the tracker's fixed mask (the format of `rig track-eval --mask`)",
     )
     mapping.add_argument(
         "--out", required=True, type=common.output_file, help="mapping YAML to write"
@@ -238,6 +278,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--shots", type=common.positive_int, default=4, help="--camera sim: shots (default: 4)"
     )
     infer.add_argument("--starts", default=None, help="--camera sim: comma-separated starts")
+    infer.add_argument(
+        "--accept-partial",
+        action="store_true",
+        help="--camera file: run on a damaged, cut or unclosed recording as far as it can be "
+        "read (without it such a recording is refused, saying what was lost)",
+    )
     infer.set_defaults(handler=_command("infer"))
 
     replay = commands.add_parser("replay", help="a recording through the tracker -> tracks parquet")
@@ -259,6 +305,41 @@ def build_parser() -> argparse.ArgumentParser:
         "it such a recording is refused, saying what was lost)",
     )
     replay.set_defaults(handler=_command("replay"))
+
+    track_eval = commands.add_parser(
+        "track-eval", help="score the ball tracker on your own labelled frames (YOLO txt)"
+    )
+    track_eval.add_argument("--images", required=True, help="folder of the frames")
+    track_eval.add_argument(
+        "--labels", required=True, help="folder of their YOLO txt labels (may be --images)"
+    )
+    track_eval.add_argument(
+        "--background",
+        default=None,
+        help="background model (.npz, `rig background`; default: fitted on the frames whose "
+        "label is empty, at least 20)",
+    )
+    track_eval.add_argument(
+        "--ball-radius", type=_positive_float, default=None, help="the ball's radius, px"
+    )
+    track_eval.add_argument(
+        "--mask", default=None, help="YAML/JSON list of [u, v] px: where the ball may be"
+    )
+    track_eval.add_argument("--mapping", default=None, help="mapping YAML (gives the radius)")
+    track_eval.add_argument("--playfield", default=None, help="the table --mapping maps")
+    track_eval.add_argument(
+        "--method", choices=("tracker", "mog2"), default="tracker",
+        help="our tracker on the GMM, or on the OpenCV MOG2 peer (default: %(default)s)",
+    )  # fmt: skip
+    track_eval.add_argument(
+        "--sequence", action="store_true",
+        help="the frames are one video in file-name order (default: each tracked alone)",
+    )  # fmt: skip
+    track_eval.add_argument(
+        "--out", default="track-eval", help="results folder (default: %(default)s)"
+    )
+    common.add_params(track_eval)
+    track_eval.set_defaults(handler=_track_eval)
 
     status = commands.add_parser(
         "status", help="actuator status: firmware version, limits, counters"
@@ -317,6 +398,17 @@ def _command(name: str):
             return 1
 
     return handler
+
+
+def _track_eval(args: argparse.Namespace) -> int | None:
+    # Its own handler: the module is track_eval, the command (in its refusals) track-eval.
+    import rig.commands.track_eval
+
+    try:
+        return rig.commands.track_eval.run(args)
+    except common.CommandError as e:
+        print(f"rig track-eval: {e}", file=sys.stderr)
+        return 1
 
 
 def _play(args: argparse.Namespace) -> int | None:

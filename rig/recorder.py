@@ -27,7 +27,9 @@ an unreadable stretch, then goes on at the next intact chunk (rig/mcap_recover.p
 bytes, and whether the writer closed the file.
 
 The buffer never blocks the loop: when it is full, the new item is dropped and counted by kind,
-and the counts land in ``summary.json`` and the ``/rig/stats`` message.
+and the counts land in ``summary.json`` and the ``/rig/stats`` message. So does every frame that
+:class:`RecordingTap` had to write without its pixels (``frame_pixels``: the loop took it after
+the tap had let its image go): a recording's accounts always agree with what it holds.
 """
 
 from __future__ import annotations
@@ -88,8 +90,13 @@ class RecorderParams(BaseModel):
     chunk_bytes: int = Field(4 << 20, ge=1024, description="end a chunk past this many bytes")
     chunk_seconds: float = Field(1.0, gt=0, description="end a chunk this old (wall clock)")
     image_every: int = Field(1, ge=0, description="store every k-th frame's image (0: none)")
-    image_format: Literal["jpeg", "png"] = "jpeg"
-    jpeg_quality: int = Field(90, ge=1, le=100)
+    image_format: Literal["png", "jpeg"] = Field(
+        "png",
+        description="png: lossless, a replay sees the pixels the loop saw; jpeg: several "
+        "times smaller, but its artefacts read as foreground to the background model, so a "
+        "replay's detections differ from the loop's (issue 27: 59% against 99.7% at 1024x570)",
+    )
+    jpeg_quality: int = Field(90, ge=1, le=100, description="image_format jpeg only")
     buffer_frames: int = Field(256, ge=1, description="frames the data buffer holds")
     skip_images_backlog: float = Field(
         0.5,
@@ -179,6 +186,12 @@ class DataBuffer:
             self._items.append((kind, item))
             self._cond.notify()
         return True
+
+    def count_dropped(self, name: str, n: int = 1) -> None:
+        """Count ``n`` items lost before they reached the buffer (the tap's, under ``name``),
+        so that summary.json and ``/rig/stats`` report them with the buffer's own."""
+        with self._cond:
+            self.dropped[name] += n
 
     def put_control(self, item) -> None:
         """Queue a control item (stop) past every capacity."""
@@ -317,6 +330,10 @@ class Recorder:
             "start_time_ns": str(self.start_ns),
             "clock": "fixed" if p.reproducible else "wall",
             "log_time": "start_time_ns + camera ns since the first message (/ball: t_ns)",
+            # How frames were stored: a reader says so when a replay cannot see what the loop
+            # saw (lossy images, or images of only every k-th frame).
+            "image_format": p.image_format,
+            "image_every": str(p.image_every),
             **{k: str(v) for k, v in (info or {}).items()},
             # The channel table lives in the first chunk; this copy lets a reader place the
             # later chunks' messages when that chunk is damaged.
@@ -335,6 +352,7 @@ class Recorder:
         self._chunk_bytes = 0
         self._chunk_started = time.monotonic()
         self._frames_seen = 0
+        self._shots: set[int] = set()  # shot tags written (>= 0), for the size per shot
         self._offset_ns: int | None = None  # log time - camera time; set by the first message
         self._last_log = self.start_ns  # the latest log time written
         self._static: list = []  # builders of the scene's one-off messages, until time starts
@@ -456,7 +474,8 @@ class Recorder:
 
     @property
     def dropped(self) -> dict[str, int]:
-        """Items the full buffer refused, by topic ("frame" for whole frames)."""
+        """Items the full buffer refused, by topic ("frame" for whole frames), and the
+        frames written without their pixels ("frame_pixels", :class:`RecordingTap`)."""
         return dict(self.buffer.dropped)
 
     # -- writer thread ---------------------------------------------------------------------
@@ -566,6 +585,8 @@ class Recorder:
             n,
         )
         self._frames_seen += 1
+        if row["shot"] >= 0:
+            self._shots.add(row["shot"])
         self._rows.append(row)
         self.buffer.history.append(row)
 
@@ -679,6 +700,8 @@ class Recorder:
         return {
             "written": dict(self.written),
             "frames": self.flushed_frames,
+            "shots": len(self._shots),
+            "bytes": self._bytes(),
             "dropped": self.dropped,
             "images_skipped": self.images_skipped,
             "chunks": self.chunks,
@@ -689,6 +712,11 @@ class Recorder:
             "start_time_ns": self.start_ns,
             "log_offset_ns": self._offset_ns,
         }
+
+    def _bytes(self) -> int:
+        """What the recording takes on disk: the MCAP file and the track parts."""
+        files = [self.path / MCAP_NAME, *(self.path / TRACKS_DIR).glob("part-*.parquet")]
+        return sum(f.stat().st_size for f in files if f.is_file())
 
     def __enter__(self) -> Recorder:
         return self
@@ -768,9 +796,11 @@ class RecordingTap:
         self.name = name  # the name of the session's own log lines (:meth:`log`)
         self._acks: dict[int, object] = {}  # fire frame -> the firmware's answer
         self.shot = -1
-        self._frames: dict[int, Frame] = {}
-        self._order: deque[int] = deque()
-        self._keep = keep
+        # Frames seen and not yet recorded, in the order seen. A FIFO, not a map keyed by
+        # counter: the simulator restarts the counter every shot, so a counter names a frame
+        # only among the frames in flight, never across the session.
+        self._pending: deque[Frame] = deque()
+        self._keep = keep  # frames in flight it holds (each holds an image)
         self._lock = threading.Lock()
         self._offset_ns = 0  # added to camera time so the log time never runs back
         self._last: tuple[int, int] | None = None  # (counter, log time) of the last record
@@ -802,19 +832,35 @@ class RecordingTap:
         return self.recorder.log(t, message, level, name or self.name)
 
     def saw(self, frame: Frame) -> None:
-        """Keep ``frame`` until the loop's record of it arrives."""
+        """Keep ``frame`` until the loop's record of it arrives. More than ``keep`` frames in
+        flight (a loop far behind its camera): the oldest is let go; if the loop takes it
+        after all, its record is written without pixels and counted (:meth:`_take`)."""
         with self._lock:
-            self._frames[frame.counter] = frame
-            self._order.append(frame.counter)
-            while len(self._order) > self._keep:  # frames the loop never took (dropped)
-                self._frames.pop(self._order.popleft(), None)
+            self._pending.append(frame)
+            while len(self._pending) > self._keep:
+                self._pending.popleft()
+
+    def _take(self, rec) -> Frame | None:
+        """The pending frame of the loop's record ``rec``, and forget every frame seen before
+        it: the loop takes frames in the order the tap saw them (a camera's grabs, a
+        perception's measures), so those are frames it skipped (a full queue dropped them; the
+        loop counts them as the record's counter gap). None when the tap no longer holds it."""
+        with self._lock:
+            for i, frame in enumerate(self._pending):
+                if frame.counter == rec.counter and frame.t_ns == rec.t_ns:
+                    for _ in range(i + 1):
+                        self._pending.popleft()
+                    return frame
+        return None
 
     def __call__(self, rec) -> None:
         """The loop's sink: record ``rec`` (a rig.loop.FrameRecord) with its frame."""
-        with self._lock:
-            frame = self._frames.pop(rec.counter, None)
+        frame = self._take(rec)
         if frame is None:
-            return
+            # Its ball, decision, command and ack are the loop's and still recorded; the
+            # image and truth are gone: counted, so that the summary says what is missing.
+            self.recorder.buffer.count_dropped("frame_pixels")
+            frame = Frame(np.zeros((0, 0, 3), np.uint8), int(rec.t_ns), int(rec.counter))
         if self._last is not None and rec.counter <= self._last[0]:
             # A new stream (the simulator's next shot starts a new game at t = 0).
             self._offset_ns = self._last[1] + 1_000_000 - rec.t_ns
@@ -1053,6 +1099,7 @@ class RecordingReport:
     start_ns: int | None  # the recording's first log time: the origin of the message's times
     size: int  # bytes in the .mcap file
     channels_assumed: bool = False  # the channel table was lost; topics from the layout
+    images_read: int = 0  # /camera/image messages read (frames with their pixels)
     notes: tuple[str, ...] = ()
 
     @property
@@ -1165,6 +1212,7 @@ class _Tally:
         self.stats: Statistics | None = None
         self.ball_channel: int | None = None
         self.channels_assumed = False
+        self.images = 0  # /camera/image messages
 
 
 @dataclass
@@ -1204,6 +1252,8 @@ class Recording:
                         tally.channels_assumed = True
                 if topic is None:
                     continue
+                if topic == "/camera/image":
+                    tally.images += 1  # counted undecoded: an image's JSON is large
                 if topic == "/ball":
                     d = json.loads(rec.data)
                     tally.frames.append(
@@ -1255,6 +1305,13 @@ class Recording:
                     pixels = image if image is not None else np.zeros((0, 0, 3), np.uint8)
                     yield Frame(pixels, int(m.data["t_ns"]), m.sequence, truth)
                 truth = image = None
+
+    def image_format(self) -> str | None:
+        """How the frames' images are stored ("png", "jpeg"; None: no image): from the
+        recording's metadata, else (an older recording) from its first image."""
+        for m in self.messages({"/camera/image"}):
+            return self.info.get("image_format") or m.data.get("format")
+        return None
 
     def tracks(self) -> pa.Table:
         """The Parquet track rows of every finished chunk, in frame order."""
@@ -1389,8 +1446,15 @@ def _report(rec: Recording, tally: _Tally) -> RecordingReport:
         start_ns=min(starts) if starts else None,
         size=rec.mcap_path.stat().st_size,
         channels_assumed=tally.channels_assumed,
+        images_read=tally.images,
         notes=tuple(notes),
     )
+
+
+def size_text(summary: dict, shots: int) -> str:
+    """A closed recording's size on disk, and per shot (``summary``: Recorder.close()'s)."""
+    mb = summary.get("bytes", 0) / 1e6
+    return f"{mb:.1f} MB" + (f", {mb / shots:.2f} MB a shot" if shots else "")
 
 
 def read_recording(path: str | Path) -> Recording:

@@ -47,6 +47,13 @@ DIR = object()  # a files entry: make this path a folder
 PNG = b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 4  # a picture where text is expected
 
 
+def _small_png(path: Path, shared) -> None:
+    """A real 64x48 grey frame (``rig track-eval``'s images)."""
+    import cv2
+
+    cv2.imwrite(str(path), np.full((48, 64, 3), 90, np.uint8))
+
+
 @dataclass(frozen=True)
 class Case:
     """One bad input: ``program`` is ``rig`` or a stage name; ``files`` are written into the
@@ -399,6 +406,13 @@ def rig_cases() -> list[Case]:
         {"out": DIR},
     )
     add("map-render-tiny", [*mp, "--render", "10x10"], ["--render", "64x64"])
+    # without fiducials (issue 26); the full catalogue is tests/test_rig_map_points.py
+    pts = [*mp, "--points", "p.yaml", "--image-size", "640x360"]
+    three = "- {px: [10, 10], xy: [0, 0]}\n- {px: [300, 20], xy: [0.3, 0]}\n"
+    three += "- {px: [20, 300], xy: [0, 0.3]}\n"
+    add("map-points-three", pts, ["p.yaml", "3 point(s)", ">= 4"], {"p.yaml": three})
+    line = "".join(f"- {{px: [{10 + 50 * k}, 20], xy: [{0.05 * k}, 0]}}\n" for k in range(5))
+    add("map-points-collinear", pts, ["p.yaml", "one line"], {"p.yaml": line})
     for kind in ("flipper_5m", "misspelt_key", "list"):
         c.append(_pf_case("rig", f"map-playfield-{kind}", [*mp, "--render", "512x285"], kind))
 
@@ -662,6 +676,20 @@ def rig_cases() -> list[Case]:
                 ("recording",),
             )
         )
+
+    # track-eval: a user's labelled frames (the full catalogue is tests/test_track_eval.py)
+    te = ["track-eval", "--images", "f", "--labels", "f", "--ball-radius", "7"]
+    frame = {"f/a.png": _small_png}
+    add("track-eval-box-outside", te, ["a.txt", "outside the image"],
+        {**frame, "f/a.txt": "0 0.99 0.5 0.1 0.1\n"})  # fmt: skip
+    add("track-eval-class", te, ["a.txt", "class 1"], {**frame, "f/a.txt": "1 0.5 0.5 0.1 0.1\n"})
+    add("track-eval-undecodable", te, ["a.png", "does not decode"],
+        {"f/a.png": PNG, "f/a.txt": ""})  # fmt: skip
+    add("track-eval-label-without-image", te, ["b.txt", "no image"],
+        {**frame, "f/a.txt": "", "f/b.txt": ""})  # fmt: skip
+    add("track-eval-few-empty", te, ["--labels f", "empty label files", "at least 20"],
+        {**frame, "f/a.txt": ""})  # fmt: skip
+    add("track-eval-no-radius", te[:5], ["--ball-radius"], {**frame, "f/a.txt": ""})
 
     # status
     add("status-actuator-unknown", ["status", "--actuator", "usb"], ["usb", "serial:PORT"])

@@ -104,7 +104,8 @@ def test_round_trip(tmp_path):
 
 def test_foxglove_schemas_and_image_every(tmp_path):
     rng = np.random.default_rng(1)
-    with Recorder(tmp_path / "rec", RecorderParams(image_every=3)) as rec:
+    # JPEG, asked for (PNG is the default): its magic bytes are checked below.
+    with Recorder(tmp_path / "rec", RecorderParams(image_every=3, image_format="jpeg")) as rec:
         for i in range(9):
             rec.record_frame(_record(i, rng))
     with open(tmp_path / "rec" / MCAP_NAME, "rb") as f:

@@ -4,7 +4,10 @@ The thesis corrects points, never whole frames (section 4.2): a detected centroi
 distorted image is undistorted with the camera model to an ideal (pinhole) pixel, and a 3x3
 homography maps ideal pixels onto the playfield plane (z = 0 of the playfield frame, metres).
 The homography comes either exactly from the camera's playfield pose (``from_pose``) or from
-fiducials found in a frame (``pipeline.camera.fiducials``, ``from_correspondences``).
+point pairs (``from_correspondences``): fiducial corners found in a frame
+(``pipeline.camera.fiducials``) or points a user picked (``pipeline.camera.points``). A mapping
+may carry the pixel polygon of the playfield (``mask_polygon``), the tracker's fixed mask on a
+machine that has no playfield file.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from pipeline.camera.model import CameraModel, CameraModelError
 from pipeline.io import atomic_write
 
 HOMOGRAPHY_KEY = "playfield_homography"  # ideal pixel (u, v, 1) -> playfield (x, y, 1)
+MASK_KEY = "playfield_mask_polygon"  # (N, 2) distorted pixels (u, v) around the playfield
 
 
 class MappingError(ValueError):
@@ -31,12 +35,14 @@ class PlayfieldMapping:
 
     ``homography`` maps *ideal* (undistorted) pixels to the playfield plane; distortion is
     handled per point by ``camera``. ``fit_rms_m`` is the residual of the fit it came from
-    (0 for ``from_pose``, NaN when unknown).
+    (0 for ``from_pose``, NaN when unknown). ``mask_polygon`` (N, 2) distorted pixels, or
+    None: where the ball may be, drawn by the user (``rig map --mask-polygon``).
     """
 
     camera: CameraModel
     homography: np.ndarray
     fit_rms_m: float = float("nan")
+    mask_polygon: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         h = np.asarray(self.homography, dtype=np.float64)
@@ -48,6 +54,13 @@ class PlayfieldMapping:
         self._inverse = np.linalg.inv(self.homography)
         self._rows = self.homography.tolist()  # (Python floats: point_to_playfield)
         self.fit_rms_m = float(self.fit_rms_m)
+        if self.mask_polygon is not None:
+            poly = np.asarray(self.mask_polygon, dtype=np.float64)
+            if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3:
+                raise MappingError(f"mask polygon must be (N >= 3, 2) pixels, got {poly.shape}")
+            if not np.all(np.isfinite(poly)):
+                raise MappingError("mask polygon holds non-finite pixels")
+            self.mask_polygon = poly
 
     # -- construction ---------------------------------------------------------------------
 
@@ -99,7 +112,9 @@ class PlayfieldMapping:
         r1, r2, r3, t = self._pose()
         k = self.camera.camera_matrix
         plane_to_ideal = k @ np.column_stack([r1, r2, t + float(height) * r3])
-        return PlayfieldMapping(self.camera, np.linalg.inv(plane_to_ideal), self.fit_rms_m)
+        return PlayfieldMapping(
+            self.camera, np.linalg.inv(plane_to_ideal), self.fit_rms_m, self.mask_polygon
+        )
 
     def nadir(self) -> tuple[float, float]:
         """The playfield point straight below the camera's centre (x, y metres).
@@ -162,6 +177,24 @@ class PlayfieldMapping:
         rays[:, 0] -= rays[:, 1] * k[0, 1] / k[0, 0]  # skew, zero for every model we make
         return self.camera.project(rays, np.zeros(3), np.zeros(3))
 
+    def pixel_residuals(self, pixels: np.ndarray, playfield_xy: np.ndarray) -> np.ndarray:
+        """(N,) distances in px between ``pixels`` and where ``playfield_xy`` reproject:
+        the reprojection error of a fit's points, in the unit they were picked in."""
+        return np.linalg.norm(self.to_pixels(playfield_xy) - _points(pixels, "pixels"), axis=1)
+
+    def mirrored_at(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) True where the mapping sees the playfield mirrored or from behind at ``xy``.
+
+        A camera above the playfield (z towards it) images x right, y up with the opposite
+        handedness of u right, v down: the Jacobian of playfield -> ideal pixel has a
+        negative determinant. It is det(inv H) / w^3 for w the homogeneous scale at the
+        point, so a positive one means swapped axes, corners in the wrong order, a mirrored
+        video, or points on both sides of the horizon.
+        """
+        pts = _points(xy, "xy")
+        w = np.column_stack([pts, np.ones(len(pts))]) @ self._inverse[2]
+        return np.linalg.det(self._inverse) / w**3 >= 0
+
     def scale_m_per_px(self, xy: tuple[float, float]) -> float:
         """Playfield metres per distorted pixel at ``xy`` (geometric mean of both axes)."""
         p = np.asarray(xy, dtype=np.float64).reshape(1, 2)
@@ -185,6 +218,8 @@ class PlayfieldMapping:
         self.camera.write(fs)
         fs.write(HOMOGRAPHY_KEY, self.homography)
         fs.write("fit_rms_m", self.fit_rms_m)
+        if self.mask_polygon is not None:
+            fs.write(MASK_KEY, self.mask_polygon)
         return fs.releaseAndGetString()
 
     def save(self, path: str | Path) -> None:
@@ -216,10 +251,16 @@ class PlayfieldMapping:
                 )
             rms_node = fs.getNode("fit_rms_m")
             rms = rms_node.real() if not rms_node.empty() and rms_node.isReal() else float("nan")
+            mask_node = fs.getNode(MASK_KEY)
+            polygon = None
+            if not mask_node.empty() and not mask_node.isNone():
+                polygon = mask_node.mat() if mask_node.isMap() else None
+                if polygon is None:
+                    raise MappingError(f"{path}: key {MASK_KEY!r} must be an (N, 2) matrix")
         finally:
             fs.release()
         try:
-            return cls(camera, h, fit_rms_m=rms)
+            return cls(camera, h, fit_rms_m=rms, mask_polygon=polygon)
         except MappingError as exc:
             raise MappingError(f"{path}: {exc}") from None
 

@@ -52,7 +52,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.camera.frame import Frame
-from pipeline.vision import steps
+from pipeline.vision import disc, steps
 from pipeline.vision.background import FrameError, _check_frame
 from pipeline.vision.steps import Blob, FlipperShape, Region
 
@@ -107,6 +107,15 @@ class TrackerParams(BaseModel):
     static_radius: float = Field(0.15, gt=0)  # still: within this x r of where it was found
     static_shadow: float = Field(0.1, ge=0, le=1)  # unless this much of the ring around is
     # shadow: a ball at rest (a ball-like lamp casts none)
+    # Step 9b's second look (pipeline/vision/disc.py) where no blob passed step 10: a real
+    # chrome ball reads as part of its disc, glued to JPEG speckle, or as a streak.
+    disc_search: bool = True
+    disc_fill: float = Field(0.35, gt=0, le=1)  # of the disc of radius r, foreground at least
+    disc_ring: float = Field(0.3, ge=0, le=1)  # of the ring 1.25 r - 2 r, foreground at most
+    disc_candidates: int = Field(6, ge=1)  # candidates confirmed at full resolution
+    streak_diameters: float = Field(6.0, ge=1.6)  # a capsule up to this long is a moving ball
+    disc_hull_roundness: float = Field(0.7, ge=0, le=1)  # a ball-sized blob step 10 found
+    # not round: its convex hull at least this round (a lit arrow insert's ~0.6)
 
 
 @dataclass
@@ -169,7 +178,11 @@ def geometry_from_playfield(
         return np.asarray(mapping.to_pixels(np.asarray(xy, np.float64)), np.float64).reshape(-1, 2)
 
     t = playfield.table
-    mask = table_mask(mapping, shape, (t.x_min, t.x_max, t.y_min, t.y_max))
+    polygon = getattr(mapping, "mask_polygon", None)
+    if polygon is None:
+        mask = table_mask(mapping, shape, (t.x_min, t.x_max, t.y_min, t.y_max))
+    else:  # drawn by the user (`rig map --mask-polygon`): where the ball may be
+        mask = polygon_mask(shape, polygon)
     for poly in exclude:
         cv2.fillPoly(mask, [np.round(poly).astype(np.int32)], 0)
     flippers = []
@@ -193,6 +206,29 @@ def geometry_from_playfield(
     ring = px([(cx + r, cy), (cx - r, cy), (cx, cy + r), (cx, cy - r)])
     radius = 0.25 * (np.linalg.norm(ring[0] - ring[1]) + np.linalg.norm(ring[2] - ring[3]))
     return TrackerGeometry(shape, float(radius), mask, flippers)
+
+
+def geometry_from_mask(
+    shape: tuple[int, int], ball_radius_px: float, polygon: np.ndarray | None = None
+) -> TrackerGeometry:
+    """A generic geometry for a machine without a playfield YAML (``rig track-eval`` on a
+    user's own frames): images of ``shape`` (H, W), a ball of ``ball_radius_px``, the fixed
+    mask the whole frame or the pixel ``polygon`` (N, 2) of (u, v) points, and no flippers
+    (their zones are then ordinary table: a raised bat is foreground the ball tests reject
+    by shape)."""
+    shape = (int(shape[0]), int(shape[1]))
+    mask = np.full(shape, 255, np.uint8) if polygon is None else polygon_mask(shape, polygon)
+    return TrackerGeometry(shape, float(ball_radius_px), mask, [])
+
+
+def polygon_mask(shape: tuple[int, int], polygon) -> np.ndarray:
+    """Step 3's fixed mask from a pixel ``polygon`` (N, 2) of (u, v) points: 255 inside."""
+    pts = np.asarray(polygon, np.float64).reshape(-1, 2)
+    if len(pts) < 3:
+        raise ValueError(f"the mask polygon has {len(pts)} points: give at least 3")
+    mask = np.zeros(shape, np.uint8)
+    cv2.fillPoly(mask, [np.round(pts).astype(np.int32)], 255)
+    return mask
 
 
 def table_mask(
@@ -767,6 +803,7 @@ class BallTracker:
                 cv2.bitwise_and(binary, steps.sample(fmask, None, s), dst=binary)
         # The dynamic mask is not applied here: every ball-like blob is confirmed below, where
         # rules 4(a)/(b) apply; a coarse pass that skipped masked blobs would lose rule 4(b).
+        raw = binary
         binary = steps.close_gaps(binary, max(1, round(p.kernel / s)))
         whole = (0, 0, image.shape[1], image.shape[0])
         blobs = steps.find_blobs(binary, whole, p.min_blob_area, stride=s)
@@ -806,7 +843,44 @@ class BallTracker:
             found = self._acquire_beside_bat(image, fmask, blobs, side)
             if found[0] is not None:
                 return found
+        if p.disc_search:
+            ball = self._acquire_disc(image, fmask, raw, near)
+            if ball is not None:
+                region = steps.search_region(ball.centroid, side, self.shape)
+                others = [b for b in blobs if _overlaps(b.box, region)
+                          and not _overlaps(b.box, ball.box)]  # fmt: skip
+                return ball, others, region
         return None, [], last
+
+    def _acquire_disc(self, image, fmask, coarse, near) -> Blob | None:
+        """Step 9b's second look (:mod:`pipeline.vision.disc`): the ball by its disc's
+        support on the strided foreground ``coarse``, confirmed at full resolution; the
+        candidates near where the ball should be first. Masked boxes stay masked."""
+        p = self.p
+        test = disc.DiscTest(
+            p.disc_fill,
+            p.disc_ring,
+            p.streak_diameters,
+            p.ball_area,
+            p.ball_box,
+            p.disc_hull_roundness,
+        )
+        points = disc.disc_candidates(
+            coarse, self.acquire_stride, self.radius, test, p.disc_candidates
+        )
+        if near is not None:
+            points.sort(key=lambda q: math.dist(q, near))
+        tol = max(1.5, p.circle_tol * self.radius)
+        for point in points:
+            window = disc.window_around(point, self.radius, test, self.shape)
+            binary = self._binary(image, window, fmask)
+            if self.dynamic.covers(window):
+                steps.apply_mask(binary, self.dynamic.allowed, window)
+            binary = steps.close_gaps(binary, p.kernel)
+            ball = disc.measure_disc(binary, window, point, self.radius, test, tol, self.shape)
+            if ball is not None:
+                return ball
+        return None
 
     def _acquire_beside_bat(self, image, fmask, blobs, side: int):
         """A new ball that touches a raised bat (a cradled ball at rest, the bat still up or

@@ -217,8 +217,20 @@ def add_record(p: argparse.ArgumentParser, required: bool = False) -> None:
     p.add_argument(
         "--image-every",
         type=non_negative_int,
-        default=1,
-        help="store every k-th frame's image in the recording, 0: none (default: 1)",
+        default=None,
+        help="store every k-th frame's image in the recording, 0: none (default: "
+        "collect.record_image_every of --params, 10: enough to see in Foxglove what the camera "
+        "saw, a tenth of the size; the stages read only the session's tables). Every image is "
+        "~1 MB at 1024x570 (PNG), ~75 MB a shot. `rig replay` and `rig infer` reproduce only "
+        "frames that have an image: record with 1 to replay a session frame for frame",
+    )
+    p.add_argument(
+        "--image-format",
+        choices=("png", "jpeg"),
+        default=None,
+        help="how images are stored (default: png, lossless: a replay sees the loop's pixels); "
+        "jpeg is several times smaller, but the background model reads its artefacts as "
+        "foreground, so a replay's detections differ from the loop's",
     )
 
 
@@ -585,10 +597,21 @@ def make_recorder(args, info: dict, lockstep: bool = False):
         return None
     from rig.recorder import Recorder, RecorderError, RecorderParams
 
+    every = args.image_every
+    if every is None:  # the cadence of the collect stage's recordings: one setting for both
+        from pipeline.params import load_section
+        from stages.collect import CollectParams
+
+        try:
+            every = load_section(args.params, "collect", CollectParams).record_image_every
+        except (ValueError, FileNotFoundError) as e:
+            raise CommandError(f"--params {args.params}: {e}") from None
+    fmt = getattr(args, "image_format", None)
+    chosen = {"image_format": fmt} if fmt else {}
     try:
         return Recorder(
             args.record,
-            RecorderParams(image_every=args.image_every, block_when_full=lockstep),
+            RecorderParams(image_every=every, block_when_full=lockstep, **chosen),
             info,
         )
     except RecorderError as e:

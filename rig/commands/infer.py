@@ -1,8 +1,14 @@
 """``rig infer``: the thesis' inference mode, a dry run of a controller bundle on a recording
 or a live stream, with the bundle's loop profile. It opens no actuator and hands the loop
-none: nothing can be pressed."""
+none: nothing can be pressed.
+
+On a recording it refuses one that is damaged, cut or unclosed unless ``--accept-partial``,
+and says when its pixels are not the live loop's (JPEG images, images of only some frames),
+as ``rig replay`` does (rig/commands/replay.py)."""
 
 from __future__ import annotations
+
+import sys
 
 from rig.commands.common import (
     load_controller,
@@ -10,10 +16,12 @@ from rig.commands.common import (
     make_controller,
     make_recorder,
     open_source,
+    perception_kind,
     playfield_of,
     starts_of,
     target_of,
 )
+from rig.commands.replay import check_recording_source, pixels_only
 from rig.recorder import shutdown_guard
 
 
@@ -32,6 +40,9 @@ def run(args) -> int:
     controller = make_controller(args, playfield, profile, bundle)
     if args.camera == "sim":
         return _live_sim(args, playfield, profile, controller)
+    report = None
+    if args.camera.startswith("file:"):
+        report = check_recording_source(args.camera[5:], args.accept_partial, "runs on")
     if args.camera.startswith("file:") and args.mapping is None:
         from pathlib import Path
 
@@ -41,6 +52,7 @@ def run(args) -> int:
         if beside.is_file():
             args.mapping = str(beside)  # a rendered simulator recording carries its mapping
     source, _ = open_source(args, None, profile)  # a file or a live camera; no actuator
+    notes = pixels_only(source, report, perception_kind(args, profile, note=False))
     # A dry run keeps no real time (thesis 4.3): its recorder may wait instead of drop.
     recorder = make_recorder(args, {"command": "infer", "camera": args.camera}, lockstep=True)
     with shutdown_guard(None, recorder):
@@ -61,6 +73,10 @@ def run(args) -> int:
             f"  shot {shot} frame {r.counter}: fire {r.output} at edge {r.fire_frame} + "
             f"{r.delay_s * 1e3:.3f} ms, hold {r.hold_s:.2f} s ({r.reason}){why}"
         )
+    for note in notes:
+        print(f"rig infer: {note}", file=sys.stderr)
+    if report is not None and not report.ok:
+        print(f"rig infer: partial recording accepted: {report.message}", file=sys.stderr)
     return 0
 
 

@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from pipeline.shots.sessions import CONTROL_SHOTS, CONTROL_TRACKS, session_info
 from rig.commands.common import CommandError, make_recorder
 from rig.commands.stream import Prepended
-from rig.recorder import RecordingTap, shutdown_guard
+from rig.recorder import RecordingTap, shutdown_guard, size_text
 from rig.session import MAPPING_NAME, DetectionWatch, SessionTables
 from rig.stop import note_saved
 
@@ -115,7 +115,8 @@ def run_sim_session(args, rig, mode: str, tasks, shoot: Callable, line: Callable
     if recorder is not None:
         facts["recording"] = recorder.close()
         tables.close(facts)
-        print(f"recorded {len(results)} shots into {args.record}")
+        size = size_text(facts["recording"], len(results))
+        print(f"recorded {len(results)} shots into {args.record} ({size})")
     return {"results": results, **facts}
 
 
@@ -239,6 +240,8 @@ def run_live_session(args, mode: str, profile, pf, shots: list, controller_for: 
     if recorder is not None:
         facts["recording"] = recorder.close()
         tables.close(facts)
+        size = size_text(facts["recording"], state["i"])
+        print(f"recorded {state['i']} shots into {args.record} ({size})")
     return out
 
 

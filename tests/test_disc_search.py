@@ -140,7 +140,7 @@ def test_disc_candidates_on_a_crescent_not_on_a_flood_or_speckle():
     cv2.circle(crescent, (44, 30), 7, 0, -1)  # only a crescent of the disc is foreground
     assert (crescent > 0).mean() * crescent.size < 0.5 * math.pi * r * r
     cands = disc.disc_candidates(crescent, 1, r, TEST, 3)
-    assert cands and math.dist(cands[0], (40, 30)) <= r
+    assert cands and math.dist(cands[0].point, (40, 30)) <= r
     flood = np.full((60, 80), 255, np.uint8)  # a flasher lighting everything around
     assert disc.disc_candidates(flood, 1, r, TEST, 3) == []
     speckle = np.where(np.random.default_rng(0).random((60, 80)) < 0.05, 255, 0).astype(np.uint8)

@@ -44,44 +44,68 @@ class DiscTest:
     hull_roundness: float = 0.7
 
 
-def _disc_kernel(radius: float) -> np.ndarray:
-    n = int(math.ceil(radius))
-    y, x = np.mgrid[-n : n + 1, -n : n + 1]
-    k = (x * x + y * y <= radius * radius + 0.25).astype(np.float32)
-    return k / k.sum()
+def _box_sums(f: np.ndarray, side: int) -> np.ndarray:
+    """Per pixel, the sum of ``f`` over the ``side`` x ``side`` box centred there."""
+    return cv2.boxFilter(f, -1, (side, side), normalize=False, borderType=cv2.BORDER_REPLICATE)
 
 
-def _ring_kernel(inner: float, outer: float) -> np.ndarray:
-    n = int(math.ceil(outer))
-    y, x = np.mgrid[-n : n + 1, -n : n + 1]
-    d2 = x * x + y * y
-    k = ((d2 > inner * inner) & (d2 <= outer * outer + 0.25)).astype(np.float32)
-    return k / k.sum()
+def _odd(x: float) -> int:
+    return 2 * int(round((x - 1) / 2)) + 1
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A place :func:`disc_candidates` found, and its coarse support there: a place rejected
+    on one frame with about the same coarse support on the next (a lamp, a bumper cap: the
+    table did not change there) need not be measured again (:meth:`unchanged`)."""
+
+    point: tuple[float, float]  # full-frame px
+    key: tuple[int, int, float, float]  # (grid x, grid y, disc fill, ring fill)
+
+    def unchanged(self, other: Candidate) -> bool:
+        """Whether ``other`` (a candidate of the frame before) is this place with about the
+        same coarse support: within a grid cell, the disc's fill within 0.1 and the ring's
+        within 0.05. A ball arriving there adds a disc's worth of foreground; sensor noise
+        and a lamp's flicker move a cell or two of it."""
+        x, y, f, r = self.key
+        ox, oy, of, orr = other.key
+        return abs(x - ox) <= 1 and abs(y - oy) <= 1 and abs(f - of) <= 0.1 and abs(r - orr) <= 0.05
 
 
 def disc_candidates(
     binary: np.ndarray, stride: int, radius_px: float, test: DiscTest, limit: int
-) -> list[tuple[float, float]]:
+) -> list[Candidate]:
     """Up to ``limit`` full-frame pixel points where ``binary`` (every ``stride``-th pixel
     of the frame, 255 foreground) holds a ball's disc: local maxima of disc support minus
     ring support, best first. The coarse test is looser than :func:`measure_disc`'s (the
-    grid sees a disc of a few cells only)."""
-    f = binary.astype(np.float32) * np.float32(1.0 / 255.0)
+    grid sees a disc of a few cells only), and runs on squares of the disc's and the ring's
+    areas (three box filters, O(1) a pixel: this runs on every frame the ball is lost,
+    ~0.4 ms at 2048 x 1140 where round kernels took ~15)."""
     r = max(radius_px / stride, 1.0)
-    fill = cv2.filter2D(f, -1, _disc_kernel(r), borderType=cv2.BORDER_REPLICATE)
-    ring = cv2.filter2D(f, -1, _ring_kernel(1.25 * r, 2.0 * r), borderType=cv2.BORDER_REPLICATE)
+    disc_side = _odd(math.sqrt(math.pi) * r)  # a square of the disc's area
+    if cv2.countNonZero(binary) < 0.7 * test.fill * disc_side * disc_side:
+        return []  # too little foreground in the whole frame for any disc (an empty table)
+    f = binary.astype(np.float32) * np.float32(1.0 / 255.0)
+    inner, outer = _odd(math.sqrt(math.pi) * 1.25 * r), _odd(math.sqrt(math.pi) * 2.0 * r)
+    if outer <= inner:
+        outer = inner + 2
+    disc_sum = _box_sums(f, disc_side)
+    fill = disc_sum * np.float32(1.0 / disc_side**2)
+    ring = (_box_sums(f, outer) - _box_sums(f, inner)) * np.float32(1.0 / (outer**2 - inner**2))
     score = fill - ring
     peak = cv2.dilate(score, np.ones((3, 3), np.uint8))
-    ok = (score >= peak) & (fill >= 0.7 * test.fill) & (score > 0)
+    ok = (score >= peak) & (fill >= 0.7 * test.fill) & (ring <= min(1.0, 1.5 * test.ring))
+    ok &= score > 0
     ys, xs = np.nonzero(ok)
     if xs.size == 0:
         return []
     order = np.argsort(-score[ys, xs], kind="stable")[: 4 * limit]
-    out: list[tuple[float, float]] = []
+    out: list[Candidate] = []
     for i in order:
         p = (float(xs[i] * stride), float(ys[i] * stride))
-        if all(math.dist(p, q) > 2 * radius_px for q in out):  # one candidate per disc
-            out.append(p)
+        if all(math.dist(p, c.point) > 2 * radius_px for c in out):  # one candidate per disc
+            y, x = int(ys[i]), int(xs[i])
+            out.append(Candidate(p, (x, y, float(fill[y, x]), float(ring[y, x]))))
         if len(out) == limit:
             break
     return out
@@ -91,18 +115,31 @@ def _support(binary: np.ndarray, region: Region, centre, inner: float, outer: fl
     """The fraction of ``binary``'s (a ``region`` crop) pixels from ``inner`` to ``outer``
     px of ``centre`` (full-frame) that are foreground; 1 where none lie in the crop."""
     h, w = binary.shape
-    ys, xs = np.mgrid[0:h, 0:w]
-    d2 = (xs + region[0] - centre[0]) ** 2 + (ys + region[1] - centre[1]) ** 2
+    cu, cv = centre[0] - region[0], centre[1] - region[1]
+    n = int(math.ceil(outer)) + 1
+    c0, c1 = max(int(cu) - n, 0), min(int(cu) + n + 1, w)
+    r0, r1 = max(int(cv) - n, 0), min(int(cv) + n + 1, h)
+    if c1 <= c0 or r1 <= r0:
+        return 1.0
+    ys, xs = np.mgrid[r0:r1, c0:c1]
+    d2 = (xs - cu) ** 2 + (ys - cv) ** 2
     sel = (d2 >= inner * inner) & (d2 <= outer * outer)
     n = int(np.count_nonzero(sel))
-    return float(np.count_nonzero(binary[sel])) / n if n else 1.0
+    return float(np.count_nonzero(binary[r0:r1, c0:c1][sel])) / n if n else 1.0
 
 
-def window_around(point, radius_px: float, test: DiscTest, shape) -> Region:
-    """The full-resolution window :func:`measure_disc` reads around a candidate."""
-    reach = int(math.ceil(max(2.2, test.streak_diameters) * radius_px)) + 2
+def window_around(point, radius_px: float, reach_r: float, shape) -> Region:
+    """The full-resolution window :func:`measure_disc` reads around a candidate: ``reach_r``
+    ball radii (and 2 px) each side of it, clipped to an image of ``shape``."""
+    reach = int(math.ceil(reach_r * radius_px)) + 2
     u, v = int(round(point[0])), int(round(point[1]))
     return steps.clip_region((u - reach, v - reach, 2 * reach + 1, 2 * reach + 1), shape)
+
+
+def touches_edge(binary: np.ndarray) -> bool:
+    """Whether any foreground lies on the border of ``binary`` (a window: what is there
+    may go on outside it, a streak longer than the window)."""
+    return bool(binary[0].any() or binary[-1].any() or binary[:, 0].any() or binary[:, -1].any())
 
 
 def measure_disc(

@@ -458,6 +458,9 @@ class BallTracker:
         self.still = 0  # frames since then that it has not moved
         self._merged = False
         self.dynamic.clear()
+        # Step 9b's disc candidates the last frame rejected (disc.Candidate): the same place
+        # with about the same coarse support is not measured again.
+        self._disc_rejected: list = []
 
     @property
     def radius(self) -> float:
@@ -865,21 +868,33 @@ class BallTracker:
             p.ball_box,
             p.disc_hull_roundness,
         )
-        points = disc.disc_candidates(
+        candidates = disc.disc_candidates(
             coarse, self.acquire_stride, self.radius, test, p.disc_candidates
         )
         if near is not None:
-            points.sort(key=lambda q: math.dist(q, near))
+            candidates.sort(key=lambda c: math.dist(c.point, near))
         tol = max(1.5, p.circle_tol * self.radius)
-        for point in points:
-            window = disc.window_around(point, self.radius, test, self.shape)
-            binary = self._binary(image, window, fmask)
-            if self.dynamic.covers(window):
-                steps.apply_mask(binary, self.dynamic.allowed, window)
-            binary = steps.close_gaps(binary, p.kernel)
-            ball = disc.measure_disc(binary, window, point, self.radius, test, tol, self.shape)
-            if ball is not None:
-                return ball
+        seen, self._disc_rejected = self._disc_rejected, []
+        for c in candidates:
+            self._disc_rejected.append(c)
+            if any(c.unchanged(old) for old in seen):
+                continue
+            point = c.point
+            # A disc's window first (most candidates are rejected there, at a tenth of the
+            # pixels); a streak's where foreground runs on past its edge.
+            for reach in (2.2, max(2.2, p.streak_diameters)):
+                window = disc.window_around(point, self.radius, reach, self.shape)
+                binary = self._binary(image, window, fmask)
+                if self.dynamic.covers(window):
+                    steps.apply_mask(binary, self.dynamic.allowed, window)
+                binary = steps.close_gaps(binary, p.kernel)
+                if reach < p.streak_diameters and disc.touches_edge(binary):
+                    continue
+                ball = disc.measure_disc(binary, window, point, self.radius, test, tol, self.shape)
+                if ball is not None:
+                    self._disc_rejected.pop()
+                    return ball
+                break
         return None
 
     def _acquire_beside_bat(self, image, fmask, blobs, side: int):

@@ -309,7 +309,11 @@ def build_parser() -> argparse.ArgumentParser:
     track_eval = commands.add_parser(
         "track-eval", help="score the ball tracker on your own labelled frames (YOLO txt)"
     )
-    track_eval.add_argument("--images", required=True, help="folder of the frames")
+    track_eval.add_argument("--images", default=None, help="folder of the frames")
+    track_eval.add_argument(
+        "--video", default=None,
+        help="a video in place of --images: labels named by frame number from 0 (CVAT)",
+    )  # fmt: skip
     track_eval.add_argument(
         "--labels", required=True, help="folder of their YOLO txt labels (may be --images)"
     )

@@ -332,3 +332,69 @@ def test_an_unwritable_out_folder_is_refused(labelled, tmp_path, capsys):
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+def _as_video(labelled, dest: Path) -> tuple[Path, Path, Path]:
+    """The labelled set as a video (MJPG .avi, frames in file-name order) with its labels
+    renamed by frame number as CVAT exports a video task, and the frames as that video's
+    decoder gives them back, as a folder of PNGs with the same labels (the --images twin)."""
+    root = labelled[0]
+    names = sorted(p.stem for p in (root / "images").iterdir())
+    video, labels, twin = dest / "game.avi", dest / "labels", dest / "decoded"
+    labels.mkdir(parents=True)
+    twin.mkdir()
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (W, H))
+    assert writer.isOpened()
+    for k, stem in enumerate(names):
+        writer.write(cv2.imread(str(root / "images" / f"{stem}.jpg")))
+        shutil.copy(root / "labels" / f"{stem}.txt", labels / f"frame_{k:06d}.txt")
+    writer.release()
+    cap = cv2.VideoCapture(str(video))
+    for k in range(len(names)):
+        ok, image = cap.read()
+        assert ok
+        cv2.imwrite(str(twin / f"frame_{k:06d}.png"), image)
+        shutil.copy(labels / f"frame_{k:06d}.txt", twin / f"frame_{k:06d}.txt")
+    cap.release()
+    return video, labels, twin
+
+
+def test_a_video_is_scored_as_its_decoded_frames(labelled, tmp_path, capsys):
+    video, labels, twin = _as_video(labelled, tmp_path)
+    # Five frames with a ball left unlabelled: only the labelled ones are scored.
+    dropped = [p for p in sorted(labels.iterdir()) if p.read_text()][:5]
+    for p in dropped:
+        p.unlink()
+        (twin / p.name).unlink()
+        (twin / f"{p.stem}.png").unlink()
+    base = ["track-eval", "--ball-radius", "7", "--params", PARAMS]
+    rc = main([*base, "--video", str(video), "--labels", str(labels), "--out", str(tmp_path / "v")])
+    assert rc == 0
+    assert f"rig track-eval: {N_BALL + N_EMPTY - 5} frames " in capsys.readouterr().out
+    rc = main([*base, "--images", str(twin), "--labels", str(twin), "--out", str(tmp_path / "i")])
+    assert rc == 0
+    v, i = read(tmp_path / "v"), read(tmp_path / "i")
+    assert v["summary"] == i["summary"] and v["summary"]["tp"] > 0
+    kept = sorted(int(p.stem[6:]) for p in labels.iterdir())
+    assert [f["image"] for f in v["frames"]] == [f"{video}#{k}" for k in kept]
+    assert (tmp_path / "v" / "track_eval_sheet.png").is_file()
+
+
+def test_bad_videos_are_refused(labelled, tmp_path, capsys):
+    video, labels, _ = _as_video(labelled, tmp_path)
+    base = ["track-eval", "--ball-radius", "7", "--params", PARAMS, "--labels", str(labels)]
+    out = tmp_path / "out"
+    (labels / "frame_000999.txt").write_text("")
+    rc = main([*base, "--video", str(video), "--out", str(out)])
+    _refused(capsys, rc, f"labels frame 000999, but game.avi has {N_BALL + N_EMPTY} frames", out)
+    (labels / "frame_000999.txt").unlink()
+    (labels / "notes.txt").write_text("")
+    rc = main([*base, "--video", str(video), "--out", str(out)])
+    _refused(capsys, rc, "notes.txt: no frame number at the end of its name", out)
+    (labels / "notes.txt").unlink()
+    text = tmp_path / "not_a_video.mp4"
+    text.write_text("hello")
+    rc = main([*base, "--video", str(text), "--out", str(out)])
+    _refused(capsys, rc, "does not open as a video", out)
+    rc = main([*base, "--video", str(video), "--images", str(labels), "--out", str(out)])
+    _refused(capsys, rc, "--images DIR or as --video FILE (one of them)", out)

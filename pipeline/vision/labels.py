@@ -9,11 +9,17 @@ sit in two (Label Studio's and Roboflow's ``images/`` and ``labels/``).
 Every problem is a :class:`LabelError` of one line that names the file and what is wrong:
 a malformed line, another class, a box outside the image, an image that does not decode,
 an image with no label or a label with no image, images of different sizes.
+
+A video and its labels (:func:`load_video_set`): CVAT's "YOLO 1.1" export of a video task
+names each label by its frame number (``frame_000123.txt``, counted from 0); the labelled
+frames are decoded from the video and kept losslessly, so that they are scored as the
+camera's decoder gave them.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,6 +61,7 @@ class LabelledFrame:
     image: Path
     label: Path
     boxes: tuple[Box, ...]
+    where: str = ""  # where the frame came from, when ``image`` is a copy (video.mp4#123)
 
     @property
     def has_ball(self) -> bool:
@@ -199,4 +206,73 @@ def load_labelled_set(images: Path, labels: Path) -> LabelledSet:
                 "frame must come from the same camera at the same size"
             )
         frames.append(LabelledFrame(stem, imgs[stem], labs[stem], parse_label(labs[stem], w, h)))
+    return LabelledSet(tuple(frames), shape)
+
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm")
+_FRAME_NUMBER = re.compile(r"(\d+)$")
+
+
+def _frame_numbers(labels: dict[str, Path]) -> dict[int, str]:
+    """Frame number -> label stem: the digits that end each stem (CVAT's frame_000123)."""
+    out: dict[int, str] = {}
+    for stem, path in labels.items():
+        m = _FRAME_NUMBER.search(stem)
+        if m is None:
+            raise LabelError(
+                f"{path}: no frame number at the end of its name: with --video, labels are "
+                "named by the frame they label, counted from 0 (CVAT: frame_000123.txt)"
+            )
+        k = int(m.group(1))
+        if k in out:
+            raise LabelError(f"{path}: labels frame {k}, as {out[k]}.txt does: keep one")
+        out[k] = stem
+    return out
+
+
+def load_video_set(video: Path, labels: Path, store: Path) -> LabelledSet:
+    """The frames of ``video`` that folder ``labels`` labels (by frame number, see the
+    module doc), decoded in order and written as PNG into folder ``store`` (a scratch
+    folder the caller owns), each label parsed; a LabelError (one line) on the first
+    problem: a video that does not open, a label past its last frame, a bad label."""
+    video, labels = Path(video), _folder(labels, "--labels")
+    if not video.is_file():
+        what = "is a folder (give --images for frames)" if video.is_dir() else "does not exist"
+        raise LabelError(f"--video {video}: {what}")
+    labs = _labels(labels)
+    if not labs:
+        raise LabelError(f"--labels {labels}: no .txt labels in it")
+    wanted = _frame_numbers(labs)
+    cap = cv2.VideoCapture(str(video))
+    try:
+        if not cap.isOpened():
+            raise LabelError(
+                f"--video {video}: does not open as a video (OpenCV reads "
+                f"{', '.join(VIDEO_SUFFIXES)} and more); or extract frames and give --images"
+            )
+        frames, shape, k, last = [], None, 0, max(wanted)
+        while k <= last:
+            ok, image = cap.read()
+            if not ok:
+                stem = wanted[min(i for i in wanted if i >= k)]
+                raise LabelError(
+                    f"{labs[stem]}: labels frame {_FRAME_NUMBER.search(stem).group(1)}, but "
+                    f"{video.name} has {k} frames (counted from 0)"
+                )
+            if k in wanted:
+                stem = wanted[k]
+                h, w = image.shape[:2]
+                shape = shape or (h, w)
+                path = Path(store) / f"{stem}.png"
+                if not cv2.imwrite(str(path), image):
+                    raise LabelError(f"{path}: cannot be written (is the scratch folder full?)")
+                frames.append(
+                    LabelledFrame(
+                        stem, path, labs[stem], parse_label(labs[stem], w, h), f"{video}#{k}"
+                    )
+                )
+            k += 1
+    finally:
+        cap.release()
+    frames.sort(key=lambda f: f.name)
     return LabelledSet(tuple(frames), shape)

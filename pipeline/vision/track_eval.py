@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -57,6 +58,7 @@ class FrameResult:
     outcome: str  # "TP", "FN", "FN+FP" (found elsewhere), "FP" (no ball labelled), "TN"
     error_px: float | None  # to the nearest labelled box centre, px
     tolerance_px: float | None  # that box's match tolerance, px
+    read_from: str = ""  # the file the pixels are read from (a video's frame: its copy)
 
 
 def tolerance_px(w: float, h: float, radius_px: float) -> float:
@@ -78,8 +80,8 @@ def score_frame(frame: LabelledFrame, detection, radius_px: float, model: str) -
     else:
         outcome = "TN" if uv is None else "FP"
     return FrameResult(
-        frame.name, str(frame.image), [[b.cx, b.cy, b.w, b.h] for b in frame.boxes], model,
-        bool(detection.found), detection.reason, uv, outcome, error, tol,
+        frame.name, frame.where or str(frame.image), [[b.cx, b.cy, b.w, b.h] for b in frame.boxes],
+        model, bool(detection.found), detection.reason, uv, outcome, error, tol, str(frame.image),
     )  # fmt: skip
 
 
@@ -216,7 +218,7 @@ def _tiles(results: list[FrameResult], half: float) -> list[_Tile]:
 
 
 def _tile(t: _Tile, half: int, radius_px: float) -> np.ndarray:
-    image = read_image(t.result.image)
+    image = read_image(Path(t.result.read_from or t.result.image))
     cu, cv = int(round(t.centre[0])), int(round(t.centre[1]))
     # Padded so that a crop at the image's edge keeps the ball where the tile's centre is.
     padded = cv2.copyMakeBorder(image, half, half, half, half, cv2.BORDER_CONSTANT, value=64)
@@ -263,5 +265,5 @@ def contact_sheet(results: list[FrameResult], radius_px: float) -> tuple[np.ndar
 
 def report(results: list[FrameResult], settings: dict) -> dict:
     """The per-frame JSON document: the summary, how it was run, and every frame."""
-    frames = [asdict(r) for r in results]
+    frames = [{k: v for k, v in asdict(r).items() if k != "read_from"} for r in results]
     return {"summary": summarise(results), "settings": settings, "frames": frames}

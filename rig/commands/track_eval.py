@@ -1,7 +1,8 @@
 """``rig track-eval``: the ball tracker scored on your own labelled frames of your machine.
 
 ``--images DIR --labels DIR``: frames and their YOLO txt labels (CVAT, Label Studio,
-Roboflow; an empty label: no ball), checked by :mod:`pipeline.vision.labels`; scored by
+Roboflow; an empty label: no ball), or ``--video FILE --labels DIR`` with labels named by
+frame number (CVAT's video export), checked by :mod:`pipeline.vision.labels`; scored by
 :mod:`pipeline.vision.track_eval` (definitions there) with the loop profile of ``--params``
 (its ``loop.perception`` tracker settings and GI compensation, its ``background:`` fitter).
 There is no playfield YAML for someone else's machine: the tracker's geometry is the
@@ -113,10 +114,8 @@ def _background(args, shape):
 def run(args) -> int:
     """Check everything, track and score every frame, write the JSON and the sheet."""
     from pipeline.params import load_section
-    from pipeline.vision import track_eval as te
     from pipeline.vision.background import BackgroundParams
-    from pipeline.vision.labels import LabelError, load_labelled_set
-    from pipeline.vision.tracker import geometry_from_mask
+    from pipeline.vision.labels import LabelError, load_labelled_set, load_video_set
     from stages.tracking import TrackingParams
 
     profile = loop_profile(args)
@@ -127,10 +126,25 @@ def run(args) -> int:
         raise CommandError(f"--params {args.params}: {e}") from None
     out = Path(args.out)
     _writable(out)
-    try:
-        lset = load_labelled_set(Path(args.images), Path(args.labels))
-    except LabelError as e:
-        raise CommandError(str(e)) from None
+    if (args.images is None) == (args.video is None):
+        raise CommandError("give the frames as --images DIR or as --video FILE (one of them)")
+    with tempfile.TemporaryDirectory(prefix="track-eval-frames.") as store:
+        try:
+            if args.video is not None:
+                lset = load_video_set(Path(args.video), Path(args.labels), Path(store))
+            else:
+                lset = load_labelled_set(Path(args.images), Path(args.labels))
+        except LabelError as e:
+            raise CommandError(str(e)) from None
+        return _score(args, profile, bp, mog2, lset, out)
+
+
+def _score(args, profile, bp, mog2, lset, out: Path) -> int:
+    """Track and score every frame of ``lset``, write the JSON and the sheet, print."""
+    from pipeline.vision import track_eval as te
+    from pipeline.vision.labels import LabelError
+    from pipeline.vision.tracker import geometry_from_mask
+
     mapping = _mapping(args)
     radius = _radius(args, lset, mapping)
     polygon = _mask_polygon(args, lset.shape, mapping)

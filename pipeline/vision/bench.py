@@ -32,6 +32,7 @@ OUT = Path("reports/bench/vision.json")
 GOALS = {
     "tracked_frame_ms": 0.3,
     "acquisition_ms": 3.0,
+    "empty_frame_ms": 3.0,  # no ball in play: the whole-frame search, disc search included
     "kalman_step_us": 20.0,
     "gmm_build_s": 60.0,
     "mog2_over_ours": 10.0,  # at least
@@ -72,6 +73,26 @@ def _track_pass(tracker, images, cpu) -> tuple[list[float], list[float]]:
             wall.append(dt)
             used.append(dc)
     return wall, used
+
+
+def _empty_pass(camera, gmm, seed: int, n: int = 40) -> tuple[list[float], list[float]]:
+    """Wall times of the tracker over ``n`` frames of the table without a ball, one after
+    another as the loop sees them, with the disc search and without it."""
+    from pipeline.vision.evaluate import tracker_for
+    from pipeline.vision.illumination import GainCompensated
+    from pipeline.vision.tracker import TrackerParams
+
+    images = [f.image for f in camera.empty_frames(n, seed=seed + 1)]
+    out = []
+    for disc_search in (True, False):
+        tracker = tracker_for(camera, GainCompensated(gmm), TrackerParams(disc_search=disc_search))
+        times = []
+        for img in images:
+            start = time.perf_counter()
+            tracker.track(img)
+            times.append(time.perf_counter() - start)
+        out.append(times)
+    return out[0], out[1]
 
 
 def bench(frames: int = 120, background_frames: int = 100, seed: int = 0, passes: int = 12) -> dict:
@@ -134,6 +155,9 @@ def bench(frames: int = 120, background_frames: int = 100, seed: int = 0, passes
             start = time.perf_counter()
             mog2.begin_frame(img)
             t_mog2.append(time.perf_counter() - start)
+        # Between balls the loop searches the whole table every frame and finds nothing:
+        # the disc search's candidates then cost most (pipeline/vision/disc.py).
+        t_empty, t_empty_blob = _empty_pass(camera, gmm, seed)
     finally:
         cv2.setNumThreads(threads)
     med = lambda xs: float(np.median(xs)) if xs else float("nan")  # noqa: E731
@@ -150,6 +174,9 @@ def bench(frames: int = 120, background_frames: int = 100, seed: int = 0, passes
         "acquisition_ms": _goal(1e3 * med(t_acq), "acquisition_ms"),
         "acquisition_ms_cpu": 1e3 * med(c_acq),
         "acquisition_found_fraction": found / max(1, frames),
+        "empty_frame_ms": _goal(1e3 * med(t_empty), "empty_frame_ms"),
+        "empty_frame_ms_p90": 1e3 * float(np.percentile(t_empty, 90)),
+        "empty_frame_ms_without_disc_search": 1e3 * med(t_empty_blob),
         "kalman_step_us": _goal(_kalman_step_us(), "kalman_step_us"),
         "kalman_step_us_cpu": _kalman_step_us(clock=cpu),
         "gmm_build_s": _goal(build_s, "gmm_build_s"),

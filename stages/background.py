@@ -70,6 +70,7 @@ def run(p: BackgroundParams, cam: SyntheticCameraParams, profile: LoopProfile, r
         fractions = []
         for f in held_out:
             if gi:
+                f = test.prepare_frame(f)
                 test.begin_frame(f)
             fractions.append(np.count_nonzero(test.foreground(f) == 255) / f[..., 0].size)
         false_fg[name] = float(np.mean(fractions))

@@ -24,6 +24,7 @@ from pipeline.vision.background import (
     _two_state_intervals,
     grid_crop,
 )
+from pipeline.vision.flicker import RowBands
 from pipeline.vision.steps import Region, clip_region, crop
 
 # Pixels darker than this carry too little signal for a ratio; brighter ones may clip.
@@ -118,8 +119,11 @@ def normalise_frames(frames: np.ndarray, n: int = 1024, seed: int = 0) -> np.nda
         idx.append(((row * 4) * w + col * 4) * c + ch)
     flat = frames.reshape(n_f, -1)
     ref = [np.maximum(np.median(flat[:, i].astype(np.float32), axis=0), 1.0) for i in idx]
+    # Flicker bands of a rolling shutter out first (none on a global shutter: untouched).
+    bands = RowBands.from_frames(frames, seed=seed)
     out = np.empty_like(frames)
     for k, f in enumerate(frames):
+        f = bands.prepare(f)
         g = estimate_gain(f, ref, idx)
         undo_gain(f, np.diag(1.0 / g), out[k])
     return out
@@ -128,7 +132,9 @@ def normalise_frames(frames: np.ndarray, n: int = 1024, seed: int = 0) -> np.nda
 class GainCompensated:
     """A background model behind a per-frame GI gain correction and shadow labelling.
 
-    ``begin_frame(image)`` measures the gain; ``foreground(image, region)`` corrects only
+    ``prepare_frame(image)`` takes out a rolling shutter's flicker bands (the frame it
+    returns is the one to read), ``begin_frame(image)`` measures the gain;
+    ``foreground(image, region)`` corrects only
     the crop and tests it with the wrapped model. Lamp light adds to the GI rather than
     scaling with it, so values whose background is not one steady colour (lamps, their
     halos) get an interval widened by ``lamp_slack`` of their level, instead of a gap that
@@ -225,6 +231,14 @@ class GainCompensated:
                     self._edge_x, self._edge_y, self._edge_ref, self.compiled.lamp_gain
                 )  # (the inverse gain, which begin_frame writes there before the shift)
         self._lut = kernel.IDENTITY_LUT
+        # Flicker bands under a rolling shutter, measured on the same kind of pixels.
+        self.bands = RowBands.from_mean(mean, steady, seed=seed)
+
+    def prepare_frame(self, image: np.ndarray) -> np.ndarray:
+        """``image`` with a rolling shutter's flicker bands taken out
+        (:mod:`pipeline.vision.flicker`), or ``image`` itself where it has none; the tracker
+        calls this before :meth:`begin_frame` and reads the frame it returns."""
+        return self.bands.prepare(image)
 
     def begin_frame(self, image: np.ndarray) -> None:
         """Measure ``image``'s GI gain and camera shake (the tracker calls this once per frame)."""

@@ -952,6 +952,9 @@ class BallTracker:
             self.frame_index += 1
             self._lose()
             return Detection(False, f"bad frame: {e}")
+        prepare = getattr(self.model, "prepare_frame", None)
+        if prepare is not None:  # a rolling shutter's flicker bands out (illumination.py)
+            image = prepare(image)
         begin = getattr(self.model, "begin_frame", None)
         if begin is not None:
             begin(image)

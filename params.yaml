@@ -198,6 +198,11 @@ camera:
   glare_strength: 70.0
   motion_blur: true
   art_seed: 0
+  # What a real camera adds (pipeline/camera/realism.py): none (every effect off, the frames
+  # above) or realistic (a phone over a machine: chrome mirror ball, 1/60 s exposure, shot and
+  # read noise, rolling shutter, JPEG q75, 100 Hz GI flicker, warm white balance, game lights,
+  # hands, busier art); a realism: mapping beside it overrides single knobs of the preset.
+  preset: none
 
 # Labels of the collected shots (stage label, thesis 5.1.2) are made with the loop profile
 # (section loop): z_F from its Kalman filter at the flip, the launch segmented and fitted as

@@ -119,8 +119,12 @@ class PlayfieldArt:
         lamps: list[Lamp],
         res: float = 0.0003,
         seed: int = 0,
+        detail=None,
     ):
+        """``detail`` (a :class:`~pipeline.camera.realism.ArtDetailParams`, None: none)
+        adds busier print: more, smaller, higher-contrast features."""
         self.pf = pf
+        self.detail = detail
         self.fiducials = fiducials
         self.lamps = lamps
         self.res = float(res)
@@ -213,6 +217,8 @@ class PlayfieldArt:
         # Fine grain of the print and the wood under it.
         grain = rng.normal(0.0, 5.0, (h, w, 1)).astype(np.float32)
         img = np.clip(img.astype(np.float32) + grain, 0, 255).astype(np.uint8)
+        if self.detail is not None and self.detail.features_per_m2 > 0:
+            self._busy_print(img, np.random.default_rng([seed, 1]))
         # The cabinet beyond the playfield's inner edges.
         tb = self.pf.table
         c0, r1 = self.to_texel(tb.x_min, tb.y_min)
@@ -223,6 +229,53 @@ class PlayfieldArt:
         ] = False
         img[mask] = COLOURS["cabinet"]
         return img
+
+    def _busy_print(self, img: np.ndarray, rng: np.random.Generator) -> None:
+        """Small high-contrast print features (dots, rings, bars, stars, lettering-like
+        blocks), ``detail.features_per_m2`` of them, sized within ``detail.size_m``: the busy
+        art of a real machine, which the ball's mirror and the background model must cope
+        with. Drawn opaque and anti-aliased: print is ink, not a tint."""
+        tb = self.pf.table
+        n = int(round(self.detail.features_per_m2 * tb.width * tb.length))
+        lo, hi = self.detail.size_m
+        palette = np.array([(20, 20, 20), (240, 240, 240), (30, 220, 250), (40, 40, 220),
+                            (220, 200, 40), (60, 200, 60), (200, 60, 200)], np.int32)  # fmt: skip
+        for _ in range(n):
+            x, y = rng.uniform(tb.x_min, tb.x_max), rng.uniform(tb.y_min, tb.y_max)
+            size = rng.uniform(lo, hi) / self.res
+            colour = tuple(int(c) for c in palette[rng.integers(len(palette))])
+            kind = int(rng.integers(5))
+            tx, ty = self.to_texel(x, y)
+            c = np.array([tx, ty])
+            a = rng.uniform(0, math.pi)
+            u, v = np.array([math.cos(a), math.sin(a)]), np.array([-math.sin(a), math.cos(a)])
+            if kind == 0:  # dot
+                pts = None
+                cv2.circle(img, tuple(int(q) for q in c * _ONE), int(size / 2 * _ONE), colour,
+                           -1, cv2.LINE_AA, SHIFT)  # fmt: skip
+            elif kind == 1:  # ring
+                pts = None
+                cv2.circle(img, tuple(int(q) for q in c * _ONE), int(size / 2 * _ONE), colour,
+                           max(1, int(size / 6)), cv2.LINE_AA, SHIFT)  # fmt: skip
+            elif kind == 2:  # bar
+                pts = [c + s1 * u * size / 2 + s2 * v * size / 8
+                       for s1, s2 in ((-1, -1), (1, -1), (1, 1), (-1, 1))]  # fmt: skip
+            elif kind == 3:  # five-pointed star
+                k = np.arange(10)
+                rad = np.where(k % 2 == 0, size / 2, size / 5)
+                ang = a + k * math.pi / 5
+                pts = list(c + np.column_stack([rad * np.cos(ang), rad * np.sin(ang)]))
+            else:  # a block of lettering: a row of small bars
+                pts = None
+                for j in range(int(rng.integers(3, 7))):
+                    o = c + u * (j - 2) * size * 0.3
+                    q = [o + s1 * u * size * 0.1 + s2 * v * size * 0.2
+                         for s1, s2 in ((-1, -1), (1, -1), (1, 1), (-1, 1))]  # fmt: skip
+                    cv2.fillPoly(img, [(np.array(q) * _ONE).astype(np.int32)], colour,
+                                 cv2.LINE_AA, SHIFT)  # fmt: skip
+            if pts is not None:
+                cv2.fillPoly(img, [(np.array(pts) * _ONE).astype(np.int32)], colour,
+                             cv2.LINE_AA, SHIFT)  # fmt: skip
 
 
 class _Painter:

@@ -27,6 +27,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from pipeline.camera import art as art_mod
+from pipeline.camera import realism as rl
 from pipeline.camera.art import ArtState, PlayfieldArt, lamp_layout
 from pipeline.camera.fiducials import fiducials_of
 from pipeline.camera.frame import Frame, FrameTruth
@@ -87,6 +88,15 @@ class SyntheticCameraParams(BaseModel):
     # Resolution of the painted playfield; None: 1/1.6 of a pixel at the image centre.
     texel_m: float | None = Field(None, gt=0)
     art_seed: int = 0  # the print; ``seed`` of the camera drives lamps, noise, shake
+    # What a real camera adds (pipeline/camera/realism.py): all off by default; the preset
+    # "realistic" lays rl.REALISTIC under the keys given here.
+    preset: rl.Preset = "none"
+    realism: rl.RealismParams = rl.RealismParams()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _preset(cls, data):
+        return rl.preset_values(data) if isinstance(data, dict) else data
 
     @model_validator(mode="after")
     def _check(self) -> SyntheticCameraParams:
@@ -240,7 +250,9 @@ class SyntheticCamera:
         self.lamps = lamp_layout(self.pf, self.fiducials, seed=p.art_seed)
         self.lights = p.lights if p.lights is not None else default_lights(self.pf)
         texel = p.texel_m if p.texel_m is not None else self._m_per_px() / 1.6
-        self.art = PlayfieldArt(self.pf, self.fiducials, self.lamps, texel, p.art_seed)
+        self.art = PlayfieldArt(
+            self.pf, self.fiducials, self.lamps, texel, p.art_seed, detail=p.realism.art
+        )
         self._build()
         rng = np.random.default_rng(self.seed)
         # Blink pattern of each lamp: period, duty, phase (bumper caps flash on kicks only).
@@ -251,6 +263,7 @@ class SyntheticCamera:
         self._gi_phase = rng.uniform(0, 2 * math.pi, 3)
         self._noise_rng = np.random.default_rng(rng.integers(2**63))
         self._make_noise_bank(rng)
+        self._set_up_realism()
         self.reset()
 
     # --- set-up --------------------------------------------------------------------------
@@ -263,6 +276,8 @@ class SyntheticCamera:
         self._last_v: tuple[float, float, float] | None = None  # (t, vx, vy)
         self._shake: tuple[float, float, np.ndarray] | None = None  # (t0, amplitude, dir)
         self._until: dict[str, float] = {}  # bumper/target name -> displaced until t
+        if self._finish is not None:
+            self._finish.new_sequence()
 
     def reseed(self, seed: int) -> None:
         """``reset`` and restart the noise and shake stream from ``seed`` (lamp patterns and
@@ -386,6 +401,62 @@ class SyntheticCamera:
             add = np.clip(g * np.array([1.0, 0.97, 0.92], np.float32), 0, 255).astype(np.uint8)
             cv2.add(base[r0:r1, c0:c1], add, dst=base[r0:r1, c0:c1])
 
+    def _set_up_realism(self) -> None:
+        """What the realism knobs need, from a stream of their own (``seed``'s lamps, noise
+        and shake draws stay as they were): game-light sprites, the finish, the hands."""
+        p, real = self.params, self.params.realism
+        rng = np.random.default_rng([self.seed, 27])
+        self._finish = None
+        if real.finishes:
+            self._finish = rl.Finish(
+                real, p.width, p.height, p.fps, p.exposure_s, int(rng.integers(2**31))
+            )
+        gl = real.game_lights
+        # Where each element that the game reports a hit or a kick on stands.
+        places = {name: t.center for name, t in self.pf.targets.items()}
+        places.update({b.name: b.center for b in self.pf.bumpers})
+        places.update(
+            {s.name: tuple(np.mean(np.asarray(s.points), axis=0)) for s in self.pf.slingshots}
+        )
+        self._near_lamps: dict[str, list[str]] = {}
+        if gl.insert_hold_s > 0:
+            for name, xy in places.items():
+                self._near_lamps[name] = [
+                    f"insert:{i}"
+                    for i, lamp in enumerate(self.lamps)
+                    if math.dist(lamp.center, xy) <= gl.insert_reach_m
+                ]
+        self._insert_key = {f"insert:{i}": i for i in range(len(self.lamps))}
+        self._flashers: dict[str, _Sprite] = {}
+        if gl.flasher_s > 0 and gl.flasher_gain > 0:
+            for name, (fx, fy) in places.items():
+                box, _ = self._boxes((fx, fy), 2.5 * gl.flasher_radius_m)
+                if box is None:
+                    continue
+                r0, r1, c0, c1 = box
+                d2 = (self.lens.x[r0:r1, c0:c1] - fx) ** 2 + (self.lens.y[r0:r1, c0:c1] - fy) ** 2
+                pool = gl.flasher_gain * np.exp(-0.5 * d2 / gl.flasher_radius_m**2)
+                # A flasher adds light to the print under it: the lit table, brighter.
+                add = self.base[r0:r1, c0:c1].astype(np.float32) * pool[..., None]
+                self._flashers[f"flash:{name}"] = _Sprite(
+                    box, np.clip(add + 0.5, 0, 255).astype(np.uint8)
+                )
+        if real.mirror.enabled:
+            # The print's mean colour at a 4 cm scale, on a small grid (frame pixels / scale).
+            self._env_scale = 8
+            m = self.margin
+            h, w = self.params.height, self.params.width
+            small = cv2.resize(
+                self.base[m : m + h, m : m + w],
+                (max(1, w // self._env_scale), max(1, h // self._env_scale)),
+                interpolation=cv2.INTER_AREA,
+            )
+            sigma = 0.04 / self._m_per_px() / self._env_scale
+            self._env_mean = cv2.GaussianBlur(small, (0, 0), max(sigma, 0.5))
+        self._hand_phase = rng.uniform(0, max(real.hands.period_s, 1e-9), 2)
+        # Sleeves: dark cloth of some colour, one per side.
+        self._sleeves = tuple(tuple(int(c) for c in rng.integers(25, 110, 3)) for _ in range(2))
+
     def _make_noise_bank(self, rng: np.random.Generator) -> None:
         p = self.params
         self._noise = None
@@ -480,6 +551,13 @@ class SyntheticCamera:
                     self._until[e.element] = e.t + p.moving_part_s
             elif e.kind == ev.TARGET_HIT and e.element in self._parts:
                 self._until[e.element] = e.t + p.moving_part_s
+            if e.kind in (ev.KICK, ev.TARGET_HIT) and (self._near_lamps or self._flashers):
+                # Inserts and a flasher follow the game: lit from the hit on for a while.
+                gl = p.realism.game_lights
+                for key in self._near_lamps.get(e.element, ()):
+                    self._until[key] = e.t + gl.insert_hold_s
+                if f"flash:{e.element}" in self._flashers:
+                    self._until[f"flash:{e.element}"] = e.t + gl.flasher_s
         if in_play:
             if self._last_v is not None and 0 < t - self._last_v[0] <= 0.1:
                 impact = max(impact, math.hypot(vx - self._last_v[1], vy - self._last_v[2]))
@@ -509,11 +587,15 @@ class SyntheticCamera:
         return frame
 
     def empty_frames(
-        self, n: int, seed: int | None = None, period_s: float | None = None
+        self,
+        n: int,
+        seed: int | None = None,
+        period_s: float | None = None,
+        start_s: float | None = None,
     ) -> list[Frame]:
         """``n`` frames of the table without a ball, flippers down, lamps blinking and GI
-        drifting, ``period_s`` apart (default: one frame period): the input of the
-        background models."""
+        drifting, ``period_s`` apart (default: one frame period) from simulation time
+        ``start_s`` (default: drawn from ``seed``): the input of the background models."""
         if n < 0:
             raise ValueError(f"n = {n}: ask for zero or more frames")
         if period_s is not None and not period_s > 0:
@@ -521,6 +603,8 @@ class SyntheticCamera:
         rng = np.random.default_rng(self.seed if seed is None else seed)
         noise_seed = int(rng.integers(2**63))
         start = float(rng.uniform(0, 60))
+        if start_s is not None:
+            start = float(start_s)
         rest = self._rest_angles()
         frames = []
         with self.noise_stream(noise_seed):
@@ -538,10 +622,16 @@ class SyntheticCamera:
         views then leave the sequence after them as it was)."""
         saved = self._noise_rng
         self._noise_rng = np.random.default_rng(seed)
+        finish = self._finish
+        codec = finish.codec if finish is not None else None
+        if codec is not None:  # a clip of its own: the camera's video stream is left alone
+            finish.new_sequence()
         try:
             yield
         finally:
             self._noise_rng = saved
+            if codec is not None:
+                finish.codec = codec
 
     def ball_frame(self, ball: tuple[float, float, float, float], t: float) -> Frame:
         """The frame at simulation time ``t`` of the table with the flippers at rest and a
@@ -551,7 +641,13 @@ class SyntheticCamera:
         rest = self._rest_angles()
         x, y, vx, vy = (float(c) for c in ball)
         p = self.params
+        finish = self._finish
+        codec = finish.codec if finish is not None else None
+        if codec is not None:  # a still: a key frame of its own, the video stream left alone
+            finish.new_sequence()
         image, uv = self._compose(t + p.clock_offset_s, rest, (x, y, vx, vy), (0, 0), set())
+        if codec is not None:
+            finish.codec = codec
         visible = 0 <= uv[0] < p.width and 0 <= uv[1] < p.height
         truth = FrameTruth(
             ball_visible=visible,
@@ -608,12 +704,23 @@ class SyntheticCamera:
             i = self._cap_lamp.get(name)
             if i is not None:
                 lit[i] = True
+            elif self._near_lamps:
+                i = self._insert_key.get(name)
+                if i is not None:
+                    lit[i] = True
         for i in np.flatnonzero(lit):
             s = self._lamp_sprites[i]
             if s is not None:
                 dst, src = self._clip(s, ox, oy)
                 if dst is not None:
                     cv2.add(out[dst], s.data[src], dst=out[dst])
+        if self._flashers:
+            for name in active:
+                s = self._flashers.get(name)
+                if s is not None:
+                    dst, src = self._clip(s, ox, oy)
+                    if dst is not None:
+                        cv2.add(out[dst], cv2.transform(s.data[src], gim), dst=out[dst])
         for side in SIDES:
             s = self._flipper_sprite(side, flippers[side])
             if s is not None:
@@ -624,14 +731,56 @@ class SyntheticCamera:
                     region += (s.data[src] * gi.astype(np.float32) - region) * a
                     out[dst] = np.clip(region + 0.5, 0, 255).astype(np.uint8)
         uv = None
+        real = p.realism
         if ball is not None:
+            if real.shutter.row_time_s > 0:
+                ball = self._rolled(ball, oy + m)
             uv = self._draw_ball(out, ball, gi, ox, oy)
+        if real.hands.period_s > 0:
+            self._draw_hands(out, t_cam, gi, ox + m, oy + m)
+        if self._finish is not None:
+            out = self._finish.scene(out, t_cam)
         if self._noise is not None:
             pos, neg, slack = self._noise
             a, b = self._noise_rng.integers(0, slack, 2)
             cv2.add(out, pos[a : a + h, b : b + w], dst=out)
             cv2.subtract(out, neg[a : a + h, b : b + w], dst=out)
+        if self._finish is not None:
+            out = self._finish.sensor(out, self._noise_rng)
         return out, uv
+
+    def _draw_hands(self, out, t_cam: float, gi, dx: int, dy: int) -> None:
+        """The player's hands over the cabinet's front corners (shaken with the image)."""
+        hp = self.params.realism.hands
+        tb = self.pf.table
+        todo, cloth = [], []
+        for side, corner, inward in ((0, (tb.x_min, tb.y_min), (0.6, 0.8)),
+                                     (1, (tb.x_max, tb.y_min), (-0.6, 0.8))):  # fmt: skip
+            k = rl.hand_progress(hp, t_cam, self._hand_phase[side])
+            if k <= 0:
+                continue
+            polys = rl.hand_outlines(corner, inward, k, hp)
+            # Above the playfield: hands rest on the lockdown bar and the side rails.
+            px = [self.model.project(np.column_stack([q, np.full(len(q), 0.05)])) + (dx, dy)
+                  for q in polys]  # fmt: skip
+            todo.append(px)
+            cloth.append(self._sleeves[side])
+        if todo:
+            rl.draw_hands(out, todo, cloth, gi)
+
+    def _rolled(self, ball, shake_dy: float):
+        """The ball where it is when its rows are exposed under the rolling shutter: row v
+        is exposed (v - middle row) x row time after the frame's middle row, and the ball
+        moves meanwhile (at its velocity now; the shear across its own rows is left out)."""
+        x, y, vx, vy = ball
+        r, e = self.pf.ball.radius, 1e-3
+        q = self.model.project(np.array([[x, y, r], [x + vx * e, y + vy * e, r]]))
+        v_px = (q[1, 1] - q[0, 1]) / e  # rows per second
+        rt = self.params.realism.shutter.row_time_s
+        row = q[0, 1] + shake_dy - (self.params.height - 1) / 2
+        # The ball's rows move too: solve row(dt) = row + v_px dt for dt = row(dt) x rt.
+        dt = row * rt / (1.0 - v_px * rt)
+        return (x + vx * dt, y + vy * dt, vx, vy)
 
     def _clip(self, s: _Sprite, ox: int, oy: int):
         """Frame slice and sprite slice of sprite ``s`` shifted by (ox, oy), clipped."""
@@ -685,14 +834,21 @@ class SyntheticCamera:
         rot = lens.r  # camera -> playfield: v_pf[j] = sum_i v_cam[i] rot[i, j]
         refl_pf = [rx * rot[0, j] + ry * rot[1, j] + rz * rot[2, j] for j in range(3)]
         normal_pf = [nx * rot[0, j] + ny * rot[1, j] + nz * rot[2, j] for j in range(3)]
-        colour = self._environment(out, refl_pf, normal_pf, centre, gi, shift)
-        colour *= p.ball_reflectivity
+        mirror = p.realism.mirror
+        if mirror.enabled:
+            colour = self._mirrored(out, refl_pf, normal_pf, centre, gi, shift)
+            colour *= mirror.reflectance
+        else:
+            colour = self._environment(out, refl_pf, normal_pf, centre, gi, shift)
+            colour *= p.ball_reflectivity
         # Highlights: the lights mirrored in the chrome.
         for light in self.lights:
             ld = np.asarray(light.xyz) - centre
             ld /= np.linalg.norm(ld)
             cos = refl_pf[0] * ld[0] + refl_pf[1] * ld[1] + refl_pf[2] * ld[2]
             spec = np.clip(cos, 0, 1) ** 400
+            if mirror.enabled:
+                spec *= mirror.highlight_gain
             colour += (255 * light.intensity * spec)[:, None]
         a_sel = alpha[sel]
         premult = np.zeros(alpha.shape + (3,), np.float32)
@@ -731,6 +887,40 @@ class SyntheticCamera:
         sky = (150 + 90 * np.clip(rz, 0, 1))[:, None] * (gi * np.array([1.0, 1.0, 1.05]))
         k = np.clip((rz + 0.1) / 0.4, 0, 1)[:, None]
         return floor * (1 - k) + sky * k
+
+    def _mirrored(self, out, refl, normal, centre, gi, shift):
+        """Colour (N, 3) the chrome mirrors along rays ``refl`` (playfield frame) from its
+        surface at ``normal``, under ``camera.realism.mirror``: downward rays meet the
+        playfield (sampled from the frame drawn so far: the print, lit lamps and flashers,
+        the ball's shadow); upward rays meet the glass, which mirrors the playfield by
+        Schlick's Fresnel term and shows the room through it."""
+        m = self.params.realism.mirror
+        h, w = self.params.height, self.params.width
+        r = self.pf.ball.radius
+        rx, ry, rz = refl
+        sx, sy, sz = (centre[j] + r * normal[j] for j in range(3))
+        down = rz < 0
+        # Ray length to the playfield: straight down, or up to the glass and back down.
+        t = np.where(
+            down, sz / np.maximum(-rz, 1e-6), (2 * m.glass_height_m - sz) / np.maximum(rz, 1e-6)
+        )
+        along = t * np.sqrt(rx * rx + ry * ry)
+        t = t * np.minimum(1.0, m.max_reach_m / np.maximum(along, 1e-9))
+        hit = np.column_stack([sx + rx * t, sy + ry * t, np.zeros_like(t)])
+        px = self.model.project(hit) + shift
+        ui = np.clip(np.rint(px[:, 0]).astype(np.int32), 0, w - 1)
+        vi = np.clip(np.rint(px[:, 1]).astype(np.int32), 0, h - 1)
+        floor = out[vi, ui].astype(np.float64)
+        cos_i = np.clip(rz, 0.0, 1.0)
+        fresnel = np.where(down, 1.0, m.glass_r0 + (1 - m.glass_r0) * (1 - cos_i) ** 5)[:, None]
+        # Beyond the glass: the cabinet's insides low down, the room above them.
+        cu, cv = (self.model.project(centre[None]) + shift)[0] / self._env_scale
+        eh, ew = self._env_mean.shape[:2]
+        cab = self._env_mean[min(max(int(cv), 0), eh - 1), min(max(int(cu), 0), ew - 1)]
+        cab = cab.astype(np.float64) * gi * m.cabinet_gain
+        low = (rz < math.sin(math.radians(m.cabinet_elevation_deg)))[:, None]
+        beyond = np.where(low, cab, m.room_level * gi)
+        return floor * fresnel + beyond * (1 - fresnel)
 
     def _draw_shadow(self, out, centre, ox, oy) -> None:
         """Darken the playfield where the ball blocks each light (soft-edged).

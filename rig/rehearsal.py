@@ -69,11 +69,15 @@ def workspace(dest: Path) -> Path:
     return dest
 
 
-def set_params(ws: Path, sessions: list[str], control: list[str]) -> None:
+def set_params(ws: Path, sessions: list[str], control: list[str], preset: str = "none") -> None:
     """The workspace's params.yaml: the tracker measures the ball, the stages read the
-    recorded sessions, the evaluate stage judges only the recorded control sessions."""
+    recorded sessions, the evaluate stage judges only the recorded control sessions; the
+    rendered camera at ``preset`` (camera.preset: "realistic" draws the chrome mirror,
+    exposure blur, sensor noise, compression, lamps and hands of pipeline/camera/realism.py)."""
     path = ws / "params.yaml"
     p = yaml.safe_load(path.read_text())
+    if preset != "none":
+        p.setdefault("camera", {})["preset"] = preset
     p["loop"]["perception"]["kind"] = "tracker"
     p["collect"]["source"] = "sessions"
     p["collect"]["sessions"] = sessions
@@ -127,7 +131,7 @@ def rehearse(args) -> dict:
     size = args.size
     targets, starts = args.targets.split(","), args.starts.split(",")
     controls = [f"sessions/control-{t}-{s}" for t in targets for s in starts]
-    set_params(ws, ["sessions/collect"], controls)
+    set_params(ws, ["sessions/collect"], controls, args.preset)
     sim = ["--camera", "sim", "--render", size]
     t_all = time.perf_counter()
     with open(ws / "rehearsal.log", "w") as log:
@@ -168,6 +172,7 @@ def rehearse(args) -> dict:
     rates = [c["hit_rate"] for row in cells.values() for c in row.values()]
     return {
         "size": size,
+        "camera_preset": args.preset,
         "actuator": args.actuator,
         "train_shots_per_start": args.train_shots,
         "validation_shots_per_start": args.validation_shots,
@@ -211,6 +216,10 @@ def main(argv=None) -> int:
         "--collect-starts", default=None, help="collect: these starts only (default: all four)"
     )
     ap.add_argument("--views", type=int, default=12, help="ChArUco views to capture")
+    ap.add_argument(
+        "--preset", choices=("none", "realistic"), default="none",
+        help="the rendered camera's camera.preset (default: %(default)s: params.yaml's camera)",
+    )  # fmt: skip
     ap.add_argument("--actuator", default="simavr", help="simavr (default) or sim")
     ap.add_argument("--workspace", default=str(ROOT / "build/rehearsal"))
     ap.add_argument("--out", default=str(ROOT / "reports/rehearsal.json"))

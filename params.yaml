@@ -280,4 +280,8 @@ tracking:
   mog2: {history: 500, var_threshold: 6.25, learning_rate: -1.0, prime_frames: 100, every: 20,
          threads: 2}
   kalman: {sigma_a: 0.5, sigma_b: 0.0015, gate: 5.0}
+  # Domain randomisation (issue 26): sessions of seconds of play, each through a camera drawn
+  # from camera.preset realistic's ranges (pipeline/camera/realism.py RANGES) with its own
+  # background fitted on `empty` frames spread over empty_span_s; the tracker as the loop has it.
+  randomised: {sessions: 6, seconds: 3.0, empty: 25, empty_span_s: 10.0}
   progress: true

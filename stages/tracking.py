@@ -48,6 +48,7 @@ from pipeline.vision.evaluate import (
     tracker_for,
 )
 from pipeline.vision.peers import MOG2Background
+from pipeline.vision.randomised_eval import RandomisedSection, run_sessions
 from stages._cli import stage_main
 from stages._outputs import details_path, metrics_path, plots_dir, write_csv, write_metrics
 from stages.background import AVERAGING_PATH, MODEL_PATH, BackgroundParams
@@ -90,6 +91,8 @@ class TrackingParams(BaseModel):
     in_per_px: float = Field(IN_PER_PX, gt=0)  # inches per pixel for the RMS in inches
     mog2: MOG2Params = MOG2Params()
     kalman: KalmanSection = KalmanSection()  # this evaluation's velocity filter
+    # Sessions of randomised realistic cameras (pipeline/vision/randomised_eval.py).
+    randomised: RandomisedSection | None = None
     progress: bool = True  # tqdm bar on stderr
 
 
@@ -171,6 +174,12 @@ def run(
         "mog2_every": p.mog2.every,
     }
     summary["rim_bias"] = {"correct": ps.rim_bias.correct, **(rim_stats or {})}
+    if p.randomised is not None and p.randomised.sessions:
+        t1 = time.perf_counter()
+        summary["randomised"] = run_sessions(
+            p.randomised, cam, profile.playfield, ps, bg, kalman, p.seed, p.detect_px, p.progress
+        )
+        summary["randomised"]["wall_s"] = time.perf_counter() - t1
     table = pa.Table.from_pandas(frames, schema=FRAMES_SCHEMA, preserve_index=False)
     atomic_write(root / FRAMES_PATH, lambda tmp: pq.write_table(table, tmp))
     # Written even when not measured (no offset), so the output always exists for dvc.
@@ -189,8 +198,13 @@ HEADLINE_KEYS = ("detection_rate", "centroid_rms_px", "false_detection_pct")
 
 def headline(details: dict) -> dict:
     """What ``dvc exp show`` compares: our tracker's (``gmm``) detection rate, centroid RMS
-    (px) and false detections (% of frames)."""
-    return {"gmm": {k: details["gmm"][k] for k in HEADLINE_KEYS}} if "gmm" in details else {}
+    (px) and false detections (% of frames); on the randomised realistic cameras, its
+    pooled recall, precision and median centre error."""
+    out = {"gmm": {k: details["gmm"][k] for k in HEADLINE_KEYS}} if "gmm" in details else {}
+    if "randomised" in details:
+        pooled = details["randomised"]["pooled"]
+        out["gmm_randomised"] = {k: pooled[k] for k in ("recall", "precision", "median_error_px")}
+    return out
 
 
 def error_vs_speed(frames, radius_px: float, detect_px: float) -> dict:
@@ -265,6 +279,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _print(summary: dict) -> None:
     for name, m in summary.items():
+        if name == "randomised":
+            q = m["pooled"]
+            print(
+                f"tracking gmm on {len(m['sessions'])} randomised realistic cameras: recall "
+                f"{q['recall']:.2%}, precision {q['precision']:.2%}, median error "
+                f"{q['median_error_px']:.2f} px"
+            )
+            continue
         if "detection_rate" not in m:  # the sequence, the rim bias
             continue
         print(

@@ -36,6 +36,7 @@ PARAMS = {
         "seed": 4,
         "duration_s": 1.0,
         "mog2": {"every": 2, "prime_frames": 10, "threads": 1},
+        "randomised": {"sessions": 2, "seconds": 1.0, "empty": 12, "empty_span_s": 6.0},
         "progress": False,
     },
 }
@@ -117,3 +118,16 @@ def test_report_section_shows_every_method_beside_the_goals(workdir):
     for text in ("gmm", "averaging", "mog2", "&gt;= 99.5%", "<img"):
         assert text in page
     assert "<th>sequence</th>" not in section.items[1]  # the table has methods only
+
+
+def test_tracking_stage_scores_randomised_realistic_cameras(workdir):
+    r = json.loads((workdir / tracking_stage.DETAILS_PATH).read_text())["randomised"]
+    assert [s["session"] for s in r["sessions"]] == [0, 1]
+    a, b = (s["camera"] for s in r["sessions"])
+    assert a != b and a["exposure_s"] > 0 and a["jpeg_quality"] > 0  # drawn, realistic
+    for s in r["sessions"]:
+        assert s["visible_frames"] > 0 and 0 < s["recall"] <= 1 and 0 < s["precision"] <= 1
+    pooled = r["pooled"]
+    assert pooled["visible_frames"] == sum(s["visible_frames"] for s in r["sessions"])
+    metrics = json.loads((workdir / tracking_stage.METRICS_PATH).read_text())
+    assert metrics["gmm_randomised"]["recall"] == pooled["recall"]

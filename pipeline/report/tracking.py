@@ -101,7 +101,62 @@ def tracking_section(summary: dict, frames: pd.DataFrame) -> Section:
             f"at {bins[-1]:g} px: errors of {bins[-1]:g} px or more are counted in its last "
             f"bin, so a bar there is the tail, not a peak ({', '.join(clipped)})."
         ))  # fmt: skip
+    if "randomised" in summary:
+        _randomised(sec, summary["randomised"])
     return sec
+
+
+def _randomised(sec: Section, r: dict) -> None:
+    """The tracker on randomised realistic cameras (pipeline/vision/randomised_eval.py),
+    per session, and crops of what such cameras film."""
+    from pipeline.camera.realism_samples import training_clips
+
+    q = r["pooled"]
+    sec.text(
+        f"The same tracker on {len(r['sessions'])} sessions of {r['settings']['seconds']:g} s "
+        "of play, each through a camera drawn from the realistic preset's ranges "
+        "(pipeline/camera/realism.py: the chrome ball as a mirror, exposure blur, shot and "
+        "read noise, a rolling shutter with mains flicker, JPEG, white balance, inserts and "
+        "flashers, hands, a busier print), each with its own background fitted on "
+        f"{r['settings']['empty']} empty frames: pooled recall {q['recall']:.2%}, precision "
+        f"{q['precision']:.2%}, median centre error {q['median_error_px']:.2f} px (goals: "
+        ">= 99%, >= 99%, <= 1 px). These are frames of our own renderer made to look like a "
+        "phone's: a check that the tracker copes with those effects, not a figure on real "
+        "footage (score that with `rig track-eval`)."
+    )
+    rows = [
+        [s["session"], f"{s['recall']:.2%}", f"{s['precision']:.2%}",
+         f"{s['median_error_px']:.2f}", f"1/{1 / s['camera']['exposure_s']:.0f}",
+         s["camera"]["jpeg_quality"], f"{s['camera']['flicker_depth']:.2f}",
+         f"{s['camera']['row_time_s'] * 1e6:.1f}"]
+        for s in r["sessions"]
+    ]  # fmt: skip
+    sec.table(
+        ["session", "recall", "precision", "median error (px)", "exposure (s)", "JPEG q",
+         "flicker depth", "row time (us)"],
+        rows,
+        caption="The tracker per randomised realistic camera",
+    )  # fmt: skip
+    tiles = []
+    for frames, centres in training_clips(0, (854, 480), clips=8, length=1):
+        u, v = centres[-1]
+        if not np.isfinite(u):
+            continue
+        padded = np.pad(frames[-1], ((40, 40), (40, 40), (0, 0)))
+        tiles.append(padded[int(v) : int(v) + 80, int(u) : int(u) + 80, ::-1])
+    if tiles:
+        fig, axes = plt.subplots(2, 4, figsize=(7, 3.6))
+        for ax, tile in zip(axes.flat, tiles + [None] * 8, strict=False):
+            ax.axis("off")
+            if tile is not None:
+                ax.imshow(tile, interpolation="nearest")
+        sec.figure(
+            fig,
+            "Crops (80 px) around the ball in frames of randomised realistic cameras at "
+            "854 x 480 (pipeline/camera/realism_samples.py): what the tracker above and the "
+            "learned detector's training see.",
+            photo=True,
+        )
 
 
 def _radial_figure(frames: pd.DataFrame, methods: list[str], nadir_uv) -> plt.Figure:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import tempfile
@@ -10,21 +11,70 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
+class WriteError(OSError):
+    """An output that cannot be written: its folder is read-only or not a folder, the disk is
+    full, the file in the way cannot be replaced. The message names the output (not the
+    temporary file beside it), why, and what to do; an ``except OSError`` still catches it."""
+
+    def __init__(self, path: Path, cause: OSError):
+        super().__init__(cause.errno, cause.strerror or str(cause), str(path))
+        self.path = Path(path)
+        why = cause.strerror or type(cause).__name__
+        self.message = f"cannot write {path}: {why} ({remedy(cause.errno)})"
+
+    def __str__(self) -> str:
+        return self.message
+
+    def __reduce__(self):
+        # OSError pickles its args; a worker process hands this one back whole.
+        return (_rebuild_write_error, (self.path, self.errno, self.strerror))
+
+
+def _rebuild_write_error(path, errno_, strerror) -> WriteError:
+    return WriteError(path, OSError(errno_, strerror))
+
+
+def remedy(code: int | None) -> str:
+    """What to do about a write refused with errno ``code``."""
+    if code in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return "the folder or the file there is read-only: write elsewhere or make it writable"
+    if code in (errno.ENOSPC, errno.EDQUOT):
+        return "the disk is full: free some space or write elsewhere"
+    if code in (errno.ENOTDIR, errno.EEXIST):  # EEXIST: mkdir of a folder met a file
+        return "a part of the path is a file, not a folder: write elsewhere"
+    if code == errno.EISDIR:
+        return "a folder is in the way: name a file"
+    if code == errno.ENAMETOOLONG:
+        return "the name is too long: choose a shorter one"
+    return "write elsewhere"
+
+
 def atomic_write(path: Path, write: Callable[[str], None]) -> None:
-    """Call ``write(tmp_path)`` and move the result over ``path`` in one step."""
+    """Call ``write(tmp_path)`` and move the result over ``path`` in one step. A write the
+    file system refuses is a :class:`WriteError` naming ``path``; nothing is left behind."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    tmp = None
+    writing = False
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.close(fd)
+        writing = True
         write(tmp)
+        writing = False
         # mkstemp makes the file private (0600); the result is an ordinary output file.
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as e:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        # The file system's refusals to write here; an OSError that ``write`` raises about
+        # another file (an input it reads) keeps its own message.
+        ours = not writing or getattr(e, "filename", None) in (None, tmp)
+        if isinstance(e, OSError) and not isinstance(e, WriteError) and ours:
+            raise WriteError(path, e) from e
         raise
 
 

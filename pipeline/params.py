@@ -34,6 +34,7 @@ SECTIONS: dict[str, str] = {
     "evaluate": "stage evaluate",
     "background": "stages background, tracking; rig background",
     "tracking": "stage tracking",
+    "learned_tracker": "stage learned_tracker",
 }
 
 
@@ -63,18 +64,72 @@ def check_sections(raw: dict, path: str | Path) -> None:
             )
 
 
+class DuplicateKeyError(yaml.YAMLError):
+    """A mapping of a YAML file that names one key twice (YAML's own loaders keep the later
+    value without a word); the message names the key and both lines."""
+
+
+class UniqueKeyLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a key given twice in one mapping (``camera_hz: 50`` and,
+    further down, ``camera_hz: 100``): which one was meant is the writer's to say."""
+
+    def construct_mapping(self, node, deep=False):
+        seen: dict = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue  # `<<: *anchor` merges keys that the mapping's own may override
+            key = self.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            try:
+                first = seen.get(key)
+            except TypeError:  # an unhashable key: SafeLoader's own error says so
+                break
+            if first is not None:
+                where = f"line {line}" if first == line else f"lines {first} and {line}"
+                raise DuplicateKeyError(
+                    f"key '{key}' is given twice, at {where} (the later would silently win): "
+                    "keep one"
+                )
+            seen[key] = line
+        return super().construct_mapping(node, deep=deep)
+
+
+def load_yaml(data: bytes | str):
+    """``data`` parsed as YAML safely (yaml.safe_load), a key given twice in one mapping
+    refused (:class:`DuplicateKeyError`)."""
+    return yaml.load(data, Loader=UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+
+
+def check_regular_file(path: Path, what: str) -> None:
+    """Refuse a ``path`` that exists but is no regular file (a FIFO, a device, a socket): a
+    read of it would block forever or never end."""
+    import stat
+
+    try:
+        mode = path.stat().st_mode
+    except OSError:
+        return  # missing or unreadable: the read says which
+    if not stat.S_ISREG(mode) and not stat.S_ISDIR(mode):
+        kind = "a FIFO" if stat.S_ISFIFO(mode) else "a device or socket"
+        raise ValueError(f"{path}: is {kind}, not a {what}: name the YAML file itself")
+
+
 def read_params(path: str | Path) -> dict:
     """The top-level mapping of the YAML file ``path``; a ValueError names a file that is
-    missing, not YAML, not a mapping of sections, or has a section nothing reads."""
+    missing, not YAML, names a key twice, is not a mapping of sections, or has a section
+    nothing reads."""
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{path}: is a folder, not a params file")
+    check_regular_file(path, "params file")
     try:
-        raw = yaml.safe_load(path.read_bytes())
+        raw = load_yaml(path.read_bytes())
     except FileNotFoundError:
         raise FileNotFoundError(f"{path}: no such params file") from None
     except OSError as e:
         raise ValueError(f"{path}: cannot read the params file: {e.strerror}") from None
+    except DuplicateKeyError as e:
+        raise ValueError(f"{path}: {e}") from None
     except yaml.YAMLError as e:
         raise ValueError(f"{path}: not valid YAML: {str(e).splitlines()[0]}") from None
     if raw is None:
@@ -86,16 +141,22 @@ def read_params(path: str | Path) -> dict:
 
 
 def validate(raw, key: str, model: type[M], source: str | Path) -> M:
-    """``raw`` validated as ``model``; errors say ``source: ... key 'key.sub': problem``,
-    an unknown key with the keys allowed there."""
+    """``raw`` validated as ``model``; errors say ``source: key 'key.sub': problem`` in one
+    line (:func:`problems_line`), an unknown key with the keys allowed there."""
     try:
         return model.model_validate(raw)
     except ValidationError as e:
-        found = problems(model, e)
-        lines = [f"{source}: {len(found)} problem(s) in section '{key}'"]
-        for loc, what in found:
-            lines.append(f"  key '{'.'.join([key, *loc])}': {what}")
-        raise ValueError("\n".join(lines)) from None
+        found = [([key, *loc], what) for loc, what in problems(model, e)]
+        raise ValueError(problems_line(source, found)) from None
+
+
+def problems_line(source, found) -> str:
+    """``found`` (location parts, explanation) as one line: ``source: key 'a.b': what`` or,
+    for several, ``source: 2 problems: key 'a': what; key 'b': what``."""
+    parts = [f"key '{'.'.join(loc)}': {what}" if loc else what for loc, what in found]
+    if len(parts) == 1:
+        return f"{source}: {parts[0]}"
+    return f"{source}: {len(parts)} problems: " + "; ".join(parts)
 
 
 def problems(model: type[BaseModel], error: ValidationError, hidden=()) -> list:

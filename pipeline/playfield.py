@@ -24,6 +24,7 @@ Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 # Walls thinner than this let a 15 m/s ball cross a wall's centre line within one 1 ms step.
 MIN_WALL_THICKNESS = 0.008
+MAX_TABLE_M = 5.0
 
 
 class PlayfieldError(ValueError):
@@ -31,15 +32,17 @@ class PlayfieldError(ValueError):
 
 
 class _Strict(BaseModel):
-    # Unknown keys are typos more often than not: refuse them instead of ignoring them.
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # Unknown keys are typos more often than not: refuse them instead of ignoring them. NaN
+    # and infinity are no place, size or mass: every number of a playfield is finite.
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class Table(_Strict):
-    width: Positive
-    length: Positive
+    # A real cabinet's playfield is about 0.5 m x 1.1 m; 5 m bounds any table there is.
+    width: Annotated[float, Field(gt=0, le=MAX_TABLE_M)]
+    length: Annotated[float, Field(gt=0, le=MAX_TABLE_M)]
     incline_deg: Annotated[float, Field(gt=0, lt=30)]
-    gravity: Positive = 9.8
+    gravity: Annotated[float, Field(gt=0, le=100)] = 9.8  # m/s^2; 9.8 on Earth
     # Inner edges of the cabinet in the playfield frame.
     x_min: float
     x_max: float
@@ -80,8 +83,10 @@ class Physics(_Strict):
 
 
 class Ball(_Strict):
-    radius: Positive = 0.0135
-    mass: Positive = 0.08
+    # The standard steel ball: 27 mm (1 1/16 in) across, 80 g. The ranges hold every ball a
+    # machine takes (a ceramic "powerball" is lighter, a magnum 1 3/16 in ball heavier).
+    radius: Annotated[float, Field(ge=0.005, le=0.05)] = 0.0135
+    mass: Annotated[float, Field(ge=0.005, le=1.0)] = 0.08
 
 
 class Material(_Strict):
@@ -279,6 +284,59 @@ class Playfield(_Strict):
             )
         return self
 
+    @model_validator(mode="after")
+    def _inside_cabinet(self) -> Playfield:
+        # Everything the ball meets, starts from or is judged by lies on the playfield: a
+        # target at (5, 5) m is accepted by the simulator and never hit; a drop point
+        # outside fails only once a shot starts there.
+        t, r = self.table, self.ball.radius
+        for name, target in self.targets.items():
+            _check_inside(f"targets.{name}.center", target.center, t)
+            a = math.radians(target.facing_deg + 90)  # along the face
+            half = target.width / 2
+            for end in (-half, half):
+                x, y = target.center[0] + end * math.cos(a), target.center[1] + end * math.sin(a)
+                _check_inside(
+                    f"an end of targets.{name}'s face (width {target.width:g} m)", (x, y), t
+                )
+        for i, b in enumerate(self.bumpers):
+            _check_inside(f"bumpers[{i}] '{b.name}' (radius {b.radius:g} m)", b.center, t, b.radius)
+        for ramp_name, ramp in self.ramps.items():
+            for which, point in ramp.drop_points.items():
+                _check_inside(f"ramps.{ramp_name}.drop_points.{which} (a ball)", point, t, r)
+            for point in ramp.exit:
+                _check_inside(f"ramps.{ramp_name}.exit", point, t)
+            for i, w in enumerate(ramp.walls):
+                for point in w.points:
+                    _check_inside(f"ramps.{ramp_name}.walls[{i}] '{w.name}'", point, t)
+        _check_inside("plunger.ball_rest (a ball)", self.plunger.ball_rest, t, r)
+        for name, point in self.starts.items():
+            _check_inside(f"starts.{name} (a ball)", point, t, r)
+        for i, w in enumerate(self.walls):
+            for point in w.points:
+                # The cabinet's own walls lie on its edges, their centre lines half their
+                # thickness outside.
+                _check_inside(f"walls[{i}] '{w.name}'", point, t, -w.thickness / 2)
+        for i, g in enumerate(self.gates):
+            for point in g.points:
+                _check_inside(f"gates[{i}] '{g.name}'", point, t)
+        for i, sl in enumerate(self.slingshots):
+            for point in sl.points:
+                _check_inside(f"slingshots[{i}] '{sl.name}'", point, t)
+        for side, polygon in self.control_region.items():
+            for point in polygon:
+                _check_inside(f"control_region.{side}", point, t)
+        for i, f in enumerate(self.fiducials):
+            _check_inside(f"fiducials[{i}] (id {f.id})", f.center, t, f.size / 2)
+        lowest = min(f.pivot[1] for f in self.flippers.values())
+        if not t.y_min <= self.drain.y < lowest:
+            raise ValueError(
+                f"drain.y {self.drain.y:g} m: the drain line lies in the cabinet (y from "
+                f"{t.y_min:g} m) below the flipper pivots (y {lowest:g} m); elsewhere a ball "
+                "is lost at once or never"
+            )
+        return self
+
     def _material_uses(self):
         for side, f in self.flippers.items():
             yield f"flippers.{side}", f.material
@@ -332,6 +390,22 @@ def _check_bat(key: str, f: Flipper, table: Table) -> None:
                 )
 
 
+def _check_inside(what: str, point, table: Table, margin: float = 0.0) -> None:
+    """Refuse a ``point`` (of an element ``margin`` m in radius) outside the cabinet."""
+    x, y = point
+    slack = 1e-9  # a point on the edge, written in rounded decimals, is on it
+    inside = (table.x_min + margin - slack <= x <= table.x_max - margin + slack) and (
+        table.y_min + margin - slack <= y <= table.y_max - margin + slack
+    )
+    if not inside:
+        whole = " with all of it" if margin > 0 else ""
+        raise ValueError(
+            f"{what} at ({x:.4g}, {y:.4g}) m is not inside the cabinet{whole} (x "
+            f"{table.x_min:g}..{table.x_max:g}, y {table.y_min:g}..{table.y_max:g} m): move it "
+            "onto the playfield"
+        )
+
+
 def available_playfields() -> list[str]:
     """Names of the playfields shipped under ``playfields/``."""
     return sorted(p.stem for p in PLAYFIELD_DIR.glob("*.yaml"))
@@ -342,16 +416,24 @@ def load_playfield(name_or_path: str | Path) -> Playfield:
     path = Path(name_or_path)
     if path.suffix not in (".yaml", ".yml"):
         path = PLAYFIELD_DIR / f"{name_or_path}.yaml"
+    from pipeline.params import DuplicateKeyError, check_regular_file, load_yaml
+
     if path.is_dir():
         raise PlayfieldError(f"{path}: is a folder, not a playfield file")
+    try:
+        check_regular_file(path, "playfield file")
+    except ValueError as e:
+        raise PlayfieldError(str(e)) from None
     if not path.is_file():
         raise PlayfieldError(
             f"{path}: no such playfield file; shipped playfields: {available_playfields()}"
         )
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = load_yaml(path.read_text())
     except UnicodeDecodeError:
         raise PlayfieldError(f"{path}: not a text file (a playfield is YAML)") from None
+    except DuplicateKeyError as e:
+        raise PlayfieldError(f"{path}: {e}") from None
     except yaml.YAMLError as e:
         raise PlayfieldError(f"{path}: not valid YAML: {str(e).splitlines()[0]}") from None
     if not isinstance(raw, dict):
@@ -366,10 +448,6 @@ def load_playfield(name_or_path: str | Path) -> Playfield:
 
 
 def _describe(path: Path, err: ValidationError) -> str:
-    from pipeline.params import problems
+    from pipeline.params import problems, problems_line
 
-    found = problems(Playfield, err, hidden=("source",))
-    lines = [f"{path}: {len(found)} problem(s)"]
-    for loc, what in found:
-        lines.append(f"  key '{'.'.join(loc)}': {what}" if loc else f"  {what}")
-    return "\n".join(lines)
+    return problems_line(path, problems(Playfield, err, hidden=("source",)))

@@ -102,7 +102,9 @@ class MPCSettings(_Frozen):
     """The shot-aiming controller's solver (eqs 5.9-5.13)."""
 
     solver: Literal["sampling", "secant"]
-    samples: Annotated[int, Field(ge=2)]  # N of the sampling solver
+    # N of the sampling solver; at most 10000 (the default 20 x 500): one decision predicts
+    # every sample in one batch within a frame period, and 1e8 would ask for ~48 GiB.
+    samples: Annotated[int, Field(ge=2, le=10_000)]
 
 
 class LoopProfile(_Frozen):
@@ -110,7 +112,9 @@ class LoopProfile(_Frozen):
 
     playfield: str
     camera_hz: Annotated[float, Field(gt=0, le=1000)]
-    lead_frames: Annotated[int, Field(ge=1)]
+    # At most 255: the firmware's MAX_FRAMES_AHEAD (firmware/src/config.h), the farthest
+    # frame a FIRE may name (5 s at 50 Hz, beyond any shot's decision).
+    lead_frames: Annotated[int, Field(ge=1, le=255)]
     hold_s: Annotated[float, Field(gt=0, le=2)]
     actuator_jitter_s: Annotated[float, Field(ge=0, lt=1e-3)]
     after_flip_s: Annotated[float, Field(gt=0)]

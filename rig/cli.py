@@ -58,7 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     play.add_argument(
         "--seed",
-        type=int,
+        type=common.seed,
         default=None,
         help="seed of the simulator's and the scripted player's randomness: same seed, same "
         "game (default: a fresh one each run)",
@@ -135,11 +135,14 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_render(background)
     common.add_world(background)
     background.add_argument(
-        "--frames", type=common.positive_int, default=100, help="frames to fit (default: 100)"
+        "--frames",
+        type=common.bounded_int(1, common.MAX_BACKGROUND_FRAMES, "the thesis fits on 100"),
+        default=100,
+        help="frames to fit (default: 100)",
     )
     background.add_argument(
         "--skip",
-        type=common.non_negative_int,
+        type=common.bounded_int(0, common.MAX_SKIP, "20 s at 50 Hz between frames"),
         default=0,
         help="frames skipped between captured ones (default: 0)",
     )
@@ -203,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     mapping.add_argument(
         "--image-size",
-        type=common.render_size,
+        type=common.image_size,
         default=None,
         metavar="WxH",
         help="with --points/--corners and no --camera-model: the size of the frames the "
@@ -235,13 +238,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     collect.add_argument(
         "--train-shots",
-        type=common.non_negative_int,
+        type=common.split_count,
         default=None,
         help="training shots per start (default: collect.train_shots of --params)",
     )
     collect.add_argument(
         "--validation-shots",
-        type=common.non_negative_int,
+        type=common.split_count,
         default=None,
         help="validation shots per start (default: collect.validation_shots of --params)",
     )
@@ -254,7 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
     control = commands.add_parser("control", help="real-time control mode: aim shots at a target")
     _session_options(control, controller="mpc")
     control.add_argument(
-        "--shots", type=common.positive_int, default=10, help="shots to make (default: 10)"
+        "--shots", type=common.shot_count, default=10, help="shots to make (default: 10)"
     )
     control.add_argument(
         "--trial",
@@ -275,7 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_record(infer)
     infer.add_argument("--frames", type=common.positive_int, default=None, help="stop after N")
     infer.add_argument(
-        "--shots", type=common.positive_int, default=4, help="--camera sim: shots (default: 4)"
+        "--shots", type=common.shot_count, default=4, help="--camera sim: shots (default: 4)"
     )
     infer.add_argument("--starts", default=None, help="--camera sim: comma-separated starts")
     infer.add_argument(
@@ -390,10 +393,7 @@ def _command(name: str):
         user_errors = (common.CommandError, CameraError, ActuatorError, RecorderError,
                        PlayfieldError)  # fmt: skip
         try:
-            return module.run(args)
-        except user_errors as e:
-            print(f"rig {name}: {e}", file=sys.stderr)
-            return 1
+            return _refusing(name, _checked(module.run), args, user_errors)
         except ProtocolError as e:
             print(
                 f"rig {name}: the firmware and this host disagree on the protocol: {e}",
@@ -404,15 +404,38 @@ def _command(name: str):
     return handler
 
 
+def _checked(run):
+    """``run``, after refusing the flags its command would ignore (common.refuse_unused_flags)."""
+
+    def checked(args: argparse.Namespace) -> int | None:
+        common.refuse_unused_flags(args)
+        return run(args)
+
+    return checked
+
+
+def _refusing(command: str, run, args, user_errors=(), prefix: str = "") -> int | None:
+    """``run(args)``, a user error (one of ``user_errors``) or a refusal of the file system
+    (an OSError: a read-only output folder, a file where a folder should be, a full disk)
+    printed as ``rig COMMAND: [prefix]message`` in one line, exit status 1. Outputs are
+    written atomically, so a refused write leaves nothing behind."""
+    from pipeline.cli import os_error_line
+
+    try:
+        return run(args)
+    except user_errors as e:
+        print(f"rig {command}: {prefix}{common.one_line(e)}", file=sys.stderr)
+        return 1
+    except OSError as e:
+        print(f"rig {command}: {os_error_line(e)}", file=sys.stderr)
+        return 1
+
+
 def _track_eval(args: argparse.Namespace) -> int | None:
     # Its own handler: the module is track_eval, the command (in its refusals) track-eval.
     import rig.commands.track_eval
 
-    try:
-        return rig.commands.track_eval.run(args)
-    except common.CommandError as e:
-        print(f"rig track-eval: {e}", file=sys.stderr)
-        return 1
+    return _refusing("track-eval", rig.commands.track_eval.run, args, (common.CommandError,))
 
 
 def _play(args: argparse.Namespace) -> int | None:
@@ -421,11 +444,8 @@ def _play(args: argparse.Namespace) -> int | None:
     import rig.play
     from pipeline.playfield import PlayfieldError
 
-    try:
-        return rig.play.run(args)
-    except PlayfieldError as e:
-        print(f"rig play: --playfield {args.playfield}: {e}", file=sys.stderr)
-        return 1
+    prefix = f"--playfield {args.playfield}: "
+    return _refusing("play", rig.play.run, args, (PlayfieldError,), prefix)
 
 
 def _calibrate(args: argparse.Namespace) -> int | None:
@@ -433,11 +453,15 @@ def _calibrate(args: argparse.Namespace) -> int | None:
     import rig.calibrate
     from pipeline.playfield import PlayfieldError
 
-    try:
+    def run(args: argparse.Namespace) -> int | None:
+        if args.render is not None and not args.capture:
+            raise common.CommandError(
+                "--render is the size of the simulated camera that --capture captures the "
+                "board from; without --capture the photos in --images are calibrated: drop it"
+            )
         return rig.calibrate.run(args)
-    except (common.CommandError, PlayfieldError) as e:
-        print(f"rig calibrate: {e}", file=sys.stderr)
-        return 1
+
+    return _refusing("calibrate", run, args, (common.CommandError, PlayfieldError))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -9,7 +9,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from rig.commands.common import CommandError, loop_profile, make_renderer, open_source
+from rig.commands.common import (
+    CommandError,
+    check_memory,
+    loop_profile,
+    make_renderer,
+    open_source,
+)
+
+# The fit's peak memory per byte of the frames it fits (measured: `/usr/bin/time -v rig
+# background --render 512x288 --frames 10` and `--frames 40`, 1.37 MB more per 0.44 MB
+# frame), rounded up.
+FIT_BYTES_PER_FRAME_BYTE = 4
 
 
 def capture(camera, count: int, skip: int = 0) -> np.ndarray:
@@ -26,6 +37,8 @@ def capture(camera, count: int, skip: int = 0) -> np.ndarray:
                     "this camera delivers no pixels (the simulator's truth-only camera): "
                     "render it (--render WxH) or capture from a real camera"
                 )
+            if not frames:  # the first frame gives the size: refuse before keeping more
+                check_fit_memory(count, frame.image.nbytes, 1)
             frames.append(frame.image)
         k += 1
     if len(frames) < count:
@@ -36,11 +49,37 @@ def capture(camera, count: int, skip: int = 0) -> np.ndarray:
     return np.stack(frames)
 
 
+def check_fit_memory(frames: int, frame_bytes: int, held: int) -> None:
+    """Refuse a fit of ``frames`` frames of ``frame_bytes`` each (``held`` frames kept per
+    fitted one: a render keeps the skipped ones too) that this machine cannot hold."""
+    need = frames * frame_bytes * (held + FIT_BYTES_PER_FRAME_BYTE)
+    check_memory(need, f"fitting {frames} frames", "fewer --frames, a smaller --render or --skip")
+
+
+def refuse_other_kinds_flag(args) -> None:
+    """--k-sigma is the GMM's threshold (eq 4.3), --threshold the averaging model's (eq
+    4.2): the flag of the other model would be ignored, so it is refused."""
+    if args.kind == "averaging" and args.k_sigma is not None:
+        raise CommandError(
+            "--k-sigma is the gmm model's (eq 4.3) and does nothing with --kind averaging: "
+            "its threshold is --threshold (grey levels)"
+        )
+    if args.kind == "gmm" and args.threshold is not None:
+        raise CommandError(
+            "--threshold is the averaging model's (eq 4.2) and does nothing with --kind gmm: "
+            "its threshold is --k-sigma (sigmas)"
+        )
+
+
 def run(args) -> int:
     """Capture, fit, save; prints what was fitted."""
     from pipeline.params import load_section
     from pipeline.vision.background import BackgroundParams, fit_backgrounds
 
+    refuse_other_kinds_flag(args)
+    if args.render is not None and args.camera == "sim":
+        w, h = args.render
+        check_fit_memory(args.frames, w * h * 3, args.skip + 1)
     profile = loop_profile(args)
     try:
         bp = load_section(args.params, "background", BackgroundParams)

@@ -19,6 +19,7 @@ import argparse
 import functools
 import importlib
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,6 +61,45 @@ def _int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
 
 
+def seed(text: str) -> int:
+    """An argparse type: a seed, an integer >= 0 of any size (numpy's SeedSequence takes no
+    negative one)."""
+    value = _int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (a seed), got {text!r}")
+    return value
+
+
+# Sizes are bounded before anything is allocated, at values no real use comes near.
+MAX_SHOTS = 10_000  # shots of one session: ~14 h of shots at ~5 s each on a machine
+MAX_BACKGROUND_FRAMES = 1_000  # the thesis fits its background on 100 frames
+MAX_SKIP = 1_000  # frames skipped between captured ones: 20 s at 50 Hz
+MAX_RENDER_SIDE = 4096  # the synthetic camera's frames: 4K, twice the thesis' 2048x1140
+MAX_IMAGE_SIDE = 32766  # a real camera's frames: OpenCV's remap takes no side of 32767 or more
+
+
+def bounded_int(lo: int, hi: int, why: str):
+    """An argparse type: an integer in ``lo..hi``; the refusal says why ``hi`` bounds it."""
+
+    def parse(text: str) -> int:
+        value = _int(text)
+        if value < lo:
+            least = "> 0" if lo == 1 else f">= {lo}"  # as positive_int and non_negative_int say
+            raise argparse.ArgumentTypeError(f"must be an integer {least}, got {text!r}")
+        if value > hi:
+            raise argparse.ArgumentTypeError(f"at most {hi} ({why}), got {text!r}")
+        return value
+
+    parse.__name__ = "bounded_int"  # argparse names the type in its own messages
+    return parse
+
+
+shot_count = bounded_int(1, MAX_SHOTS, "a session's shots: record a longer run as several")
+split_count = bounded_int(
+    0, MAX_SHOTS, "shots per start and split: record a longer run as several sessions"
+)
+
+
 def output_file(text: str) -> str:
     """An argparse type: a file to write, checked before any work is done (the folder it
     goes in may not exist yet; it is made)."""
@@ -72,8 +112,33 @@ def output_file(text: str) -> str:
                 raise argparse.ArgumentTypeError(
                     f"{text}: {parent} is a file, so no file can be written under it"
                 )
+            if not os.access(parent, os.W_OK | os.X_OK):
+                # Before the work, not after it (a calibration, a fit). A root user passes
+                # this test everywhere; the write itself then refuses (pipeline.io.WriteError).
+                raise argparse.ArgumentTypeError(
+                    f"{text}: the folder {parent} is read-only: write elsewhere or make it writable"
+                )
             break
     return text
+
+
+def physical_memory() -> int | None:
+    """This machine's memory in bytes (None where the system does not say)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_memory(nbytes: float, what: str, fix: str) -> None:
+    """Refuse work that needs ``nbytes`` of memory, more than this machine has, before it is
+    allocated (``what`` needs it; ``fix`` says how to need less)."""
+    have = physical_memory()
+    if have is not None and nbytes > have:
+        raise CommandError(
+            f"{what} needs ~{nbytes / 2**30:.1f} GiB of memory, this machine has "
+            f"{have / 2**30:.1f} GiB: {fix}"
+        )
 
 
 def add_camera(p: argparse.ArgumentParser, default: str = "sim") -> None:
@@ -159,15 +224,26 @@ def add_actuator(p: argparse.ArgumentParser, default: str = "sim") -> None:
     )
 
 
-def render_size(text: str) -> tuple[int, int]:
-    """'512x285' -> (512, 285)."""
+def _size(text: str, most: int, why: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"must look like 512x285, got {text!r}") from None
     if w < 64 or h < 64:
         raise argparse.ArgumentTypeError(f"at least 64x64 pixels, got {text!r}")
+    if w > most or h > most:
+        raise argparse.ArgumentTypeError(f"at most {most}x{most} pixels ({why}), got {text!r}")
     return w, h
+
+
+def render_size(text: str) -> tuple[int, int]:
+    """'512x285' -> (512, 285): the synthetic camera's frame size, 64..4096 a side."""
+    return _size(text, MAX_RENDER_SIDE, "4K: the synthetic camera needs no more")
+
+
+def image_size(text: str) -> tuple[int, int]:
+    """'5472x3648' -> (5472, 3648): a real camera's frame size, 64..32766 a side."""
+    return _size(text, MAX_IMAGE_SIDE, "OpenCV maps no larger frame")
 
 
 def add_render(p: argparse.ArgumentParser) -> None:
@@ -207,7 +283,7 @@ def add_world(p: argparse.ArgumentParser) -> None:
         default=None,
         help="table in playfields/ (default: the loop profile's, or the bundle's)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of every random thing (default: 0)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of every random thing (default: 0)")
 
 
 def add_record(p: argparse.ArgumentParser, required: bool = False) -> None:
@@ -269,6 +345,53 @@ def add_controller(p: argparse.ArgumentParser, default: str) -> None:
         default=None,
         help="sweep: distance along the bat to flip at, m (default: mid-bat)",
     )
+
+
+def refuse_unused_flags(args) -> None:
+    """Refuse a flag that the path ``args`` choose would ignore: a run that looks as asked
+    but is not. One line says which flag does nothing here, why, and what it goes with."""
+    camera = getattr(args, "camera", None)
+    command = getattr(args, "command", "")
+    if getattr(args, "render", None) is not None and camera not in (None, "sim"):
+        raise CommandError(
+            f"--render renders the simulator's frames (--camera sim); --camera {camera} "
+            "delivers frames of its own size: drop --render"
+        )
+    if getattr(args, "record", None) is None:
+        given = [f for f in ("image_every", "image_format") if getattr(args, f, None) is not None]
+        if given:
+            flags = " and ".join("--" + f.replace("_", "-") for f in given)
+            raise CommandError(
+                f"{flags} set how a recording stores images, and nothing is recorded: add "
+                "--record DIR or drop them"
+            )
+    if getattr(args, "seconds", None) is not None and camera == "sim" and command != "play":
+        raise CommandError(
+            "--seconds stops a session on a live camera after this long; on the simulator "
+            f"(--camera sim) a session ends with its shots{_shots_flag(command)}: drop --seconds"
+        )
+    controller = getattr(args, "controller", None)
+    if controller == "mpc" and getattr(args, "position", None) is not None:
+        raise CommandError(
+            "--position is where the sweep controller flips (--controller sweep); the MPC "
+            "(--controller mpc) chooses its own flip time: drop --position"
+        )
+    if command == "infer":
+        if camera == "sim" and args.record is not None:
+            raise CommandError(
+                "--record: a dry run on the simulator (--camera sim) records nothing; record "
+                "a dry run of a recording or live camera, or a simulated session with `rig "
+                "control --record`"
+            )
+        if camera != "sim" and args.starts is not None:
+            raise CommandError(
+                f"--starts picks the simulated shots (--camera sim); --camera {camera} shows "
+                "whatever the table does: drop --starts"
+            )
+
+
+def _shots_flag(command: str) -> str:
+    return {"control": " (--shots)", "collect": " (the plan: --train-shots, ...)"}.get(command, "")
 
 
 def need(module: str, what: str):
@@ -478,6 +601,7 @@ def sim_rig(args, profile, playfield, actuator: str):
     noted = functools.partial(perception_kind, args, profile)  # the note, once it stands
     profile = with_perception(profile, kind)
     if kind != "tracker":
+        refuse_pixel_flags(args, kind)
         return _sim_rig(noted, profile, playfield, actuator)
     if getattr(args, "render", None) is None:
         raise CommandError(
@@ -501,6 +625,19 @@ def sim_rig(args, profile, playfield, actuator: str):
     except (ValueError, FileNotFoundError, MappingError) as e:
         raise CommandError(f"tracker: {one_line(e)}") from None
     return _sim_rig(noted, profile, playfield, actuator, renderer, tracker)
+
+
+def refuse_pixel_flags(args, kind: str) -> None:
+    """Perception ``kind`` (truth_noise) reads no pixels: --render, --background and
+    --mapping, which only the tracker uses, would be ignored, so they are refused."""
+    given = [f"--{f}" for f in ("render", "background", "mapping") if getattr(args, f, None)]
+    if given:
+        source = "--perception" if getattr(args, "perception", None) else "the loop profile's"
+        raise CommandError(
+            f"{' '.join(given)}: perception {kind} ({source}) measures the simulator's truth "
+            "and reads no pixels, so nothing would be rendered or tracked: add --perception "
+            "tracker to track rendered frames, or drop them"
+        )
 
 
 def _sim_rig(noted, profile, playfield, actuator, *camera):

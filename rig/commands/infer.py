@@ -37,6 +37,13 @@ def run(args) -> int:
         bundle, playfield = load_controller(args)
         target_of(args, playfield)
         profile = bundle.profile
+        if args.controller == "sweep":
+            # Not ignored, but only half used: say which half.
+            print(
+                f"note: --controller sweep predicts nothing: --predictor {args.predictor} "
+                "gives only the loop profile it was trained under (instead of --params')",
+                file=sys.stderr,
+            )
     controller = make_controller(args, playfield, profile, bundle)
     if args.camera == "sim":
         return _live_sim(args, playfield, profile, controller)

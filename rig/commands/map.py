@@ -36,6 +36,12 @@ def _from_fiducials(args) -> int:
     from pipeline.camera.mapping import PlayfieldMapping
     from pipeline.camera.model import CameraModel, CameraModelError
 
+    if args.camera == "sim" and args.render is not None and args.camera_model is not None:
+        raise CommandError(
+            "--camera-model: the synthetic camera (--camera sim --render) finds the markers "
+            "through its own lens, so a calibrated model would be ignored: drop it (or give "
+            "--points/--corners, which it undistorts)"
+        )
     profile = loop_profile(args)
     source, _ = open_source(args, None, profile, renderer=make_renderer(args, profile))
     try:

@@ -19,12 +19,13 @@ import math
 import sys
 from collections.abc import Callable
 from contextlib import contextmanager
+from pathlib import Path
 
 from pipeline.shots.sessions import CONTROL_SHOTS, CONTROL_TRACKS, session_info
 from rig.commands.common import CommandError, make_recorder
 from rig.commands.stream import Prepended
 from rig.recorder import RecordingTap, shutdown_guard, size_text
-from rig.session import MAPPING_NAME, DetectionWatch, SessionTables
+from rig.session import MAPPING_NAME, DetectionWatch, SessionTables, check_session_folder
 from rig.stop import note_saved
 
 INCH = 0.0254
@@ -47,6 +48,11 @@ def _say(tap: RecordingTap | None, text: str, level: str = "INFO") -> None:
 def open_session(args, mode: str, profile, pf, camera: dict, lockstep: bool, **extra):
     """(recorder, tap, tables) of ``--record`` (all None without it)."""
     info = session_info(mode, profile, pf, camera, command=args.command, **extra)
+    record = getattr(args, "record", None)
+    if record is not None and not (Path(record) / "recording.mcap").exists():
+        # An earlier session's tables without its MCAP: refused before the recorder makes
+        # one there (a folder with a recording the recorder itself refuses, saying so).
+        check_session_folder(record)
     recorder = make_recorder(
         args,
         {"command": args.command, "mode": mode, "camera": camera.get("kind", ""),

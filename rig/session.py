@@ -467,12 +467,32 @@ class DetectionWatch:
 
 
 # --- a recorded session's own tables ----------------------------------------------------------
+SESSION_FILES = (SESSION_NAME, SHOTS_NAME, TRACKS_NAME)  # what a session adds to a recording
+
+
+def check_session_folder(folder: str | Path) -> None:
+    """Refuse a ``--record`` folder that already holds a session's description or tables
+    (an earlier session, its MCAP deleted or never written): a new session would overwrite
+    them. Call it before the recorder creates anything there."""
+    from rig.recorder import RecorderError
+
+    folder = Path(folder)
+    held = [n for n in SESSION_FILES if (folder / n).exists()]
+    if held:
+        raise RecorderError(
+            f"{folder} already holds a recorded session ({', '.join(held)}): choose a new "
+            "folder or delete it"
+        )
+
+
 class SessionTables:
     """The tables a recorded session keeps beside its MCAP (``shots.parquet`` and
     ``tracks.parquet``), rewritten atomically after every shot so that a session stopped at
-    any point keeps every finished shot, and ``session.json`` (written first)."""
+    any point keeps every finished shot, and ``session.json`` (written first). A folder
+    that already holds a session's files is refused (:func:`check_session_folder`)."""
 
     def __init__(self, folder: str | Path, info: dict, shots_schema, tracks_schema):
+        check_session_folder(folder)
         self.folder = Path(folder)
         self.shots_schema, self.tracks_schema = shots_schema, tracks_schema
         self.rows: list[dict] = []

@@ -91,6 +91,12 @@ class CollectParams(BaseModel):
     def _sessions(self) -> CollectParams:
         if self.source == "sessions" and not self.sessions:
             raise ValueError("source 'sessions' needs the session folders in collect.sessions")
+        if self.source == "sim" and self.sessions:
+            # Listed sessions that the simulator run would silently leave unread.
+            raise ValueError(
+                f"collect.sessions lists {self.sessions} but collect.source is 'sim': set "
+                "collect.source: sessions to read them, or empty collect.sessions"
+            )
         check_session_paths(self.sessions, "collect.sessions")
         return self
 
@@ -196,10 +202,14 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
     if p.source == "sessions":
         from pipeline.shots.sessions import read_collect_sessions
 
+        # Every session is read and checked, and every table and figure made, before the
+        # stage touches its outputs: a refused session leaves them as they were.
         shots, tracks, results = read_collect_sessions(
             [root / s for s in p.sessions], profile, p.starts
         )
+        report = metrics(results, profile, p.starts, time.perf_counter() - t0)
         shutil.rmtree(final, ignore_errors=True)
+        shutil.rmtree(partial, ignore_errors=True)
         final.mkdir(parents=True)  # the recordings stay in their session folders
     else:
         check_sim_plan(p, profile)
@@ -219,9 +229,9 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
         shots = table([r["row"] for r in results], SHOTS)
         cols = {name: [v for r in results for v in r["tracks"][name]] for name in TRACKS.names}
         tracks = table(cols, TRACKS)
+        report = metrics(results, profile, p.starts, time.perf_counter() - t0)
     for path, tab in ((SHOTS_PATH, shots), (TRACKS_PATH, tracks)):
         atomic_write(root / path, lambda tmp, tab=tab: pq.write_table(tab, tmp, compression="zstd"))
-    report = metrics(results, profile, p.starts, time.perf_counter() - t0)
     report["source"] = p.source
     write_json(root / DETAILS_PATH, report)
     write_metrics(root / METRICS_PATH, headline(report))

@@ -14,13 +14,18 @@ Every shot runs through :func:`rig.session.control_shot` on the simulator, the c
 control --camera sim`` runs, with the loop profile the controller bundles
 (``datasets/models/*.npz``) were trained under, and is judged with that profile's judging.
 Recorded ``rig control`` sessions named in ``evaluate.sessions`` are judged alike (rows of
-trial ``session``). Every shot's seed derives from ``evaluate.seed``, its trial, target,
-start and index (:func:`rig.session.shot_seed`), so the results (all but the measured
-latencies) do not depend on the worker count. Writes ``datasets/evaluation/shots.parquet``
-(one row per shot, :data:`pipeline.control.evaluation.SHOTS_SCHEMA`),
+trial ``session``), under the bundles' loop profile. With every trial at 0 shots the stage
+only judges the sessions (a real machine's scores): under params.yaml's ``loop``, with no
+simulator, no background model and no controller bundle; their hit rates head
+``reports/metrics/evaluate.json`` (``sessions``) either way. Every shot's seed derives
+from ``evaluate.seed``, its trial, target, start and index (:func:`rig.session.shot_seed`),
+so the results (all but the measured latencies) do not depend on the worker count. Writes
+``datasets/evaluation/shots.parquet`` (one row per shot,
+:data:`pipeline.control.evaluation.SHOTS_SCHEMA`),
 ``reports/details/evaluate.json`` (hit rates per model, start and target, counts, latencies,
-the params), ``reports/metrics/evaluate.json`` (the lowest hit rate over the targets and the
-mean |error| per model and start, SAC vs A-SAC; git-tracked) and
+the params, the sessions' figures), ``reports/metrics/evaluate.json`` (the sessions' hit
+rates; the lowest hit rate over the targets and the mean |error| per model and start, SAC vs
+A-SAC; git-tracked) and
 ``reports/plots/evaluate/train_size.csv`` (hit rate and mean |error| versus training-set
 size, for ``dvc plots``).
 """
@@ -41,11 +46,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from pipeline.control.evaluation import SHOTS_SCHEMA, judge_shot, summarise
+from pipeline.control.evaluation import SHOTS_SCHEMA, hit_rates, judge_shot, summarise
 from pipeline.io import atomic_write, read_parquet, write_json
 from pipeline.models.bundle import BundleError, load_bundle
 from pipeline.params import load_section
-from pipeline.profile import LoopProfile
+from pipeline.profile import LoopProfile, load_profile
 from pipeline.shots.schema import STARTS
 from pipeline.sim.parallel import run_parallel
 from rig.session import ControlTask, control_worker, shot_seed
@@ -210,9 +215,11 @@ def bundles_profile(models: dict[str, Path], needed) -> LoopProfile:
     return profile
 
 
-def judge_sessions(folders, profile: LoopProfile) -> list[dict]:
+def judge_sessions(folders, profile: LoopProfile, against: str = "params.yaml's loop",
+                   sessions_of: list | None = None) -> list[dict]:  # fmt: skip
     """Rows of trial ``session``: every shot of the recorded control sessions, judged from
-    its recorded frames with ``profile``'s judging, as the trials' shots are."""
+    its recorded frames with ``profile``'s judging (``against`` names whose profile it is),
+    as the trials' shots are; ``sessions_of`` gets each row's session folder."""
     from types import SimpleNamespace
 
     from pipeline.playfield import load_playfield
@@ -220,14 +227,19 @@ def judge_sessions(folders, profile: LoopProfile) -> list[dict]:
 
     pf = load_playfield(profile.playfield)
     rows = []
-    for s in read_control_sessions(folders, profile):
+    for s in read_control_sessions(folders, profile, against=against):
         r = s["row"]
         frames = [
             SimpleNamespace(t=f["t"], found=f["found"], x=f["x"], y=f["y"]) for f in s["frames"]
         ]
         flip = r["flip_time"] if r["fired"] and r["flip_time"] is not None else math.nan
         judged = judge_shot(
-            frames, flip, r["delay_s"] or math.nan, pf, profile.judging, r["target"]
+            frames,
+            flip,
+            math.nan if r["delay_s"] is None else r["delay_s"],
+            pf,
+            profile.judging,
+            r["target"],
         )
         judged.update(
             trial="session", model=r["model"], controller=r["controller"], start=r["start"],
@@ -235,13 +247,61 @@ def judge_sessions(folders, profile: LoopProfile) -> list[dict]:
             decision_latency_us=r["decision_latency_us"] or math.nan,
         )  # fmt: skip
         rows.append(judged)
+        if sessions_of is not None:
+            sessions_of.append(s["session"])
     return rows
 
 
+def session_metrics(rows: list[dict], sessions_of: list[str]) -> dict:
+    """The recorded sessions' figures: shots, hits and hit rate over all of them, per
+    session, and per model, start and target; the mean |error| (in) of the judged shots."""
+    mine = [(r, s) for r, s in zip(rows, sessions_of, strict=True)]
+
+    def rate(group) -> dict:
+        hits = sum(bool(r["hit"]) for r, _ in group)
+        errors = [abs(r["error_in"]) for r, _ in group if math.isfinite(r["error_in"])]
+        return {
+            "shots": len(group),
+            "fired": sum(bool(r["fired"]) for r, _ in group),
+            "hits": hits,
+            "hit_rate": hits / len(group) if group else None,
+            "mean_abs_error_in": float(np.mean(errors)) if errors else None,
+        }
+
+    folders = list(dict.fromkeys(sessions_of))
+    return {
+        **rate(mine),
+        "by_session": {f: rate([(r, s) for r, s in mine if s == f]) for f in folders},
+        "hit_rate_by_cell": hit_rates(rows) if rows else {},
+    }
+
+
+def _session_folders(p: EvaluateParams, root: Path) -> list[Path]:
+    return [root / s for s in p.sessions]
+
+
+def run_sessions(p: EvaluateParams, params_path: Path, root: Path) -> dict:
+    """Only judge the recorded sessions (every trial at 0 shots): params.yaml's loop profile,
+    nothing simulated, no bundle or background model read. Every session is read and checked
+    before any output is written."""
+    t0 = time.perf_counter()
+    profile = load_profile(params_path)
+    sessions_of: list[str] = []
+    rows = judge_sessions(_session_folders(p, root), profile, sessions_of=sessions_of)
+    return _write(p, root, profile, rows, sessions_of, [], np.empty(0), t0)
+
+
 def run(params_path: Path, root: Path, processes: int | None = None, progress: bool = True) -> dict:
-    """Run every trial and write the stage's outputs under ``root``; returns the metrics."""
+    """Run every trial (and judge the sessions) and write the stage's outputs under ``root``;
+    returns the metrics. Every trial at 0 shots: only the sessions (:func:`run_sessions`)."""
     p = load_section(params_path, "evaluate", EvaluateParams)
     tp = load_section(params_path, "train", TrainParams)
+    if not any(p.shots.model_dump().values()):
+        if not p.sessions:
+            raise ValueError(
+                f"{params_path}: evaluate.shots are all 0 and no sessions: nothing to do"
+            )
+        return run_sessions(p, params_path, root)
     models = {name: bundle_path(root, name) for name in MODEL_NAMES}
     needed = set(p.models) if p.shots.models else set()
     needed |= {"mlp"} if p.shots.sac_vs_asac or p.shots.train_size else set()
@@ -249,6 +309,14 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
         needed = {"mlp"}  # the loop profile of the machine the oracle and sessions run on
     profile = bundles_profile(models, needed)
     sizes = size_inputs(p, tp, root)
+    sessions_of: list[str] = []
+    against = "the controller bundles' loop"
+    # The sessions are read and checked before the trials run (minutes) and anything is written.
+    session_rows = (
+        judge_sessions(_session_folders(p, root), profile, against, sessions_of)
+        if p.sessions
+        else []
+    )
     setup = sim_setup(params_path, root, profile)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="evaluate-") as tmp:
@@ -257,19 +325,26 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
         tasks = make_tasks(p, models, sized, n_full)
         if not tasks and not p.sessions:
             raise ValueError(
-                f"{params_path}: evaluate.shots are all 0 and no sessions: nothing to do"
+                f"{params_path}: evaluate.shots and train_sizes make no shot and there are no "
+                "sessions: nothing to do"
             )
         results = run_parallel(
             control_worker, tasks, processes=processes or p.processes, progress=progress,
             desc="evaluate", setup=setup,
         )  # fmt: skip
     rows = [r["row"] for r in results]
-    if p.sessions:
-        rows += judge_sessions([root / s for s in p.sessions], profile)
     lat = np.concatenate([r["latency_us"] for r in results] or [np.empty(0)]).astype(float)
+    return _write(p, root, profile, rows + session_rows, sessions_of, results, lat, t0)
+
+
+def _write(p: EvaluateParams, root: Path, profile: LoopProfile, rows: list[dict],
+           sessions_of: list[str], results: list[dict], lat, t0: float) -> dict:  # fmt: skip
+    """Write the stage's outputs of ``rows`` (trials' shots, then the sessions'); returns
+    the details."""
     table = pa.Table.from_pylist(rows, schema=SHOTS_SCHEMA)
-    atomic_write(root / SHOTS_OUT, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
     metrics = summarise(rows, lat)
+    session_rows = [r for r in rows if r["trial"] == "session"]
+    metrics["sessions"] = session_metrics(session_rows, sessions_of)
     metrics["params"] = {"evaluate": p.model_dump(), "perception": profile.perception.kind}
     metrics["profile_digest"] = profile.digest()
     metrics["tolerance_in"] = dict(profile.judging.tolerance_in)
@@ -277,6 +352,7 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
     found = sum(min(r["found"], r["visible"]) for r in results)
     metrics["detection"] = found / visible if visible else None
     metrics["wall_s"] = time.perf_counter() - t0
+    atomic_write(root / SHOTS_OUT, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
     write_json(root / DETAILS, metrics)
     write_metrics(root / METRICS, headline(metrics))
     write_csv(root / PLOTS / "train_size.csv", train_size_table(rows))
@@ -284,10 +360,25 @@ def run(params_path: Path, root: Path, processes: int | None = None, progress: b
 
 
 def headline(details: dict) -> dict:
-    """What ``dvc exp show`` compares: per model (the oracle too) and start the lowest hit
-    rate over the targets and the mean |error| (in); SAC and A-SAC alike over all cells."""
+    """What ``dvc exp show`` compares: the recorded sessions' shots, hit rate, lowest hit
+    rate over their cells and mean |error| (in); per model (the oracle too) and start the
+    lowest hit rate over the targets and the mean |error| (in); SAC and A-SAC alike over all
+    cells."""
     sac = details["sac_vs_asac"]
+    sessions = details.get("sessions") or {}
     return {
+        # A real machine's score: the recorded control sessions (evaluate.sessions).
+        "sessions": {
+            "shots": sessions.get("shots", 0),
+            "hit_rate": sessions.get("hit_rate"),
+            "lowest_hit_rate": lowest(
+                v
+                for starts in sessions.get("hit_rate_by_cell", {}).values()
+                for t in starts.values()
+                for v in t.values()
+            ),
+            "mean_abs_error_in": sessions.get("mean_abs_error_in"),
+        },
         "lowest_hit_rate": {
             m: {s: lowest(t.values()) for s, t in starts.items()}
             for m, starts in details["hit_rate"].items()

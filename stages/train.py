@@ -5,7 +5,10 @@ params from ``datasets/tune/best.json`` (the MLP for the tuned epochs unless
 ``train.mlp_epochs`` says otherwise), scores it on the validation split and writes one
 controller bundle per predictor, ``datasets/models/{polynomial,svr,mlp}.npz``
 (:mod:`pipeline.models.bundle`: the predictor, the loop profile the labels were made with,
-the playfield and provenance), the MLP's loss curves ``datasets/models/curves.json``
+the playfield, what it was trained on, and a content digest that loading checks; the git
+commit, the params file's digest and the dates are recorded beside them, in
+``datasets/provenance/train.json`` by :func:`pipeline.provenance.record_stage`, never inside
+the hashed bundles), the MLP's loss curves ``datasets/models/curves.json``
 (Figure 5.11; also ``reports/plots/train/mlp_curves.csv`` for ``dvc plots``),
 ``reports/details/train.json`` (params and scores of each predictor) and
 ``reports/metrics/train.json`` (training shots and each predictor's validation relative MSE,
@@ -28,12 +31,11 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.io import read_json, read_parquet, write_json
 from pipeline.models import PREDICTORS
-from pipeline.models.bundle import ControllerBundle, playfield_digest
+from pipeline.models.bundle import ControllerBundle, check_predictor, playfield_digest
 from pipeline.models.training import per_start, scores, subsample, train_all
 from pipeline.params import load_section
 from pipeline.playfield import load_playfield
 from pipeline.profile import LoopProfile
-from pipeline.provenance import file_digest, git_commit
 from pipeline.shots.labels import labelled
 from stages._cli import stage_main
 from stages._outputs import details_path, metrics_path, plots_dir, write_csv, write_metrics
@@ -103,18 +105,23 @@ def run(p: TrainParams, root: Path, params_path: Path = Path("params.yaml")) -> 
         "validation_shots": int(len(val)),
         "profile_digest": profile.digest(),
     }
-    provenance = {
-        "params_sha256": file_digest(params_path),
-        "git_commit": git_commit(root),
+    # What the bundle was made from, and nothing that changes with the commit or the day:
+    # the same labels and params give the same bundle bytes.
+    made_from = {
         "train_shots": int(len(train)),
         "train_shots_per_start": per_start(train),
         "train_params": p.model_dump(),
     }
+    bundles = {name: make_bundle(name, m, profile, made_from) for name, m in models.items()}
+    for name, b in bundles.items():  # a diverged fit is refused before any bundle is written
+        check_predictor(b.predictor, bundle_path(root, name))
+    digests = {}
     for name, model in models.items():
-        make_bundle(name, model, profile, provenance).save(bundle_path(root, name))
+        digests[name] = bundles[name].save(bundle_path(root, name))
         metrics[name] = {"params": model.get_params(), "train": scores(model, train)}
         if len(val):
             metrics[name]["validation"] = scores(model, val)
+    metrics["bundle_digests"] = digests  # content digests: the same labels, the same digests
     write_json(root / MODELS / "curves.json", models["mlp"].curves_)
     write_csv(root / PLOTS / "mlp_curves.csv", curves_table(models["mlp"].curves_))
     write_json(root / DETAILS, metrics)

@@ -1251,3 +1251,599 @@ def test_a_stop_signal_ends_rig_play_with_one_line(sig, tmp_path):
     assert "Traceback" not in err and len(lines) == 1, err
     assert lines[0].startswith("rig play: stopped by ") and "nothing was saved" in lines[0]
     assert "s simulated, score" in lines[0]
+
+
+# -- sessions and bundles checked, not trusted (issue 27, the review's S, R and K rows) --------
+# The S cases give the collect and evaluate stages an edited copy of a real recorded session
+# (``rig collect --record`` / ``rig control --record`` on the simulator); the K cases give
+# ``rig control --predictor`` an edited copy of a real controller bundle. Each is refused in
+# one line naming the file, and writes nothing: a stage's earlier outputs stay as they were.
+
+DAY1 = "sessions/day1"
+CTL = "sessions/ctl"
+ZERO_SHOTS = {"sac_vs_asac": 0, "models": 0, "oracle": 0, "train_size": 0}
+
+
+def _control_session(shared) -> Path:
+    """A 2-shot ``rig control --record`` session at target A with the shared bundle."""
+
+    def make(path: Path) -> None:
+        argv = [
+            "control",
+            "--params",
+            str(PARAMS),
+            "--shots",
+            "2",
+            "--starts",
+            "ramp_middle",
+            "--target",
+            "A",
+            "--predictor",
+            str(shared.bundle),
+            "--record",
+            str(path),
+        ]
+        rc, _, err = run_inprocess("rig", argv, path.parent)
+        assert rc == 0, err
+
+    return shared._get("ctl", make)
+
+
+def _session(edit=None, control: bool = False):
+    """A files entry: a copy of the shared collect (or control) session, then ``edit(folder)``."""
+
+    def write(path: Path, shared) -> None:
+        import shutil
+
+        shutil.copytree(_control_session(shared) if control else shared.recording, path)
+        if edit is not None:
+            edit(path)
+
+    return write
+
+
+def _info(**changes):
+    """An edit of session.json: keys set (a value None removes the key)."""
+
+    def edit(folder: Path) -> None:
+        import json
+
+        info = json.loads((folder / "session.json").read_text())
+        for k, v in changes.items():
+            if v is None:
+                info.pop(k, None)
+            else:
+                info[k] = v
+        (folder / "session.json").write_text(json.dumps(info))
+
+    return edit
+
+
+def _profile(dotted: str, value=None, rename: str | None = None):
+    def edit(folder: Path) -> None:
+        import json
+
+        info = json.loads((folder / "session.json").read_text())
+        if rename:
+            _rename(info["profile"], dotted, rename)
+        else:
+            _set(info["profile"], dotted, value)
+        (folder / "session.json").write_text(json.dumps(info))
+
+    return edit
+
+
+def _rows(name: str, change, nullable: bool = False):
+    """An edit of one of the session's tables: ``change(list of row dicts) -> rows``, written
+    with the file's own schema (``nullable``: every column may hold nulls)."""
+
+    def edit(folder: Path) -> None:
+        import pyarrow as pa
+
+        t = pq.read_table(folder / name)
+        schema = pa.schema([f.with_nullable(True) for f in t.schema]) if nullable else t.schema
+        pq.write_table(pa.Table.from_pylist(change(t.to_pylist()), schema=schema), folder / name)
+
+    return edit
+
+
+def _set_rows(name: str, nullable: bool = False, **values):
+    return _rows(name, lambda rows: [{**r, **values} for r in rows], nullable)
+
+
+def _tables_of(source: str):
+    """An edit: the session's tables replaced by those of the session folder ``source``
+    beside it (a control session's tables in a collect folder, or the other way)."""
+
+    def edit(folder: Path) -> None:
+        import shutil
+
+        for name in ("shots.parquet", "tracks.parquet"):
+            shutil.copy(folder.parent / source / name, folder / name)
+
+    return edit
+
+
+def _collect_params(sessions=(DAY1,), **sets) -> str:
+    return params({"collect.source": "sessions", "collect.sessions": list(sessions), **sets})
+
+
+def _evaluate_params(sessions=(CTL,), **sets) -> str:
+    return params({"evaluate.shots": ZERO_SHOTS, "evaluate.sessions": list(sessions), **sets})
+
+
+STAGE_ARGV = ("--params", "params.yaml", "--root", ".", "--no-progress")
+# An earlier run's outputs, which a refused run must leave alone (S31).
+EARLIER = {
+    "datasets/shots/recordings/0/recording.mcap": b"an earlier recording",
+    "datasets/shots/shots.parquet": b"an earlier table",
+}
+
+
+def session_cases() -> list[Case]:
+    """The review's S rows: session folders for the collect and evaluate stages."""
+    c: list[Case] = []
+
+    def collect(id, says, edit=None, sessions=(DAY1,), extra=None, **sets):
+        # ``extra`` first: an edit may copy from it
+        files = {
+            **(extra or {}),
+            "params.yaml": _collect_params(sessions, **sets),
+            DAY1: _session(edit),
+            **EARLIER,
+        }
+        c.append(Case(f"S.collect-{id}", "collect", STAGE_ARGV, tuple(says), files))
+
+    def evaluate(id, says, edit=None, control=True, sessions=(CTL,), extra=None, **sets):
+        files = {
+            **(extra or {}),
+            "params.yaml": _evaluate_params(sessions, **sets),
+            CTL: _session(edit, control),
+        }
+        c.append(Case(f"S.evaluate-{id}", "evaluate", STAGE_ARGV, tuple(says), files))
+
+    info = f"{DAY1}/session.json"
+    shots = f"{DAY1}/shots.parquet"
+    collect("S01-no-profile", [info, "'profile' is missing"], _info(profile=None))
+    collect(
+        "S02-profile-bad-value",
+        [info, "profile.kalman.sigma_a", "greater than 0"],
+        _profile("kalman.sigma_a", -1.0),
+    )
+    collect(
+        "S03-profile-unknown-key",
+        [info, "profile.kalman.sigma_aa", "unknown key"],
+        _profile("kalman.sigma_a", rename="sigma_aa"),
+    )
+    collect("S04-profile-camera-hz", [DAY1, "camera_hz"], _profile("camera_hz", 100.0))
+    collect(
+        "S05-complete-a-string", [info, "'complete'", "JSON boolean", "'no'"], _info(complete="no")
+    )
+    collect("S05b-complete-missing", [info, "'complete'", "None"], _info(complete=None))
+    collect("S06-mode-control", [DAY1, "a control session"], _info(mode="control"))
+    collect("S07-old-format", [info, "session/1"], _info(format="pinball-lab/session/0"))
+    collect("S08-a-list", [info, "session/1"], lambda f: (f / "session.json").write_text("[1]"))
+    collect(
+        "S09-truncated",
+        [info, "damaged"],
+        lambda f: (f / "session.json").write_text('{"format": "pinball-lab/se'),
+    )
+    collect("S09b-binary", [info, "damaged"], lambda f: (f / "session.json").write_bytes(PNG))
+    collect("S10-playfield-renamed", [DAY1, "wide_body"], _info(playfield="wide_body"))
+    collect("S14-listed-twice", ["collect.sessions", DAY1, "listed twice"], sessions=(DAY1, DAY1))
+    collect(
+        "S15-two-spellings",
+        ["collect.sessions", "sessions/alias", DAY1, "listed twice"],
+        sessions=(DAY1, "sessions/alias"),
+        extra={"sessions/alias": lambda p, s: p.symlink_to("day1")},
+    )
+    collect("S15b-dot-spelling", ["listed twice"], sessions=(DAY1, "sessions/./day1"))
+    collect(
+        "S17-shots-missing",
+        [DAY1, "shots.parquet is missing"],
+        lambda f: (f / "shots.parquet").unlink(),
+    )
+    collect(
+        "S18-tracks-missing",
+        [DAY1, "tracks.parquet is missing"],
+        lambda f: (f / "tracks.parquet").unlink(),
+    )
+    collect(
+        "S19-shots-truncated",
+        [shots, "unreadable"],
+        lambda f: (f / "shots.parquet").write_bytes((f / "shots.parquet").read_bytes()[:99]),
+    )
+    collect("S20-zero-rows", [DAY1, "holds no shots"], _rows("shots.parquet", lambda r: []))
+    collect(
+        "S21-shot-ids-repeated",
+        [shots, "shot_id [0]", "more than once"],
+        _rows("shots.parquet", lambda r: r + r),
+    )
+    collect(
+        "S22-split-unknown",
+        [shots, "split 'test'", "'train'"],
+        _set_rows("shots.parquet", split="test"),
+    )
+    collect(
+        "S22b-start-unknown",
+        [shots, "'bogus'", "collect.starts"],
+        _set_rows("shots.parquet", start="bogus"),
+    )
+    collect(
+        "S23-flip-time-nan",
+        [shots, "flip_time nan", "flipped"],
+        _set_rows("shots.parquet", flip_time=float("nan")),
+    )
+    collect(
+        "S23b-no-flip-with-a-flip-time",
+        [shots, "never flipped"],
+        _set_rows("shots.parquet", flags="no_flip"),
+    )
+    collect(
+        "S23c-flip-time-inf",
+        [shots, "flip_time inf"],
+        _set_rows("shots.parquet", flip_time=float("inf")),
+    )
+    collect(
+        "S24-control-tables",
+        [shots, "lacks column", "shot_id", "another kind"],
+        _tables_of("ctl-src"),
+        extra={"sessions/ctl-src": _session(control=True)},
+    )
+    collect(
+        "S24b-tracks-unknown-shot",
+        [f"{DAY1}/tracks.parquet", "unknown shot 7"],
+        _set_rows("tracks.parquet", shot_id=7),
+    )
+    collect(
+        "S24c-empty-split",
+        [shots, "empty values", "split"],
+        _set_rows("shots.parquet", nullable=True, split=None),
+    )
+    collect(
+        "S26-sessions-under-source-sim",
+        ["collect.sessions", "collect.source", "'sim'"],
+        **{"collect.source": "sim"},
+    )
+    collect("S28-complete-false", [DAY1, "not closed"], _info(complete=False))
+    # evaluate (session only: every trial at 0 shots)
+    cinfo, cshots = f"{CTL}/session.json", f"{CTL}/shots.parquet"
+    evaluate("S29-collect-session", [CTL, "a collect session"], control=False)
+    evaluate(
+        "S30-other-profile", [CTL, "camera_hz", "params.yaml's loop"], _profile("camera_hz", 100.0)
+    )
+    evaluate("S-complete-a-string", [cinfo, "'complete'"], _info(complete="yes"))
+    evaluate("S-profile-bad-value", [cinfo, "profile.hold_s"], _profile("hold_s", 1e9))
+    evaluate("S-listed-twice", ["evaluate.sessions", "listed twice"], sessions=(CTL, CTL))
+    evaluate(
+        "S-shots-repeated",
+        [cshots, "shot [0, 1]", "more than once"],
+        _rows("shots.parquet", lambda r: r + r),
+    )
+    evaluate(
+        "S-target-unknown", [cshots, "target 'Z'", "'A'"], _set_rows("shots.parquet", target="Z")
+    )
+    evaluate(
+        "S-fired-without-flip-time",
+        [cshots, "flip_time nan", "'fired'"],
+        _set_rows("shots.parquet", fired=True, flip_time=float("nan")),
+    )
+    evaluate(
+        "S-collect-tables",
+        [cshots, "lacks column", "another kind"],
+        _tables_of("day1-src"),
+        extra={"sessions/day1-src": _session()},
+    )
+    return c
+
+
+def _edited_bundle(meta=None, arrays=None, drop=(), reseal=False, unseal=False):
+    """A files entry: the shared controller bundle with its JSON document edited
+    (``meta(doc)`` in place), its arrays edited (``arrays(members, doc)``), members dropped,
+    and its content digest kept as written (an edit after the fact), recomputed
+    (``reseal``: a bundle written so by a faulty tool) or removed (``unseal``: a bundle of
+    before digests)."""
+
+    def write(path: Path, shared) -> None:
+        import json
+
+        from pipeline import datafile
+
+        with np.load(shared.bundle) as z:
+            members = {k: z[k] for k in z.files}
+        doc = json.loads(bytes(members[datafile.META_KEY]).decode())
+        if meta is not None:
+            meta(doc)
+        text = json.dumps(doc, sort_keys=True).encode()  # as datafile.save dumps it
+        members[datafile.META_KEY] = np.frombuffer(text, dtype=np.uint8)
+        if arrays is not None:
+            arrays(members, doc)
+        for k in drop:
+            members.pop(k)
+        if reseal:
+            digests = {
+                k: datafile.member_digest(k, v)
+                for k, v in members.items()
+                if k != datafile.DIGEST_KEY
+            }
+            record = {
+                "format": datafile.DIGEST_FORMAT,
+                "members": digests,
+                "digest": datafile.content_digest(digests),
+            }
+            members[datafile.DIGEST_KEY] = np.frombuffer(
+                json.dumps(record).encode(), dtype=np.uint8
+            )
+        if unseal:
+            members.pop(datafile.DIGEST_KEY)
+        with open(path, "wb") as f:
+            np.savez(f, **members)
+
+    return write
+
+
+def _coef(doc) -> str:
+    """The archive member of the polynomial's coefficients."""
+    return doc["predictor"]["state"]["coef_"]["__array__"]
+
+
+def _weights(change):
+    def edit(members, doc):
+        members[_coef(doc)] = change(members[_coef(doc)])
+
+    return edit
+
+
+def _doc_set(dotted: str, value):
+    return lambda doc: _set(doc, dotted, value)
+
+
+def bundle_cases() -> list[Case]:
+    """The review's K rows: edited controller bundles for ``rig control --predictor``."""
+    c: list[Case] = []
+    argv = ("control", "--params", "params.yaml", "--shots", "2", "--predictor", "b.npz")
+
+    def add(id, says, content, command=argv):
+        c.append(Case(f"K.{id}", "rig", command, ("--predictor b.npz", *says), {"b.npz": content}))
+
+    changed = ["changed after it was written"]
+    add("K01-truncated-last-byte", ["not a readable"], _truncated(lambda s: s.bundle, 0.9999))
+    add("K02-truncated-90pct", ["not a readable"], _truncated(lambda s: s.bundle, 0.9))
+    add("K03-meta-removed", ["no __meta__"], _edited_bundle(drop=["__meta__"]))
+    add("K04-array-removed", [*changed, "'a2'", "removed"], _edited_bundle(drop=["a2"]))
+    add(
+        "K04b-array-added",
+        [*changed, "'a99'", "added"],
+        _edited_bundle(arrays=lambda m, d: m.update(a99=np.zeros(3))),
+    )
+    add(
+        "K05-camera-hz-100",
+        [*changed, "JSON document"],
+        _edited_bundle(_doc_set("profile.camera_hz", 100.0)),
+    )
+    add("K06-camera-hz-33", changed, _edited_bundle(_doc_set("profile.camera_hz", 33.0)))
+    add("K07-playfield-name", changed, _edited_bundle(_doc_set("playfield.name", "wide_body")))
+    add("K10-format-older", changed, _edited_bundle(_doc_set("format", "x/controller/0")))
+    add(
+        "K10b-format-older-resealed",
+        ["not a controller bundle of format"],
+        _edited_bundle(_doc_set("format", "x/controller/0"), reseal=True),
+    )
+    add("K11-class-unknown", changed, _edited_bundle(_doc_set("predictor.class", "KNN")))
+    add(
+        "K11b-class-unknown-resealed",
+        ["unknown predictor class 'KNN'"],
+        _edited_bundle(_doc_set("predictor.class", "KNN"), reseal=True),
+    )
+    add(
+        "K12-extra-kwarg-resealed",
+        ["unexpected keyword"],
+        _edited_bundle(_doc_set("predictor.params.bogus", 1), reseal=True),
+    )
+    add(
+        "K13-weights-wrong-shape",
+        [*changed, "array"],
+        _edited_bundle(arrays=_weights(lambda w: np.concatenate([w, w]))),
+    )
+    add(
+        "K13b-weights-wrong-shape-resealed",
+        ["cannot predict"],
+        _edited_bundle(arrays=_weights(lambda w: np.concatenate([w, w])), reseal=True),
+    )
+    add(
+        "K14-weights-nan",
+        [*changed, "array"],
+        _edited_bundle(arrays=_weights(lambda w: np.full_like(w, np.nan))),
+    )
+    add(
+        "K14b-weights-nan-resealed",
+        ["not finite", "coef_", "dvc repro train"],
+        _edited_bundle(arrays=_weights(lambda w: np.full_like(w, np.nan)), reseal=True),
+    )
+    add(
+        "K14c-weights-inf-resealed",
+        ["not finite"],
+        _edited_bundle(arrays=_weights(lambda w: np.where(w == w.flat[0], np.inf, w)), reseal=True),
+    )
+    add(
+        "K15-meta-not-utf8",
+        ["not a readable"],
+        _edited_bundle(
+            arrays=lambda m, d: m.update(__meta__=np.frombuffer(b"\xff\xfe", np.uint8)), reseal=True
+        ),
+    )
+    add(
+        "K16-bad-tuple-marker-resealed",
+        ["damaged", "__tuple__"],
+        _edited_bundle(_doc_set("predictor.params.degree", {"__tuple__": 5}), reseal=True),
+    )
+    add(
+        "K17-array-ref-missing-resealed",
+        ["damaged", "'a99'"],
+        _edited_bundle(_doc_set("predictor.state.coef_", {"__array__": "a99"}), reseal=True),
+    )
+    add(
+        "K18-profile-missing-resealed",
+        ["no 'profile'"],
+        _edited_bundle(lambda d: d.pop("profile"), reseal=True),
+    )
+
+    def k19(doc):
+        doc["profile"]["camera_hz"] = 0
+        doc["profile"]["hold_s"] = -1
+        doc["profile"]["bogus"] = 1
+
+    add(
+        "K19-profile-bad-values-resealed",
+        ["profile", "key 'camera_hz'", "key 'bogus'"],
+        _edited_bundle(k19, reseal=True),
+    )
+    add("K20-predictor-not-bundle", ["not a controller bundle"], _bare_predictor)
+    add(
+        "K22-hold-s-huge-resealed",
+        ["key 'hold_s'", "less than or equal to 2"],
+        _edited_bundle(_doc_set("profile.hold_s", 1e9), reseal=True),
+    )
+    add(
+        "K23-tolerance-nan-resealed",
+        ["key 'judging.tolerance_in.A'"],
+        _edited_bundle(_doc_set("profile.judging.tolerance_in.A", float("nan")), reseal=True),
+    )
+    add(
+        "K24-infer-mpc-samples-huge",
+        changed,
+        _edited_bundle(_doc_set("profile.mpc.samples", 100_000_000)),
+        ("infer", "--params", "params.yaml", "--predictor", "b.npz"),
+    )
+    add(
+        "K26-no-digest",
+        ["without a content digest", "retrain: `dvc repro train`"],
+        _edited_bundle(unseal=True),
+    )
+    add(
+        "K27-digest-garbled",
+        ["damaged", "__digest__"],
+        _edited_bundle(arrays=lambda m, d: m.update(__digest__=np.frombuffer(b"{}", np.uint8))),
+    )
+    return c
+
+
+def _bare_predictor(path: Path, shared) -> None:
+    from pipeline.models.bundle import load_bundle
+
+    load_bundle(shared.bundle).predictor.save(path)
+
+
+def record_cases() -> list[Case]:
+    """The review's R rows that are this part's: ``--record`` into a session folder."""
+    argv = (
+        "control",
+        "--params",
+        "params.yaml",
+        "--shots",
+        "1",
+        "--predictor",
+        "b.npz",
+        "--record",
+        "rec",
+    )
+    return [
+        Case(
+            "R.R06-control-record-into-collect-session",
+            "rig",
+            argv,
+            ("rec", "already holds a recording"),
+            {"b.npz": _copied(lambda s: s.bundle), "rec": _session()},
+        ),
+    ]
+
+
+def _r05(path: Path, shared) -> None:
+    _session()(path, shared)
+    (path / "recording.mcap").unlink()
+
+
+MY_CASES = session_cases() + bundle_cases() + record_cases()
+
+
+@pytest.mark.parametrize("case", [_param(c) for c in MY_CASES])
+def test_a_session_or_bundle_that_cannot_be_used_is_refused_cleanly(case, tmp_path, shared):
+    check(case, tmp_path, shared, run_subprocess if SUBPROCESS else run_inprocess)
+
+
+def test_the_session_and_bundle_cases_cover_the_review_rows():
+    import re
+
+    rows = {m.group(0) for c in MY_CASES for m in [re.search(r"\b[SKR]\d\d", c.id)] if m}
+    assert {"S01", "S02", "S03", "S05", "S14", "S15", "S21", "S22", "S23", "S24", "S26"} <= rows
+    assert {"K04", "K05", "K13", "K14", "K16", "K17", "K19", "K22", "K23", "K24"} <= rows
+    assert len({c.id for c in MY_CASES}) == len(MY_CASES)
+
+
+R05 = Case(
+    "R.R05-collect-record-into-session-without-mcap",
+    "rig",
+    ("collect", "--params", "params.yaml", "--starts", "ramp_middle", "--train-shots", "1",
+     "--validation-shots", "0", "--record", "rec"),
+    ("rec", "already holds a recorded session", "session.json"),
+    {"rec": _r05},
+)  # fmt: skip
+
+
+def test_record_into_a_folder_holding_a_sessions_tables_keeps_them(tmp_path, shared):
+    """R05: ``rig collect --record`` into a folder that holds an earlier session's
+    session.json and tables (its MCAP gone) is refused in one line; the tables stay."""
+    prepare(R05, tmp_path, shared)
+    kept = {n: (tmp_path / "rec" / n).read_bytes() for n in ("session.json", "shots.parquet",
+                                                              "tracks.parquet")}  # fmt: skip
+    rc, out, err = run_inprocess(R05.program, R05.argv, tmp_path)
+    assert rc != 0 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert all(s in err for s in R05.says), err
+    assert {n: (tmp_path / "rec" / n).read_bytes() for n in kept} == kept
+
+
+def test_record_into_a_folder_holding_a_sessions_tables_writes_nothing(tmp_path, shared):
+    check(R05, tmp_path, shared, run_inprocess)
+
+
+@pytest.mark.parametrize(
+    "id", ["S.collect-S22-split-unknown", "S.evaluate-S-target-unknown", "K.K05-camera-hz-100"]
+)
+@pytest.mark.slow
+def test_session_and_bundle_refusals_through_the_real_entry_points(id, tmp_path, shared):
+    """``python -m stages.collect|evaluate --params ... --root ...`` and ``rig control
+    --predictor ...`` as child processes: what the in-process runs stand for."""
+    case = next(c for c in MY_CASES if c.id == id)
+    check(case, tmp_path, shared, run_subprocess)
+
+
+def test_an_unedited_session_copy_is_used(tmp_path, shared):
+    """The positive control of the S rows: the same copies, unedited, are read (so each
+    refusal above is its edit's)."""
+    for program, files in (
+        ("collect", {"params.yaml": _collect_params(), DAY1: _session()}),
+        ("evaluate", {"params.yaml": _evaluate_params(), CTL: _session(control=True)}),
+    ):
+        ws = tmp_path / program
+        ws.mkdir()
+        prepare(Case("ok", program, STAGE_ARGV, (), files), ws, shared)
+        rc, out, err = run_inprocess(program, STAGE_ARGV, ws)
+        assert rc == 0, err
+        assert "Traceback" not in err
+    assert (tmp_path / "collect/datasets/shots/shots.parquet").is_file()
+    assert (tmp_path / "evaluate/reports/metrics/evaluate.json").is_file()
+
+
+def test_an_unedited_bundle_copy_drives_the_loop(tmp_path, shared):
+    """The positive control of the K rows: the bundle as written runs ``rig control``."""
+    import shutil
+
+    shutil.copy(shared.bundle, tmp_path / "b.npz")
+    (tmp_path / "params.yaml").write_text(PARAMS.read_text())
+    rc, out, err = run_inprocess(
+        "rig",
+        ["control", "--params", "params.yaml", "--shots", "2", "--predictor", "b.npz"],
+        tmp_path,
+    )
+    assert rc == 0, err
+    assert "2 shots" in out

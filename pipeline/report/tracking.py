@@ -125,14 +125,15 @@ def _randomised(sec: Section, r: dict) -> None:
         "footage (score that with `rig track-eval`)."
     )
     rows = [
-        [s["session"], f"{s['recall']:.2%}", f"{s['precision']:.2%}",
+        [s["session"], "x".join(str(v) for v in s["camera"].get("size", ())),
+         f"{s['recall']:.2%}", f"{s['precision']:.2%}",
          f"{s['median_error_px']:.2f}", f"1/{1 / s['camera']['exposure_s']:.0f}",
          s["camera"]["jpeg_quality"], f"{s['camera']['flicker_depth']:.2f}",
          f"{s['camera']['row_time_s'] * 1e6:.1f}"]
         for s in r["sessions"]
     ]  # fmt: skip
     sec.table(
-        ["session", "recall", "precision", "median error (px)", "exposure (s)", "JPEG q",
+        ["session", "size", "recall", "precision", "median error (px)", "exposure (s)", "JPEG q",
          "flicker depth", "row time (us)"],
         rows,
         caption="The tracker per randomised realistic camera",

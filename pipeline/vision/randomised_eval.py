@@ -2,12 +2,13 @@
 stage's domain randomisation).
 
 Each session draws a camera from :func:`pipeline.camera.realism.randomised` (every realism
-knob within its range, a new print), fits its own background on ``empty`` frames of the
-empty table spread over ``empty_span_s`` (as a person with a phone would film the table
-before playing), and tracks ``seconds`` of scripted play as one sequence, the way the loop
-tracks a game. Its figures are those the issue's goals name: recall (frames with the ball
-in view where it was found within ``detect_px``), precision (detections on the ball among
-all detections) and the median centre error, per session and pooled.
+knob within its range, a new print, a resolution from 480p to 2048 x 1140), fits its own
+background on ``empty`` frames of the empty table spread over ``empty_span_s`` (as a person
+with a phone would film the table before playing), and tracks ``seconds`` of scripted play
+as one sequence, the way the loop tracks a game. Its figures are those the issue's goals
+name: recall (frames with the ball in view where it was found within ``detect_px``),
+precision (detections on the ball among all detections) and the median centre error, per
+session and pooled.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ def run_sessions(
     rng = np.random.default_rng([seed, 26])
     sessions, pooled = [], {"visible": 0, "within": 0, "detections": 0, "false": 0, "err": []}
     for k in range(section.sessions):
-        params = randomised(base, rng)
+        params = randomised(base, rng, vary_size=True)  # 480p to 2048 x 1140
         camera = SyntheticCamera(playfield, params, seed=int(rng.integers(2**31)))
         fps = camera.params.fps
         period = section.empty_span_s / section.empty
@@ -117,4 +118,5 @@ def _knobs(params: SyntheticCameraParams) -> dict:
         "flicker_depth": r.flicker.depth,
         "white_balance_k": r.colour.white_balance_k,
         "art_seed": params.art_seed,
+        "size": [params.width, params.height],
     }

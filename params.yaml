@@ -265,6 +265,10 @@ background:
   min_sigma: 2.0
   background_ratio: 0.9
   averaging_threshold: 25.0
+  # k_sigma raised (up to 2x) where a GMM of half the frames calls more than this share of
+  # the other half foreground: a phone's compression and noise, which 25 frames' sigma
+  # underestimates (the simulated camera's 100 frames: ~1-2%, k_sigma stays 2.5).
+  max_empty_foreground: 0.03
 
 # Tracking evaluation (stage tracking): duration_s of scripted play tracked by each method;
 # MOG2 (OpenCV's, ~75 ms a 2048x1140 frame) tracks every mog2.every-th frame to keep the
@@ -283,5 +287,6 @@ tracking:
   # Domain randomisation (issue 26): sessions of seconds of play, each through a camera drawn
   # from camera.preset realistic's ranges (pipeline/camera/realism.py RANGES) with its own
   # background fitted on `empty` frames spread over empty_span_s; the tracker as the loop has it.
-  randomised: {sessions: 6, seconds: 3.0, empty: 25, empty_span_s: 10.0}
+  # (10.3 s: 25 frames 0.412 s apart fall at other phases of a 100 or 120 Hz flicker.)
+  randomised: {sessions: 6, seconds: 3.0, empty: 25, empty_span_s: 10.3}
   progress: true

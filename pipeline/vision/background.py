@@ -571,18 +571,46 @@ class BackgroundParams(BaseModel):
     min_sigma: float = Field(MIN_SIGMA, gt=0)  # a component's sigma floor (MOG2's: 2)
     background_ratio: float = Field(0.9, ge=0, le=1)  # 0: the thesis' one-component rule
     averaging_threshold: float = Field(25.0, gt=0)  # eq 4.2 peer: grey levels
+    # Where the GMM fitted on half the frames calls more than this share of the other half
+    # foreground (a compressed camera's artefacts, a noisy sensor: sigma estimated from a
+    # few frames falls short), k_sigma is raised in steps of 0.25, up to twice its value,
+    # until it does not (:func:`held_out_k_sigma`). None: k_sigma as set.
+    max_empty_foreground: float | None = Field(None, gt=0, lt=1)
+
+
+def held_out_k_sigma(frames: np.ndarray, p: BackgroundParams) -> float:
+    """The smallest k in k_sigma, k_sigma + 0.25, ... 2 k_sigma at which a GMM fitted on the
+    even frames calls at most ``p.max_empty_foreground`` of the odd frames foreground (the
+    mean share of pixels); 2 k_sigma where none does. ``frames`` are ready to fit (GI
+    divided out where the profile does so). An empty frame held out is what the tracker
+    meets in play: its false foreground is what the threshold must keep small."""
+    fit, held = frames[0::2], frames[1::2]
+    mixture = fit_mixture(fit, min_sigma=p.min_sigma)
+    k = p.k_sigma
+    while k < 2 * p.k_sigma:
+        model = GMMBackground(mixture, k, p.background_ratio)
+        share = float(np.mean([np.count_nonzero(model.foreground(f) == 255) for f in held]))
+        if share / held[0][..., 0].size <= p.max_empty_foreground:
+            return k
+        k += 0.25
+    return 2 * p.k_sigma
 
 
 def fit_backgrounds(frames: np.ndarray, p: BackgroundParams, gi_normalise: bool):
     """The GMM (eq 4.3) and averaging (eq 4.2) models of empty-table ``frames`` (N, H, W, C),
     each frame's GI gain divided out first when ``gi_normalise`` (the loop profile's
-    ``perception.gi_compensation``): what the background stage and ``rig background`` fit."""
+    ``perception.gi_compensation``): what the background stage and ``rig background`` fit.
+    The GMM's threshold is ``p.k_sigma``, or :func:`held_out_k_sigma`'s where
+    ``p.max_empty_foreground`` is set (its ``k_sigma`` says which)."""
     from pipeline.vision.illumination import normalise_frames
 
     if gi_normalise:
         frames = normalise_frames(frames, seed=p.seed)
+    k_sigma = p.k_sigma
+    if p.max_empty_foreground is not None and len(frames) >= 4:
+        k_sigma = held_out_k_sigma(frames, p)
     gmm = GMMBackground.fit(
-        frames, k_sigma=p.k_sigma, background_ratio=p.background_ratio, min_sigma=p.min_sigma
+        frames, k_sigma=k_sigma, background_ratio=p.background_ratio, min_sigma=p.min_sigma
     )
     avg = AveragingBackground.fit(frames, threshold=p.averaging_threshold)
     gmm.gi_normalised = avg.gi_normalised = bool(gi_normalise)

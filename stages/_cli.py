@@ -2,7 +2,10 @@
 
 A stage's ``main`` names what it runs and how it reports; this module parses the common
 arguments and turns a bad param, a bad flag or a missing or unreadable input into one line on
-stderr and exit code 2, the same for every stage.
+stderr and exit code 2, the same for every stage. After a stage has written its outputs it
+records their provenance beside them (:func:`pipeline.provenance.record_stage`: commit, dirty
+flag, dates, digests), never inside them, and says in one line when the installed packages
+are not the lock's (the outputs' bytes may then differ from the committed dvc.lock).
 """
 
 from __future__ import annotations
@@ -10,10 +13,12 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from pipeline.cli import OneLineParser
+from pipeline.provenance import LOCK, provenance_path, record_stage
 
 
 def positive_int(text: str) -> int:
@@ -68,13 +73,21 @@ def stage_main(
         )
         ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
+    started = datetime.now(UTC)
     try:
         check_root(args.root, must_exist=reads_root)
         result = run(args)
+        record = record_stage(name, args.root, started, args.params if params else None)
     # ValueError: bad params or inputs (pydantic's, the stages' own, an unreadable table);
     # OSError: a file that is missing, a folder, or cannot be written. Both name the file.
     except (ValueError, OSError, *user_errors) as e:
         print(f"{name}: {e}", file=sys.stderr)
         return 2
     report(result)
+    if record["lock_mismatches"]:
+        off = record["lock_mismatches"]
+        more = f" and {len(off) - 3} more" if len(off) > 3 else ""
+        print(f"{name}: installed packages differ from {LOCK}: {', '.join(off[:3])}{more}; "
+              f"outputs may differ in bytes from the committed dvc.lock (make install fixes it; "
+              f"see {args.root / provenance_path(name)})", file=sys.stderr)  # fmt: skip
     return 0

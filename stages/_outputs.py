@@ -12,6 +12,11 @@ Each stage writes two JSON files:
 
 The curves people compare (``dvc plots show`` / ``diff``) are small CSV files under
 ``reports/plots/<stage>/``, also git-tracked; ``dvc.yaml``'s top-level ``plots:`` draws them.
+
+Where a stage's outputs came from (commit, dirty flag, dates, the environment against the
+lock) is no part of any of these: :func:`stages._cli.stage_main` writes it beside them, in
+``datasets/provenance/<stage>.json`` (:mod:`pipeline.provenance`; no DVC output, git-ignored),
+so that the hashed outputs keep the same bytes from the same commit.
 """
 
 from __future__ import annotations

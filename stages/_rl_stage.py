@@ -14,8 +14,8 @@ training return).
 
 from __future__ import annotations
 
-import json
 import shutil
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -149,5 +149,40 @@ def main(name: str, argv: Sequence[str] | None = None) -> int:
         f"the rl_{name} stage (thesis chapter 3)",
         argv,
         lambda a: run(name, name, a.params, a.root),
-        lambda m: print(json.dumps(m, indent=1)[:2000]),
+        lambda m: print("\n".join(summary_lines(f"rl_{name}", m))),
     )
+
+
+def _fmt(b: dict) -> str:
+    """A band over seeds as ``mean [min, max]`` (just the mean for one seed)."""
+    if b["mean"] is None:
+        return "-"
+    if b["n"] < 2:
+        return f"{b['mean']:.3g}"
+    return f"{b['mean']:.3g} [{b['min']:.3g}, {b['max']:.3g}]"
+
+
+def summary_lines(stage: str, details: dict) -> list[str]:
+    """What a stage prints when it is done: one line for the stage, one per agent and setup
+    (final evaluation hit rate and return over the seeds, throughput) and the findings'
+    verdicts; the whole of it is in ``reports/details/<stage>.json``."""
+    rows = details["agents"]
+    seeds = sorted({len(r["seeds"]) for r in rows.values()})
+    samples = sorted({r["samples"] for r in rows.values()})
+    lines = [f"{stage}: {len(rows)} agent/setup run(s) x {'/'.join(map(str, seeds))} seed(s), "
+             f"{'/'.join(map(str, samples))} samples each -> {details_path(stage)}"]  # fmt: skip
+    for key, r in rows.items():
+        proto = "eps" if r["final_eval_eps_hit_rate"]["mean"] is not None else "greedy"
+        infix = "eps_" if proto == "eps" else ""
+        hits, ret = r[f"final_eval_{infix}hit_rate"], r[f"final_eval_{infix}mean_return"]
+        lines.append(f"  {key}: final hit rate {_fmt(hits)}, return {_fmt(ret)} ({proto}), "
+                     f"{_fmt(r['samples_per_s'])} samples/s")  # fmt: skip
+    verdicts = Counter(
+        row[proto]["verdict"].split(" (")[0]
+        for row in details.get("findings") or []
+        for proto in row
+        if isinstance(row[proto], dict) and "verdict" in row[proto]
+    )
+    if verdicts:
+        lines.append("  findings: " + ", ".join(f"{n} {v}" for v, n in sorted(verdicts.items())))
+    return lines

@@ -366,10 +366,12 @@ def headline(details: dict) -> dict:
     cells."""
     sac = details["sac_vs_asac"]
     sessions = details.get("sessions") or {}
-    return {
-        # A real machine's score: the recorded control sessions (evaluate.sessions).
-        "sessions": {
-            "shots": sessions.get("shots", 0),
+    out = {}
+    if sessions.get("shots"):
+        # A real machine's score: the recorded control sessions (evaluate.sessions); none
+        # without sessions (a headline holds numbers only, `dvc metrics diff` compares them).
+        out["sessions"] = {
+            "shots": sessions["shots"],
             "hit_rate": sessions.get("hit_rate"),
             "lowest_hit_rate": lowest(
                 v
@@ -378,7 +380,8 @@ def headline(details: dict) -> dict:
                 for v in t.values()
             ),
             "mean_abs_error_in": sessions.get("mean_abs_error_in"),
-        },
+        }
+    return out | {
         "lowest_hit_rate": {
             m: {s: lowest(t.values()) for s, t in starts.items()}
             for m, starts in details["hit_rate"].items()

@@ -363,6 +363,31 @@ stages:
     metrics:
       - reports/metrics/tracking.json:
           cache: false
+  learned_tracker:
+    cmd: python -m stages.learned_tracker
+    deps:
+      - stages/learned_tracker.py
+      - pipeline/profile.py
+      - pipeline/vision
+      - pipeline/estimation
+      - pipeline/camera
+      - pipeline/sim
+      - pipeline/rl/checkpoint.py
+      - pipeline/playfield.py
+      - playfields
+    params:
+      - learned_tracker
+      - loop.playfield
+      - loop.camera_hz
+      - loop.perception
+      - background
+      - camera
+    outs:
+      - datasets/learned_tracker/model.pt
+      - reports/details/learned_tracker.json
+    metrics:
+      - reports/metrics/learned_tracker.json:
+          cache: false
 
 # The curves people compare between experiments: `dvc plots show`, `dvc plots diff <exp1> <exp2>`.
 # Their data are small CSV files the stages write under reports/plots/<stage>/ (git-tracked,

@@ -290,3 +290,27 @@ tracking:
   # (10.3 s: 25 frames 0.412 s apart fall at other phases of a 100 or 120 Hz flicker.)
   randomised: {sessions: 6, seconds: 3.0, empty: 25, empty_span_s: 10.3}
   progress: true
+
+# Learned ball detector (stage learned_tracker, issue 26): a TrackNet-style heatmap network
+# over three consecutive frames downscaled to net.input_width x input_height, trained only on
+# synthetic frames through randomised cameras (randomise: sizes, frame rate, exposure, noise,
+# the chrome, GI, shake, lamps, zoom, roll, the print; realistic_share of the sessions also at
+# the realistic camera preset, randomised), then scored beside the loop's tracker on
+# held_out_sequences of other seeds and prints. A budget of ~5 CPU minutes on one core (threads).
+learned_tracker:
+  seed: 26
+  net: {input_width: 256, input_height: 144, channels: [16, 32, 48], sigma_px: 1.5,
+        threshold: 0.5}
+  randomise: {sizes: [[854, 480], [1024, 570], [1280, 720], [2048, 1140]],
+              size_weights: [3, 3, 2, 1], fps: [30, 50, 60], realistic_share: 0.7}
+  sequences: 200
+  per_camera: 4
+  frames_per_sequence: 10
+  held_out_sequences: 40
+  steps: 2000
+  batch: 24
+  crop: 80
+  lr: 0.003
+  background_frames: 20
+  threads: 1
+  progress: true

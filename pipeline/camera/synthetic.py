@@ -571,7 +571,9 @@ class SyntheticCamera:
         shake = self._shake_at(t)
         flippers = {s: float(game.flipper_angle(s)) for s in SIDES}
         ball = (x, y, vx, vy) if in_play else None
-        active = {n for n, until in self._until.items() if t <= until}
+        # In name order: displaced parts are drawn over each other, and a set's order
+        # changes with the process's string hashing (PYTHONHASHSEED): other bytes each run.
+        active = sorted(n for n, until in self._until.items() if t <= until)
         image, uv = self._compose(t + p.clock_offset_s, flippers, ball, shake, active)
         visible = uv is not None and 0 <= uv[0] < p.width and 0 <= uv[1] < p.height
         truth = FrameTruth(

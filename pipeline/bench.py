@@ -295,6 +295,8 @@ SUITES: list[tuple[str, list[tuple[str, str, dict, dict]]]] = [
         ("tracker", "pipeline.vision.bench:bench", {},
          {"frames": 10, "background_frames": 20, "passes": 2}),
         ("render", "pipeline.camera.synthetic:bench", {"frames": 200}, {"frames": 20}),
+        # The learned peer (stage learned_tracker): whether it fits the loop's budget.
+        ("learned", "pipeline.vision.learned:bench", {}, {"frames": 10}),
     ]),
     ("mpc.json", [
         ("decision", "pipeline.control.bench:bench", {}, {"samples": 300}),

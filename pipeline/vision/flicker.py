@@ -72,7 +72,7 @@ class RowBands:
         ok = ((mean >= _DIM) & (mean <= _BRIGHT)).all(axis=2)
         if usable is not None:
             ok &= usable
-        pix, valid = _draw(ok, k, seed)
+        pix, valid = _draw(ok, k, seed, run=8)
         ref = mean.reshape(h * w, -1)[pix]
         return cls((h, w), pix, ref, valid, threshold)
 
@@ -104,11 +104,10 @@ class RowBands:
         q = v * self._inverse_ref
         # Means first, a few microseconds: a frame whose bands' means agree has no bands
         # (flicker moves every pixel of a band), and most frames are such.
-        nb, k = self.pix.shape
-        flat = q.reshape(nb * k, c)
-        g = np.float32(1.0) / np.maximum(flat.sum(axis=0) * np.float32(1.0 / (nb * k)), 1e-3)
-        band = (q.reshape(nb, k * c) @ np.tile(g, k)).astype(np.float32)
-        if float(np.abs(band * np.float32(nb / band.sum()) - 1).max()) <= 0.6 * self.threshold:
+        nb = self.pix.shape[0]
+        sums = q.sum(axis=1)  # (bands, C)
+        band = (sums / np.maximum(sums.sum(axis=0), 1e-3)).sum(axis=1)
+        if float(np.abs(band * np.float32(nb / band.sum()) - 1).max()) <= self.threshold:
             return None
         # The frame's GI gain per channel out first: a GI colour change moves a band's
         # ratio by the colours in it, which is not flicker.
@@ -150,18 +149,30 @@ class RowBands:
         return image if rel is None else self.deband(image, rel)
 
 
-def _draw(ok: np.ndarray, k: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """``k`` flat indices of ``ok`` pixels per band of :data:`BAND_ROWS` rows (drawn with
-    ``seed``, with replacement where a band has fewer), and which bands have enough."""
+def _draw(ok: np.ndarray, k: int, seed: int, run: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """``k`` flat indices of ``ok`` pixels on the middle row of each band of
+    :data:`BAND_ROWS` rows, in ``k // run`` runs of ``run`` neighbours (drawn with ``seed``,
+    with replacement where a band has fewer), and which bands have enough."""
     h, w = ok.shape
     n_bands = math.ceil(h / BAND_ROWS)
     rng = np.random.default_rng(seed)
     pix = np.zeros((n_bands, k), np.int64)
     valid = np.zeros(n_bands, bool)
+    runs = max(1, k // run)
+    step = np.arange(k) % run  # each run's neighbours
     for b in range(n_bands):
-        idx = np.flatnonzero(ok[b * BAND_ROWS : (b + 1) * BAND_ROWS]) + b * BAND_ROWS * w
-        if idx.size >= _MIN_CANDIDATES:
-            pix[b] = np.sort(rng.choice(idx, k, replace=idx.size < k))
+        # One row a band, its middle (the rows GainCompensated samples its gain on), and
+        # runs of neighbours: a fresh frame is read in a few cache lines a band, not 24.
+        y = min(h - 1, b * BAND_ROWS + BAND_ROWS // 2)
+        row = ok[y].astype(np.int32)
+        if run > 1:  # where all of [i, i + run) are usable
+            full = np.convolve(row, np.ones(run, np.int32), "valid") == run
+            starts = np.flatnonzero(full)
+        else:
+            starts = np.flatnonzero(row)
+        if starts.size * run >= _MIN_CANDIDATES:
+            chosen = np.sort(rng.choice(starts, runs, replace=starts.size < runs))
+            pix[b] = y * w + np.repeat(chosen, run)[:k] + step
             valid[b] = True
     if valid.any():
         pix[~valid] = pix[valid][0]  # read but never used: its band's ratio is interpolated

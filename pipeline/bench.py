@@ -379,16 +379,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _main() -> int:
-    """``main`` with a file-system error (an unwritable --out) said in one line."""
-    from pipeline.cli import os_error_line
-
-    try:
-        return main()
-    except OSError as e:
-        print(f"bench: {os_error_line(e)}", file=sys.stderr)
-        return 1
-
-
 if __name__ == "__main__":
-    sys.exit(_main())
+    from pipeline.cli import exit_code
+
+    sys.exit(exit_code("bench", main))

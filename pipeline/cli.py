@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import errno
+import sys
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -41,3 +42,14 @@ def os_error_line(e: OSError) -> str:
         where = f"{e.filename} -> {e.filename2}: "
     advice = _ADVICE.get(e.errno)
     return f"{where}{why}" + (f" ({advice})" if advice else "")
+
+
+def exit_code(prog: str, main) -> int:
+    """``main()``'s exit code, a file-system error (an unwritable --out, a file where a
+    folder should be) said in one line as ``prog: ...`` with exit code 1: for the
+    ``python -m`` entry points that are no stage (stages have :mod:`stages._cli`)."""
+    try:
+        return main()
+    except OSError as e:
+        print(f"{prog}: {os_error_line(e)}", file=sys.stderr)
+        return 1

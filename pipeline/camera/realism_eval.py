@@ -168,10 +168,14 @@ def run(params_path: Path, sizes, frames: int, empty: int, max_speed: float, see
         span_s: float = 10.0) -> dict:  # fmt: skip
     """Evaluate every size, write the JSON to ``out`` atomically; returns it."""
     from pipeline.io import write_json
+    from pipeline.provenance import git_commit
 
     result = {
         "preset": "realistic",
         "off": list(off),
+        # What made it (a git-tracked report: it outlives the machine that ran it).
+        "commit": git_commit(Path(__file__).resolve().parents[2]),
+        "params": str(params_path),
         "frames": frames,
         "empty": empty,
         "max_speed_mps": max_speed,

@@ -185,7 +185,7 @@ def cases() -> list[Case]:
         "F16-map-sim-with-camera-model",
         ["map", "--camera", "sim", "--render", "512x285", "--camera-model", "cam.yaml",
          "--out", "m.yaml"],
-        ["--camera-model", "its own lens", "drop it"],
+        ["frame is 512x285 but the camera model is 640x480", "calibrate at the capture"],
         {"cam.yaml": _camera_model_640},
     )  # fmt: skip
     add(

@@ -1,6 +1,5 @@
 """The label, pca, tune and train stages end to end on a small simulated dataset."""
 
-import hashlib
 import json
 
 import numpy as np
@@ -92,7 +91,6 @@ def test_train_saves_loadable_predictors_and_curves(root, profile):
     assert made.judging.min_points == 3 and made.digest() == profile.digest()
     assert m["profile_digest"] == profile.digest()
     n_train = int((usable["split"] == "train").sum())
-    digest = hashlib.sha256((root / "params.yaml").read_bytes()).hexdigest()[:16]
     for name in ("polynomial", "svr", "mlp"):
         path = train.bundle_path(root, name)
         assert path == root / train.MODELS / f"{name}.npz"
@@ -106,7 +104,8 @@ def test_train_saves_loadable_predictors_and_curves(root, profile):
         assert bundle.provenance["train_shots"] == n_train == m["train_shots"]
         assert bundle.provenance["train_shots_per_start"] == m["train_shots_per_start"]
         assert bundle.provenance["train_params"] == {"seed": 2, "n_train": None, "mlp_epochs": None}
-        assert bundle.provenance["params_sha256"] == digest
+        # What made it (commit, dates, params digest) lies beside it, never in its bytes.
+        assert not {"params_sha256", "git_commit"} & set(bundle.provenance)
         model = bundle.predictor
         assert model.predict(Z).shape == (len(Z), 2)
         assert m[name]["validation"]["n"] == (usable["split"] == "validation").sum()

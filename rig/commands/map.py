@@ -36,26 +36,26 @@ def _from_fiducials(args) -> int:
     from pipeline.camera.mapping import PlayfieldMapping
     from pipeline.camera.model import CameraModel, CameraModelError
 
-    if args.camera == "sim" and args.render is not None and args.camera_model is not None:
-        raise CommandError(
-            "--camera-model: the synthetic camera (--camera sim --render) finds the markers "
-            "through its own lens, so a calibrated model would be ignored: drop it (or give "
-            "--points/--corners, which it undistorts)"
-        )
     profile = loop_profile(args)
     source, _ = open_source(args, None, profile, renderer=make_renderer(args, profile))
     try:
-        if source.renderer is not None:
+        if source.renderer is not None and args.camera_model is None:
             model = source.renderer.model  # the synthetic camera knows its own lens
             frame = source.renderer.empty_frames(1)[0]
         else:
+            # A calibrated model maps through the lens as `rig calibrate` measured it, on
+            # the simulator too (the rehearsal's real-machine workflow); its size is checked
+            # against the frame's below.
             if args.camera_model is None:
                 raise CommandError("--camera-model camera.yaml is needed (from `rig calibrate`)")
             try:
                 model = CameraModel.load(args.camera_model)
             except CameraModelError as e:
                 raise CommandError(str(e)) from e
-            frame = source.camera.grab()
+            if source.renderer is not None:
+                frame = source.renderer.empty_frames(1)[0]
+            else:
+                frame = source.camera.grab()
             if frame is None or frame.image.size == 0:
                 raise CommandError("the camera gave no frame with pixels to find the markers in")
     finally:

@@ -43,6 +43,17 @@ TINY = {
     "tracking": {
         "duration_s": 1.0,
         "mog2": {"every": 2, "prime_frames": 10, "threads": 1},
+        "randomised": {"sessions": 1, "seconds": 0.5, "empty": 8, "empty_span_s": 3.3},
+        "progress": False,
+    },
+    "learned_tracker": {
+        # The smallest budget at which the learned peer finds balls (its precision and
+        # error then exist: a headline holds finite numbers only).
+        "sequences": 24,
+        "per_camera": 4,
+        "held_out_sequences": 8,
+        "steps": 150,
+        "background_frames": 6,
         "progress": False,
     },
     "collect": {

@@ -156,6 +156,10 @@ def _as_rehearsed(cmd: str) -> list[str]:
         words += ["--views", "6"]
     if words[0] == "play":
         words += ["--headless", "--seconds", "2"]
+    if words[0] == "control" and "--background" in words:
+        # A real camera is always tracked; the bundle's own profile (trained on truth +
+        # noise here) would measure the simulator's truth and refuse the pixels' flags.
+        words += ["--perception", "tracker"]
     return words
 
 

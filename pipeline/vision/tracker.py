@@ -441,6 +441,10 @@ class BallTracker:
                 box = cv2.boundingRect(f.probe.astype(np.int32).reshape(-1, 1, 2))
                 self._probes[f.side] = (box, f.probe[:, 0] - box[0], f.probe[:, 1] - box[1])
         self._edge: np.ndarray | None = None  # see _frame_edge
+        # Step 9b's second look: what counts as the ball's disc, from the params once.
+        p = self.p
+        self._disc_test = disc.DiscTest(p.disc_fill, p.disc_ring, p.streak_diameters,
+                                        p.ball_area, p.ball_box, p.disc_hull_roundness)  # fmt: skip
         self.debug_dir = Path(debug_dir) if debug_dir is not None else None
         if self.debug_dir is not None:
             self.debug_dir.mkdir(parents=True, exist_ok=True)
@@ -859,15 +863,7 @@ class BallTracker:
         """Step 9b's second look (:mod:`pipeline.vision.disc`): the ball by its disc's
         support on the strided foreground ``coarse``, confirmed at full resolution; the
         candidates near where the ball should be first. Masked boxes stay masked."""
-        p = self.p
-        test = disc.DiscTest(
-            p.disc_fill,
-            p.disc_ring,
-            p.streak_diameters,
-            p.ball_area,
-            p.ball_box,
-            p.disc_hull_roundness,
-        )
+        p, test = self.p, self._disc_test
         candidates = disc.disc_candidates(
             coarse, self.acquire_stride, self.radius, test, p.disc_candidates
         )
